@@ -1,0 +1,158 @@
+"""The overdamped equation of motion dr/dt = H(r)·F(r), evaluated with OpenMM forces.
+
+:class:`Dynamics` is what the integrators see: ``velocity(pos)`` returns H·F,
+``stiffness(pos)`` the Hessians of the bonded energy of every flexible filament
+(the Jacobian ∂F/∂r that the linearly implicit integrator uses).  Filaments with
+``shape = "frozen"`` feel the field plus the bending force of their imposed
+shape (NumPy, double precision; no bond term) and move rigidly with the
+least-squares fit of their bead velocities; ``shape = "rigid"`` filaments are
+constrained rigid bodies coupled to everything through H.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import openmm
+
+from . import forces as Fk
+from . import mobility as mob
+from .errors import ConfigError
+
+
+def make_context(system: openmm.System, platform: str = "Reference", threads: int = 1) -> openmm.Context:
+    """An OpenMM Context used only to evaluate forces (its integrator is never stepped).
+
+    ``threads`` sets the CPU platform's ``Threads`` property (0 leaves OpenMM's
+    default, which honours ``OPENMM_CPU_THREADS``).
+    """
+    try:
+        plat = openmm.Platform.getPlatformByName(platform)
+    except Exception:
+        names = [openmm.Platform.getPlatform(i).getName() for i in range(openmm.Platform.getNumPlatforms())]
+        raise ConfigError("run.platform", f"OpenMM platform {platform!r} is not available here; available: {', '.join(names)}") from None
+    props = {}
+    if platform == "CPU" and threads > 0:
+        props["Threads"] = str(threads)
+    if platform in ("CUDA", "OpenCL"):
+        props["Precision"] = "double" if platform == "CUDA" else "mixed"
+    return openmm.Context(system, openmm.VerletIntegrator(1.0), plat, props)
+
+
+def bonded_hessian(pos: np.ndarray, beads: int, k_bond: float, kappa: float, K_bend: np.ndarray | None = None) -> np.ndarray:
+    """Hessian ∂²U/∂r² of bonds + bending of one filament, shape (3N, 3N).
+
+    ``K_bend`` is the constant bending matrix (N, N) (computed if not given).
+    """
+    N = beads
+    if K_bend is None:
+        K_bend = Fk.bending_matrix(N, kappa)
+    K = np.kron(K_bend, np.eye(3))
+    blocks = Fk.bond_hessian_blocks(pos, N, k_bond)  # (N-1, 3, 3)
+    K4 = K.reshape(N, 3, N, 3)
+    i = np.arange(N - 1)
+    K4[i, :, i, :] += blocks
+    K4[i + 1, :, i + 1, :] += blocks
+    K4[i, :, i + 1, :] -= blocks
+    K4[i + 1, :, i, :] -= blocks
+    return K
+
+
+class Dynamics:
+    """Right-hand side of the equation of motion for one model.
+
+    Parameters
+    ----------
+    model : Model
+    context : openmm.Context
+        Force evaluator built on ``model.system``.
+    mobility : {"rpy", "oseen", "free"}
+    method : {"auto", "dense", "numba", "fmm"}
+        How the product H·F is computed (dense matrix or the matrix-free paths of
+        :mod:`openmm_sedim.mobility_fast`).
+    """
+
+    def __init__(self, model, context: openmm.Context, mobility: str = "rpy", method: str = "auto"):
+        if mobility not in mob.MOBILITIES:
+            raise ConfigError("hydrodynamics.mobility", f"unknown mobility {mobility!r}; allowed: {', '.join(mob.MOBILITIES)}")
+        self.model = model
+        self.context = context
+        self.mobility = mobility
+        self.method = method
+        cfg = model.config.model
+        self.k_bond = cfg.bond_stiffness
+        self.kappa = cfg.bending
+        self.B = cfg.field
+        self.K_bend = Fk.bending_matrix(model.beads, self.kappa)
+        sl = model.filament_slices()
+        self.flexible = [k for k, kind in enumerate(model.kinds) if kind == "flexible"]
+        self.frozen = [np.arange(sl[k].start, sl[k].stop) for k, kind in enumerate(model.kinds) if kind == "frozen"]
+        self.rigid = [np.arange(sl[k].start, sl[k].stop) for k, kind in enumerate(model.kinds) if kind == "rigid"]
+        self.n_force_evals = 0
+        self._dense = self._use_dense()
+
+    # ------------------------------------------------------------------ pieces
+    def _use_dense(self) -> bool:
+        if self.method == "dense" or self.frozen or self.rigid:
+            return True
+        if self.method == "auto":
+            return self.model.n_beads <= 600
+        return False
+
+    def set_field(self, B: float) -> None:
+        """Change the field strength B in the live context."""
+        self.B = float(B)
+        self.context.setParameter("B", self.B)
+
+    def forces(self, pos: np.ndarray) -> np.ndarray:
+        """Total conservative force on every bead, (n, 3) float64 [κ/b²]."""
+        self.context.setPositions(pos)
+        self.n_force_evals += 1
+        F = np.array(self.context.getState(getForces=True).getForces(asNumpy=True)._value, dtype=np.float64)
+        if self.frozen:
+            N = self.model.beads
+            fs = self.model.field_scale
+            for idx in self.frozen:
+                p = pos[idx]
+                F[idx] = Fk.bending_forces(p, N, self.kappa) + Fk.field_forces(N, self.B, fs)
+        return F
+
+    def mobility_matrix(self, pos: np.ndarray) -> np.ndarray:
+        """Dense mobility (3n, 3n) at ``pos``."""
+        return mob.mobility_matrix(pos, self.mobility)
+
+    def apply_mobility(self, pos: np.ndarray, F: np.ndarray) -> np.ndarray:
+        """H(pos)·F for forces (n, 3)."""
+        if self.mobility == "free":
+            return F.copy()
+        if self._dense:
+            return mob.apply_mobility(pos, F, self.mobility)
+        from .mobility_fast import mobility_apply
+
+        return mobility_apply(pos, F, kind=self.mobility, method=self.method)
+
+    def velocity(self, pos: np.ndarray) -> np.ndarray:
+        """Bead velocities dr/dt, (n, 3) float64 [b/(γ₀b³/κ)]."""
+        F = self.forces(pos)
+        if not (self.frozen or self.rigid):
+            return self.apply_mobility(pos, F)
+        from . import rigid
+
+        H = self.mobility_matrix(pos)
+        if self.rigid:
+            v = rigid.constrained_rigid_velocities(pos, F, H, self.rigid)
+        else:
+            v = (H @ F.reshape(-1)).reshape(F.shape)
+        if self.frozen:
+            for idx in self.frozen:
+                v[idx] = rigid.rigid_body_fit(pos[idx], v[idx])[2]
+        return v
+
+    def filament_mobility(self, pos: np.ndarray, k: int) -> np.ndarray:
+        """Self-mobility block H_kk (3N, 3N) of filament k."""
+        s = self.model.filament_slices()[k]
+        return mob.mobility_matrix(pos[s], self.mobility)
+
+    def stiffness(self, pos: np.ndarray, k: int) -> np.ndarray:
+        """Hessian of the bonded energy of filament k, (3N, 3N)."""
+        s = self.model.filament_slices()[k]
+        return bonded_hessian(pos[s], self.model.beads, self.k_bond, self.kappa, self.K_bend)
