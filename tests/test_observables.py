@@ -1,0 +1,220 @@
+"""Tests of openmm_sedim.observables on synthetic data with known answers."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from openmm_sedim import modes
+from openmm_sedim import observables as obs
+from openmm_sedim.errors import ConfigError
+
+N = 31
+
+
+def _ro(a):
+    a = np.array(a, dtype=np.float64)
+    a.setflags(write=False)
+    return a
+
+
+def _rod(n=N):
+    s = modes.bead_arclength(n)
+    return np.stack([s, np.zeros(n), np.zeros(n)], axis=1)
+
+
+def test_com_and_fd_velocity():
+    t = np.linspace(0.0, 2.0, 41)
+    v = np.array([0.1, -0.2, -3.0])
+    rod = _rod()
+    pos = rod[None] + t[:, None, None] * v + 0.5 * t[:, None, None] ** 2 * np.array([0, 0, -0.5])
+    pos2 = np.concatenate([pos, pos + 10.0], axis=1)
+    com = obs.com_positions(_ro(pos2), N)
+    assert com.shape == (41, 2, 3)
+    np.testing.assert_allclose(com[:, 1] - com[:, 0], 10.0, atol=1e-12)
+    vc = obs.com_velocities_fd(_ro(t), _ro(com))
+    exact = v + t[:, None] * np.array([0, 0, -0.5])
+    np.testing.assert_allclose(vc[1:-1, 0], exact[1:-1], atol=1e-12)  # central differences exact for quadratics
+    np.testing.assert_allclose(vc[[0, -1], 0], exact[[0, -1]], atol=0.05 * 0.5 + 1e-12)
+    vb = obs.com_velocities_from_beads(_ro(np.broadcast_to(exact[:, None, :], (41, 2 * N, 3))), N)
+    np.testing.assert_allclose(vb[:, 1], exact, atol=1e-12)
+
+
+def test_horizontal_drift():
+    speed, direction = obs.horizontal_drift(_ro([[3.0, 4.0, -10.0], [0.0, -1.0, 0.0]]))
+    np.testing.assert_allclose(speed, [5.0, 1.0])
+    np.testing.assert_allclose(direction, [math.atan2(4, 3), -math.pi / 2])
+
+
+@pytest.mark.parametrize("omega", [0.7, -1.3])
+def test_helix_fit_recovers_radius_pitch_omega(omega):
+    R, vz = 2.5, -4.0
+    t = np.linspace(0.0, 20.0, 400)
+    path = np.stack([1.0 + R * np.cos(omega * t + 0.4), -2.0 + R * np.sin(omega * t + 0.4), 5.0 + vz * t], axis=1)
+    fit = obs.fit_helix(_ro(t), _ro(path))
+    pitch = 2 * math.pi * abs(vz) / abs(omega)
+    assert fit.radius == pytest.approx(R, rel=1e-8)
+    assert fit.pitch == pytest.approx(pitch, rel=1e-8)
+    assert fit.omega == pytest.approx(omega, rel=1e-8)
+    assert fit.alpha == pytest.approx(math.atan(pitch / (2 * math.pi * R)), rel=1e-8)
+    assert fit.alpha_axis == pytest.approx(math.atan(2 * math.pi * R / pitch), rel=1e-8)
+    assert fit.centre == pytest.approx((1.0, -2.0), abs=1e-8)
+    assert fit.radius_err < 1e-8
+
+
+def test_helix_fit_noise_errors_are_honest():
+    """With noise σ = 0.05 the fitted radius lies within 4 standard errors and the error is O(σ/√T)."""
+    rng = np.random.default_rng(5)
+    R, w, vz = 3.0, 0.5, -2.0
+    t = np.linspace(0.0, 40.0, 800)
+    path = np.stack([R * np.cos(w * t), R * np.sin(w * t), vz * t], axis=1) + rng.normal(scale=0.05, size=(800, 3))
+    fit = obs.fit_helix(t, path)
+    assert abs(fit.radius - R) < 4 * fit.radius_err
+    assert 0.05 / math.sqrt(800) / 3 < fit.radius_err < 0.05 * 3 / math.sqrt(800) * 3
+    assert abs(fit.omega - w) < 4 * fit.omega_err
+    assert abs(fit.pitch - 2 * math.pi * 2.0 / 0.5) < 4 * fit.pitch_err
+
+
+def test_settling_plane_and_components():
+    """A V-shape in a plane at angle β to x: all χ₂ weight in-plane; a y-bend of it is out-of-plane."""
+    beta = 0.6
+    P = modes.beam_modes(N)
+    s = modes.bead_arclength(N)
+    e = np.array([math.cos(beta), math.sin(beta), 0.0])
+    en = np.array([-math.sin(beta), math.cos(beta), 0.0])
+    frame0 = s[:, None] * e
+    frame1 = s[:, None] * e + 0.4 * P[2][:, None] * np.array([0, 0, 1.0]) + 0.1 * P[2][:, None] * en
+    chi = modes.mode_amplitudes(_ro(np.stack([frame0, frame1])), N)
+    e_par = obs.settling_plane_axis(_ro(chi[0]))
+    np.testing.assert_allclose(e_par[0], e, atol=1e-12)
+    h, z, out = obs.plane_components(_ro(chi), _ro(e_par))
+    assert z[1, 0, 2] == pytest.approx(0.4, rel=1e-4)
+    assert out[1, 0, 2] == pytest.approx(0.1, rel=1e-4)
+    assert abs(h[1, 0, 2]) < 1e-12
+    assert abs(out[0, 0, 1]) < 1e-12
+
+
+@pytest.mark.parametrize("omega", [0.25, -0.8])
+def test_rotation_frequency_of_spun_shape(omega):
+    P = modes.beam_modes(N)
+    s = modes.bead_arclength(N)
+    shape = np.stack([s, 0.3 * P[2], 0.8 * P[2] + 0.2 * P[4]], axis=1)
+    t = np.linspace(0.0, 30.0, 301)
+    c, sn = np.cos(omega * t), np.sin(omega * t)
+    Rz = np.zeros((len(t), 3, 3))
+    Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1], Rz[:, 2, 2] = c, -sn, sn, c, 1.0
+    pos = np.einsum("tij,bj->tbi", Rz, shape) + np.array([0, 0, -1.0]) * t[:, None, None]
+    chi = modes.mode_amplitudes(_ro(pos), N)
+    for n in (1, 2):
+        w, se = obs.rotation_frequency(_ro(t), _ro(chi), n=n)
+        assert w.shape == (1,)
+        assert w[0] == pytest.approx(omega, rel=1e-10)
+        assert se[0] < 1e-10
+
+
+def test_stationarity_and_block_mean():
+    t = np.arange(2000) * 0.1
+    rng = np.random.default_rng(3)
+    x = 1.0 - np.exp(-t / 5.0) + 0.001 * rng.normal(size=t.size)
+    k = obs.stationary_start(_ro(x), window=50, rtol=0.01)
+    assert k is not None
+    # 1 − e^{−t/5} is within 1 % of 1 (± noise, ± window smoothing) from t ≈ 5 ln 100 ≈ 23.
+    assert 15.0 < t[k] < 30.0
+    assert obs.stationary_start(t, window=50) is None  # a ramp is never steady
+    m, hw, se = obs.stationary_mean(_ro(x), start=k, n_blocks=10)
+    assert abs(m - 1.0) < 0.005
+    assert 0 < se < 0.01 and hw > se * 0.9
+    const = np.full(100, 2.5)
+    m, hw, se = obs.stationary_mean(const)
+    assert m == 2.5 and hw == 0.0
+
+
+def test_stationary_mean_ci_covers_truth():
+    """White noise: the 95 % interval covers the true mean in ≈95 % of 200 trials (±4 σ binomial)."""
+    rng = np.random.default_rng(7)
+    x = rng.normal(size=(1000, 200))
+    m, hw, _ = obs.stationary_mean(x, n_blocks=10, confidence=0.95)
+    cover = np.mean(np.abs(m) <= hw)
+    assert abs(cover - 0.95) < 4 * math.sqrt(0.95 * 0.05 / 200)
+
+
+def test_two_filaments_distance_dv_asymmetry():
+    P = modes.beam_modes(N)
+    s = modes.bead_arclength(N)
+    t = np.linspace(0.0, 5.0, 11)
+    lower = np.stack([s, np.zeros(N), 2.0 * P[2]], axis=1)  # z extent known below
+    upper = np.stack([s, np.zeros(N), 1.0 * P[2]], axis=1)
+    vl, vu = -1.0, -1.3
+    pos = np.concatenate(
+        [lower[None] + vl * t[:, None, None] * [0, 0, 1], upper[None] + (20.0 + vu * t[:, None, None]) * np.array([0, 0, 1])],
+        axis=1,
+    )
+    pos = _ro(pos)
+    com = obs.com_positions(pos, N)
+    vcom = obs.com_velocities_fd(t, com)
+    d = obs.pairwise_distances(com)[:, 0, 1]
+    np.testing.assert_allclose(d, 20.0 + (vu - vl) * t + (1.0 - 2.0) * P[2].mean(), atol=1e-12)
+    dv = obs.upper_minus_lower_vz(com, vcom, 0, 1)
+    np.testing.assert_allclose(dv, vu - vl, atol=1e-12)
+    A = obs.z_extent(pos, N)
+    Al = 2.0 * (P[2].max() - P[2].min())
+    np.testing.assert_allclose(A[:, 0], Al, atol=1e-12)
+    delta = obs.bending_asymmetry(pos, N, 0, 1)
+    np.testing.assert_allclose(delta, (0.5 * Al - Al) / 15.0, atol=1e-12)
+    # Swapping the filament order keeps Δv and Δ (upper/lower decided by z, not by index).
+    np.testing.assert_allclose(obs.bending_asymmetry(pos, N, 1, 0), delta, atol=1e-12)
+    np.testing.assert_allclose(obs.upper_minus_lower_vz(com, vcom, 1, 0), dv, atol=1e-12)
+
+
+def test_plane_angle_bent_and_straight():
+    P = modes.beam_modes(N)
+    s = modes.bead_arclength(N)
+    th = math.radians(18.0)
+    Rz = np.array([[math.cos(th), -math.sin(th), 0], [math.sin(th), math.cos(th), 0], [0, 0, 1.0]])
+    bent = np.stack([s, np.zeros(N), 0.5 * P[2]], axis=1)
+    pos = np.concatenate([bent, bent @ Rz.T + [0, 0, 10.0]])
+    assert obs.plane_angle(_ro(pos), N)[()] == pytest.approx(18.0, abs=1e-9)
+    # Near-straight filaments: the settling-plane fallback still gives the rotation angle.
+    straight = np.stack([s, np.zeros(N), 1e-9 * P[2]], axis=1)
+    pos = np.concatenate([straight, straight @ Rz.T + [0, 0, 10.0]])
+    assert obs.plane_angle(_ro(pos), N)[()] == pytest.approx(18.0, abs=1e-6)
+    # With frames.
+    stack = np.stack([pos, pos])
+    assert obs.plane_angle(stack, N).shape == (2,)
+
+
+def test_bundles():
+    com = np.array([[[0, 0, 0], [1, 0, 0], [2, 0, 0], [10, 0, 0]], [[0, 0, 0], [5, 0, 0], [10, 0, 0], [15, 0, 0]]], float)
+    labels, nb = obs.bundles(_ro(com), threshold=1.5)
+    np.testing.assert_array_equal(labels, [[0, 0, 0, 3], [0, 1, 2, 3]])
+    np.testing.assert_array_equal(nb, [2, 4])
+    with pytest.raises(ConfigError):
+        obs.bundles(com, threshold=0.0)
+
+
+def test_period_and_phase_shifts():
+    t = np.arange(1000) * 0.05
+    P = 7.3
+    shifts = np.array([0.0, 2 * math.pi / 3, -2 * math.pi / 3])
+    x = 0.1 + np.cos(2 * math.pi * t[:, None] / P + shifts)
+    per = obs.period_autocorr(_ro(t), _ro(x))
+    np.testing.assert_allclose(per, P, rtol=5e-3)
+    ph = obs.phase_shifts(_ro(t), _ro(x), per.mean())
+    np.testing.assert_allclose(ph, shifts, atol=0.02)
+    rng = np.random.default_rng(0)
+    assert math.isnan(obs.period_autocorr(t, rng.normal(size=1000)))
+
+
+def test_inputs_not_modified_and_errors_name_argument():
+    pos = _ro(np.random.default_rng(1).normal(size=(3, 2 * N, 3)))
+    obs.com_positions(pos, N)
+    obs.plane_normals(pos, N)
+    obs.z_extent(pos, N)
+    with pytest.raises(ConfigError) as e:
+        obs.com_positions(pos, 7)
+    assert e.value.key == "beads_per_filament"
+    with pytest.raises(ConfigError) as e:
+        obs.com_velocities_fd(np.array([0.0, 0.0, 1.0]), np.zeros((3, 1, 3)))
+    assert e.value.key == "time"
