@@ -1,0 +1,109 @@
+"""Continuum (mode-space) theory: analytic limits, symmetries, and agreement with the bead simulation."""
+
+import math
+
+import numpy as np
+import pytest
+
+from openmm_sedim.continuum import (
+    bending_rates,
+    common_prefactor,
+    delta_v_far_field,
+    delta_v_full,
+    fit_power_law,
+    mode_mobility,
+    shape_amplitudes,
+)
+from openmm_sedim.errors import ConfigError
+from openmm_sedim.rigid import pair_delta_v
+from openmm_sedim.units import VISCOSITY
+
+N = 31
+L = 30.0
+
+
+def test_bending_rates_use_the_exact_roots():
+    rates = bending_rates(5, L)
+    assert rates[0] == rates[1] == 0.0
+    assert rates[2] == pytest.approx((4.7300408 / L) ** 4, rel=1e-7)
+    assert rates[4] == pytest.approx((10.9956078 / L) ** 4, rel=1e-7)
+
+
+def test_shape_amplitudes_reproduce_the_curve():
+    chi = shape_amplitudes(L, 1.0, 0.0, center=(0.0, 0.0, 5.0))
+    assert chi[0, 2] == pytest.approx(5.0 * math.sqrt(L))
+    assert chi[1, 0] == pytest.approx(math.sqrt(L**3 / 12.0))
+
+
+def test_mode_mobility_far_apart_rods_is_point_oseen():
+    # H_00 between two straight rods a distance d apart → L H(D): (L/8πη d)(I + ẑẑ), corrections O(L²/d²)
+    d = 100 * L
+    a = shape_amplitudes(L)
+    c = shape_amplitudes(L, center=(0.0, 0.0, d))
+    H00 = mode_mobility(c, a, L, n_modes=1)[0, 0]
+    expected = L / (8 * math.pi * VISCOSITY * d) * np.diag([1.0, 1.0, 2.0])
+    np.testing.assert_allclose(H00, expected, rtol=2e-4, atol=1e-12)
+
+
+def test_mode_mobility_is_reciprocal():
+    # H^{νμ}_{nl} = (H^{μν}_{ln})ᵀ for any two shapes
+    a = shape_amplitudes(L, 1.3, 0.4)
+    c = shape_amplitudes(L, -0.7, 0.2, center=(3.0, 1.0, 40.0))
+    H_ac = mode_mobility(a, c, L)
+    H_ca = mode_mobility(c, a, L)
+    np.testing.assert_allclose(H_ac, np.transpose(H_ca, (1, 0, 3, 2)), rtol=1e-12, atol=1e-16)
+
+
+def test_full_tends_to_far_field_and_oseen_doubles_scalar():
+    for kernel in ("oseen", "scalar"):
+        far = delta_v_far_field(1.0, 50 * L, L, kernel=kernel)
+        assert delta_v_full(1.0, 50 * L, L, kernel=kernel) == pytest.approx(far, rel=1e-3)
+    assert delta_v_far_field(1.0, 5 * L, L, kernel="oseen") == pytest.approx(
+        2 * delta_v_far_field(1.0, 5 * L, L, kernel="scalar"), rel=1e-14
+    )
+    # explicit value: α/(4πη d²) κ ζ₂⁴ χ², α = 2 (Oseen)
+    assert delta_v_far_field(1.0, 3 * L, L) == pytest.approx(2 / (4 * math.pi * VISCOSITY * 90.0**2) * (4.7300408 / L) ** 4)
+
+
+def test_full_exponent_and_chi_scaling():
+    d_over_L = np.array([5.0, 10.0, 20.0, 40.0])
+    dv = [delta_v_full(1.0, x * L, L) for x in d_over_L]
+    p, _ = fit_power_law(d_over_L, dv)
+    assert p == pytest.approx(-2.0, abs=0.02)  # measured −1.989: O((L/d)²) corrections
+    p_local = math.log(dv[-1] / dv[-2]) / math.log(d_over_L[-1] / d_over_L[-2])
+    assert p_local == pytest.approx(-2.0, abs=2e-3)  # and they vanish as d/L → ∞
+    assert delta_v_full(2e-2, 3 * L, L) / delta_v_full(1e-2, 3 * L, L) == pytest.approx(4.0, rel=1e-3)
+
+
+def test_bead_simulation_agrees_with_the_continuum():
+    # exponent for d/L ≥ 5, χ₂,z² scaling, and the prefactor (δ ≈ 1 against the full Oseen kernel)
+    d_over_L = np.array([5.0, 10.0, 20.0, 40.0])
+    sim = np.array([pair_delta_v(N, x * L, 1.0) for x in d_over_L])
+    theory = np.array([delta_v_full(1.0, x * L, L) for x in d_over_L])
+    p_sim, _ = fit_power_law(d_over_L, sim)
+    p_th, _ = fit_power_law(d_over_L, theory)
+    assert p_sim == pytest.approx(p_th, abs=0.02)
+    ratio_sim = pair_delta_v(N, 3 * L, 0.5) / pair_delta_v(N, 3 * L, 0.25)
+    ratio_th = delta_v_full(0.5, 3 * L, L) / delta_v_full(0.25, 3 * L, L)
+    assert ratio_sim == pytest.approx(ratio_th, rel=1e-3)
+    assert common_prefactor(sim, theory) == pytest.approx(1.0, abs=0.03)  # measured 0.991
+
+
+def test_fit_power_law_and_prefactor():
+    x = np.array([1.0, 2.0, 4.0, 8.0])
+    p, A = fit_power_law(x, 3.0 * x**-2.5)
+    assert p == pytest.approx(-2.5, abs=1e-12) and A == pytest.approx(3.0, rel=1e-12)
+    assert fit_power_law(x, -x**2, x_min=2.0)[0] == pytest.approx(2.0)
+    assert common_prefactor([2.0, 8.0], [1.0, 1.0]) == pytest.approx(4.0)
+
+
+def test_errors_name_the_argument():
+    with pytest.raises(ConfigError) as err:
+        delta_v_far_field(1.0, 90.0, L, kernel="stokeslet")
+    assert err.value.key == "kernel"
+    with pytest.raises(ConfigError) as err:
+        delta_v_full(1.0, -1.0, L)
+    assert err.value.key == "d"
+    with pytest.raises(ConfigError) as err:
+        fit_power_law([1.0, 2.0], [1.0, 2.0], x_min=5.0)
+    assert err.value.key == "x_min"
