@@ -62,6 +62,9 @@ __all__ = [
     "delta_v_full",
     "fit_power_law",
     "common_prefactor",
+    "FIXED_SHAPE_COLUMNS",
+    "fixed_shape_table",
+    "fixed_shape_summary",
 ]
 
 #: Kernels accepted by :func:`mode_mobility` and the Δv functions.
@@ -338,3 +341,111 @@ def common_prefactor(simulated, theory) -> float:
     if np.any(~np.isfinite(ratio)) or np.any(ratio <= 0.0):
         raise ConfigError("simulated", "simulated and theory must be non-zero with the same sign")
     return float(np.exp(np.mean(np.log(ratio))))
+
+
+# --------------------------------------------------------------------------- the Fig. 4 experiment
+#: Columns of :func:`fixed_shape_table`, in order, with their units.
+FIXED_SHAPE_COLUMNS = (
+    ("chi2z", "b^(3/2)"),
+    ("d_over_L", "1"),
+    ("d", "b"),
+    ("dv_frozen", "kappa/(gamma0*b^2)"),
+    ("dv_rigid", "kappa/(gamma0*b^2)"),
+    ("dv_far_oseen", "kappa/(gamma0*b^2)"),
+    ("dv_far_scalar", "kappa/(gamma0*b^2)"),
+    ("dv_full_oseen", "kappa/(gamma0*b^2)"),
+)
+
+
+def fixed_shape_table(
+    beads: int,
+    chi2z,
+    d_over_L,
+    *,
+    mobility: str = "rpy",
+    B: float = 195.0,
+    kappa: float = KAPPA,
+    n_quad: int = 64,
+) -> dict[str, np.ndarray]:
+    """Δv of two identical stacked shapes: bead simulation (frozen and rigid) beside the theory.
+
+    For every pair (χ₂,z, d/L) of the grid: the frozen and the constrained-rigid bead
+    results (:func:`openmm_sedim.rigid.pair_delta_v`, mobility ``mobility``, field ``B``),
+    the far-field formula with both kernels and the unexpanded appendix-B formula with
+    the Oseen kernel.  L = (beads − 1) b.
+
+    Parameters
+    ----------
+    beads : int
+        Beads per filament.
+    chi2z : sequence of float
+        Imposed amplitudes [b^(3/2)], each ≠ 0.
+    d_over_L : sequence of float
+        Centroid separations in units of L, each > 0.
+    mobility, B, kappa, n_quad
+        As in :func:`openmm_sedim.rigid.pair_delta_v` and :func:`delta_v_full`.
+
+    Returns
+    -------
+    dict of 1-d float64 arrays, keys :data:`FIXED_SHAPE_COLUMNS`, one row per
+    (χ₂,z, d/L), χ₂,z-major.  Δv = v_z(lower) − v_z(upper) (> 0: attraction).
+    """
+    from .rigid import pair_delta_v  # rigid does not import this module; keep the dependency one-way
+
+    chis = np.atleast_1d(np.asarray(chi2z, dtype=np.float64))
+    xs = np.atleast_1d(np.asarray(d_over_L, dtype=np.float64))
+    if chis.ndim != 1 or chis.size == 0 or np.any(~np.isfinite(chis)) or np.any(chis == 0.0):
+        raise ConfigError("chi2z", "needs one or more finite, non-zero amplitudes")
+    if xs.ndim != 1 or xs.size == 0 or np.any(~np.isfinite(xs)) or np.any(xs <= 0.0):
+        raise ConfigError("d_over_L", "needs one or more finite separations > 0")
+    L = float(int(beads) - 1)
+    rows = []
+    for chi in chis:
+        for x in xs:
+            d = x * L
+            rows.append((
+                chi, x, d,
+                pair_delta_v(beads, d, chi, mode="frozen", mobility=mobility, B=B, kappa=kappa),
+                pair_delta_v(beads, d, chi, mode="rigid", mobility=mobility, B=B, kappa=kappa),
+                delta_v_far_field(chi, d, L, kernel="oseen", kappa=kappa),
+                delta_v_far_field(chi, d, L, kernel="scalar", kappa=kappa),
+                delta_v_full(chi, d, L, kernel="oseen", kappa=kappa, n_quad=n_quad),
+            ))
+    data = np.array(rows, dtype=np.float64)
+    return {name: data[:, k].copy() for k, (name, _) in enumerate(FIXED_SHAPE_COLUMNS)}
+
+
+def fixed_shape_summary(table: dict[str, np.ndarray], d_min_over_L: float = 5.0) -> dict[str, float]:
+    """Fitted exponents and common prefactors of a :func:`fixed_shape_table`, over d/L ≥ d_min_over_L.
+
+    Returns
+    -------
+    dict of float
+        ``exponent_frozen``, ``exponent_rigid``, ``exponent_full``: power-law exponents of
+        |Δv| against d/L, fitted over all χ₂,z together after dividing each curve by χ₂,z²
+        (so only the d dependence is fitted);
+        ``delta_scalar``, ``delta_oseen``: δ = frozen / far-field theory (geometric mean,
+        :func:`common_prefactor`) for the paper's scalar kernel and the full Oseen kernel;
+        ``delta_full``: frozen / unexpanded Oseen theory;
+        ``chi2_exponent``: the exponent of Δv_frozen against χ₂,z at the largest d (2 if ∝ χ²),
+        or NaN with a single χ₂,z.
+    """
+    x = np.asarray(table["d_over_L"])
+    chi = np.asarray(table["chi2z"])
+    sel = x >= d_min_over_L
+    if sel.sum() < 2:
+        raise ConfigError("d_min_over_L", f"fewer than two separations with d/L >= {d_min_over_L}")
+    out = {}
+    for key, col in (("exponent_frozen", "dv_frozen"), ("exponent_rigid", "dv_rigid"), ("exponent_full", "dv_full_oseen")):
+        y = np.asarray(table[col])[sel] / chi[sel] ** 2
+        out[key] = fit_power_law(x[sel], y)[0]
+    frozen = np.asarray(table["dv_frozen"])[sel]
+    out["delta_scalar"] = common_prefactor(frozen, np.asarray(table["dv_far_scalar"])[sel])
+    out["delta_oseen"] = common_prefactor(frozen, np.asarray(table["dv_far_oseen"])[sel])
+    out["delta_full"] = common_prefactor(frozen, np.asarray(table["dv_full_oseen"])[sel])
+    far = x == x.max()
+    if len(np.unique(chi[far])) >= 2:
+        out["chi2_exponent"] = fit_power_law(np.abs(chi[far]), np.asarray(table["dv_frozen"])[far])[0]
+    else:
+        out["chi2_exponent"] = float("nan")
+    return out

@@ -107,3 +107,41 @@ def test_errors_name_the_argument():
     with pytest.raises(ConfigError) as err:
         fit_power_law([1.0, 2.0], [1.0, 2.0], x_min=5.0)
     assert err.value.key == "x_min"
+
+
+def test_fixed_shape_table_and_summary():
+    from openmm_sedim.continuum import FIXED_SHAPE_COLUMNS, fixed_shape_summary, fixed_shape_table
+
+    table = fixed_shape_table(N, [0.5, 1.0], [5.0, 10.0, 20.0])
+    assert set(table) == {n for n, _ in FIXED_SHAPE_COLUMNS}
+    assert all(v.shape == (6,) and v.dtype == np.float64 for v in table.values())
+    s = fixed_shape_summary(table, 5.0)
+    assert s["exponent_frozen"] == pytest.approx(-2.0, abs=0.02)
+    assert s["exponent_rigid"] < -4.0
+    assert s["chi2_exponent"] == pytest.approx(2.0, abs=1e-3)
+    assert s["delta_oseen"] == pytest.approx(1.0, abs=0.03)
+    assert s["delta_scalar"] == pytest.approx(2.0 * s["delta_oseen"], rel=1e-12)
+    with pytest.raises(ConfigError) as err:
+        fixed_shape_table(N, [0.0], [5.0])
+    assert err.value.key == "chi2z"
+
+
+def test_script_writes_csv_and_png(tmp_path):
+    import pathlib
+    import subprocess
+    import sys
+
+    script = pathlib.Path(__file__).resolve().parents[1] / "scripts" / "fig_fixed_shape.py"
+    out = tmp_path / "fig"
+    res = subprocess.run(
+        [sys.executable, str(script), "--chi2z", "0.5", "1", "--d-over-L", "5", "20", "--points", "3", "--out", str(out)],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert res.returncode == 0, res.stderr
+    assert "fitted exponent" in res.stdout and "delta" in res.stdout
+    data = np.loadtxt(out / "fixed_shape.csv", delimiter=",")
+    assert data.shape == (6, 8)
+    assert (out / "fixed_shape.png").stat().st_size > 1000
+    bad = subprocess.run([sys.executable, str(script), "--d-over-L", "5", "1", "--out", str(out)],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "--d-over-L" in bad.stderr
