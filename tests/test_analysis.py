@@ -1,0 +1,234 @@
+"""Tests of openmm_sedim.analysis on synthetic run directories (H5MD and DCD+PDB)."""
+
+from __future__ import annotations
+
+import csv
+import math
+
+import h5py
+import numpy as np
+import pytest
+
+from openmm_sedim import analysis, modes
+from openmm_sedim.errors import ConfigError
+
+N = 31
+
+
+def _spun_helix_positions(t, omega=0.3, R=2.0, vz=-1.5):
+    """One bent filament turning about z at ω while its COM runs on a helix (radius R)."""
+    P = modes.beam_modes(N)
+    s = modes.bead_arclength(N)
+    shape = np.stack([s, 0.5 * P[2], 1.5 * P[2] + 0.3 * P[4]], axis=1)
+    shape = shape - shape.mean(axis=0)
+    c, sn = np.cos(omega * t), np.sin(omega * t)
+    rot = np.zeros((len(t), 3, 3))
+    rot[:, 0, 0], rot[:, 0, 1], rot[:, 1, 0], rot[:, 1, 1], rot[:, 2, 2] = c, -sn, sn, c, 1.0
+    com = np.stack([R * c, R * sn, vz * t], axis=1)
+    return np.einsum("tij,bj->tbi", rot, shape) + com[:, None, :]
+
+
+def _two_filament_positions(t):
+    P = modes.beam_modes(N)
+    s = modes.bead_arclength(N)
+    lower = np.stack([s, np.zeros(N), 2.0 * P[2]], axis=1)
+    upper = np.stack([s, np.zeros(N), 1.0 * P[2]], axis=1)
+    ez = np.array([0.0, 0.0, 1.0])
+    a = lower[None] + (-1.0 * t)[:, None, None] * ez
+    b = upper[None] + (40.0 - 1.2 * t)[:, None, None] * ez
+    return np.concatenate([a, b], axis=1)
+
+
+def _write_h5md(path, t, pos, F, vel=None, engine_com=True):
+    with h5py.File(path, "w") as f:
+        f.create_group("h5md").attrs["version"] = [1, 1]
+        f["h5md"].create_group("creator").attrs.update({"name": "test", "version": "0"})
+        g = f.create_group("particles/all/position")
+        g["step"] = np.arange(len(t)) * 10
+        g["time"] = t
+        g["value"] = pos
+        g["value"].attrs["unit"] = "b"
+        if vel is not None:
+            gv = f.create_group("particles/all/velocity")
+            gv["step"], gv["time"], gv["value"] = np.arange(len(t)) * 10, t, vel
+        f["particles/all/filament"] = np.repeat(np.arange(F), N).astype(np.int32)
+        p = f.create_group("parameters")
+        p.attrs.update({"beads_per_filament": N, "n_filaments": F, "field_B": 1000.0, "mobility": "rpy", "bond_length": 1.0,
+                        "config_toml": "[run]\nreport_interval = 0.5\n"})
+        if engine_com:
+            o = f.create_group("observables/com_position")
+            o["step"], o["time"] = np.arange(len(t)) * 10, t
+            o["value"] = np.full((len(t), F, 3), 123.0)  # sentinel: must not be overwritten
+            o["value"].attrs["unit"] = "b"
+
+
+@pytest.fixture
+def helix_run(tmp_path):
+    t = np.arange(160) * 0.5
+    pos = _spun_helix_positions(t)
+    _write_h5md(tmp_path / "trajectory.h5", t, pos, 1)
+    return tmp_path, t, pos
+
+
+@pytest.fixture
+def pair_run(tmp_path):
+    t = np.arange(40) * 0.5
+    pos = _two_filament_positions(t)
+    _write_h5md(tmp_path / "trajectory.h5", t, pos, 2, engine_com=False)
+    return tmp_path, t, pos
+
+
+def _read_csv(path):
+    with open(path, newline="") as fh:
+        rows = list(csv.reader(fh))
+    return rows[0], np.array(rows[1:], dtype=float)
+
+
+def test_load_run_h5(helix_run):
+    d, t, pos = helix_run
+    run = analysis.load_run(d)
+    assert run.beads_per_filament == N and run.n_filaments == 1
+    np.testing.assert_array_equal(run.time, t)
+    np.testing.assert_array_equal(run.positions, pos)
+    assert run.positions.dtype == np.float64 and run.velocities is None
+    np.testing.assert_array_equal(run.step, np.arange(len(t)) * 10)
+
+
+def test_load_run_errors(tmp_path):
+    with pytest.raises(ConfigError) as e:
+        analysis.load_run(tmp_path)
+    assert e.value.key == "RUN_DIR" and "trajectory.h5" in e.value.message
+    with pytest.raises(ConfigError):
+        analysis.load_run(tmp_path / "missing")
+    (tmp_path / "trajectory.h5").write_bytes(b"not hdf5")
+    with pytest.raises(ConfigError):
+        analysis.load_run(tmp_path)
+
+
+def test_analyze_single_helix(helix_run):
+    d, t, pos = helix_run
+    res = analysis.analyze_run(d)
+    T = len(t)
+    # modes.csv: T·F·7 rows, columns as specified, content = mode_amplitudes.
+    header, rows = _read_csv(d / "modes.csv")
+    assert header == ["time", "filament", "mode", "x", "y", "z"]
+    assert rows.shape == (T * 1 * 7, 6)
+    chi = modes.mode_amplitudes(pos, N)
+    np.testing.assert_allclose(rows[:, 3:].reshape(T, 1, 7, 3), chi, rtol=1e-15, atol=1e-13)
+    np.testing.assert_array_equal(rows[:7, 2], np.arange(7))
+    # observables.csv: one row per frame.
+    header, rows = _read_csv(d / "observables.csv")
+    assert header[0] == "time" and rows.shape[0] == T
+    for name in ("com_z_0", "vcom_z_0", "chi2z_0", "chi2perp_abs_0", "chi4z_0", "drift_speed_0"):
+        assert name in header
+    np.testing.assert_allclose(rows[:, header.index("chi2z_0")], chi[:, 0, 2, 2], atol=1e-13)
+    # Rotation, stationarity, helix.
+    assert res.omega[0] == pytest.approx(0.3, rel=1e-8)
+    assert res.omega1[0] == pytest.approx(0.3, rel=1e-8)
+    assert res.stationary_start[0] == 0
+    m, hw = res.stationary[0]["chi2z"]
+    assert m == pytest.approx(chi[0, 0, 2, 2], rel=1e-10) and hw < 1e-10
+    h = res.helix[0]
+    assert h is not None
+    assert h.radius == pytest.approx(2.0, rel=1e-3)  # COM velocity by finite differences is not used here
+    assert h.pitch == pytest.approx(2 * math.pi * 1.5 / 0.3, rel=1e-6)
+    # Drift speed ωR (central differences of a circle: ωR·sin(ωh)/(ωh)).
+    h_dt = 0.5
+    assert res.stationary[0]["drift_speed"][0] == pytest.approx(0.3 * 2.0 * math.sin(0.3 * h_dt) / (0.3 * h_dt), rel=1e-3)
+    # H5MD observables: new ones added with units, engine's com_position untouched.
+    with h5py.File(d / "trajectory.h5", "r") as f:
+        o = f["observables"]
+        np.testing.assert_array_equal(o["com_position/value"][()], 123.0)
+        for name in ("com_velocity", "mode_amplitudes", "chi2z", "chi2perp_abs", "chi4z", "drift_speed"):
+            assert set(o[name]) == {"step", "time", "value"}
+            assert "unit" in o[name]["value"].attrs
+            assert o[name]["value"].shape[0] == T
+        np.testing.assert_allclose(o["mode_amplitudes/value"][()], chi, atol=1e-13)
+        np.testing.assert_array_equal(o["chi2z/step"][()], np.arange(T) * 10)
+        assert not [k for k in o if k.startswith(".tmp")]
+    # Plots.
+    for name in ("amplitudes.png", "snapshots.png", "com_paths.png"):
+        assert (d / name).stat().st_size > 1000
+    assert not list(d.glob(".*tmp"))
+    text = analysis.summary_text(res)
+    assert "chi2z" in text and "helix" in text and "omega" in text
+    # Running it twice is fine (names already there are skipped).
+    analysis.analyze_run(d, plots=False)
+
+
+def test_analyze_pair_and_dcd_twin(pair_run, tmp_path_factory):
+    d, t, pos = pair_run
+    res = analysis.analyze_run(d)
+    header, rows = _read_csv(d / "modes.csv")
+    assert rows.shape == (len(t) * 2 * 7, 6)
+    header, obsrows = _read_csv(d / "observables.csv")
+    for name in ("d_01", "dv_01", "asym_01", "theta_01"):
+        assert name in header
+    P = modes.beam_modes(N)
+    dcol = obsrows[:, header.index("d_01")]
+    np.testing.assert_allclose(dcol, 40.0 - 0.2 * t - P[2].mean(), atol=1e-12)
+    np.testing.assert_allclose(obsrows[:, header.index("dv_01")], -0.2, atol=1e-12)
+    Al = 2.0 * (P[2].max() - P[2].min())
+    np.testing.assert_allclose(obsrows[:, header.index("asym_01")], -0.5 * Al / 15.0, atol=1e-12)
+    np.testing.assert_allclose(obsrows[:, header.index("theta_01")], 0.0, atol=1e-6)
+    assert (d / "dv_vs_d.png").is_file()
+    assert "pair 01" in analysis.summary_text(res)
+    with h5py.File(d / "trajectory.h5", "r") as f:
+        assert f["observables/d/value"].shape == (len(t), 1)
+        assert "com_position" in f["observables"]
+
+    # The same run as DCD + PDB (written with mdtraj, positions in nm = b).
+    import mdtraj
+
+    d2 = tmp_path_factory.mktemp("dcd_run")
+    top = mdtraj.Topology()
+    for _ in range(2):
+        ch = top.add_chain()
+        for i in range(N):
+            res_ = top.add_residue("FIL", ch)
+            top.add_atom("C", mdtraj.element.carbon, res_)
+    traj = mdtraj.Trajectory(pos.astype(np.float32), top)
+    traj.save_dcd(str(d2 / "trajectory.dcd"))
+    traj[0].save_pdb(str(d2 / "topology.pdb"))
+    (d2 / "config.toml").write_text("[run]\nreport_interval = 0.5\n[model]\nbeads = 31\n")
+    res2 = analysis.analyze_run(d2, plots=False)
+    assert res2.run.n_filaments == 2 and res2.run.beads_per_filament == N
+    np.testing.assert_allclose(res2.run.time, t)
+    # float32 storage in Å: |Δr| ≲ 6e-8·|r|, so χ agrees to ~1e-5 of its scale.
+    scale = np.max(np.abs(res.chi))
+    np.testing.assert_allclose(res2.chi, res.chi, atol=2e-6 * scale)
+    _, rows2 = _read_csv(d2 / "modes.csv")
+    assert rows2.shape == (len(t) * 2 * 7, 6)
+
+
+def test_dcd_without_config_uses_frame_index(tmp_path):
+    import mdtraj
+
+    t = np.arange(5) * 0.5
+    pos = _two_filament_positions(t)
+    top = mdtraj.Topology()
+    for _ in range(2):
+        ch = top.add_chain()
+        for i in range(N):
+            top.add_atom("C", mdtraj.element.carbon, top.add_residue("FIL", ch))
+    traj = mdtraj.Trajectory(pos.astype(np.float32), top)
+    traj.save_dcd(str(tmp_path / "trajectory.dcd"))
+    traj[0].save_pdb(str(tmp_path / "topology.pdb"))
+    run = analysis.load_run(tmp_path)
+    np.testing.assert_array_equal(run.time, np.arange(5))
+
+
+def test_analysis_does_not_modify_inputs(helix_run):
+    """load_run output is used read-only: analysing twice gives identical arrays."""
+    d, t, pos = helix_run
+    run = analysis.load_run(d)
+    for a in (run.time, run.positions):
+        a.setflags(write=False)
+    from openmm_sedim import observables as obs
+
+    chi = modes.mode_amplitudes(run.positions, N)
+    com = obs.com_positions(run.positions, N)
+    obs.com_velocities_fd(run.time, com)
+    obs.rotation_frequency(run.time, chi)
+    obs.fit_helix(run.time, com[:, 0])
+    np.testing.assert_array_equal(run.positions, pos)
