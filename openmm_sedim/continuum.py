@@ -187,8 +187,8 @@ def mode_mobility(
 
     Returns
     -------
-    ndarray, shape (n_modes, n_modes, 3, 3), float64 [1/γ₀ · b^(…)]: H_{nl} acts on the
-    mode force f_l = ∫ f(s) φₗ(s) ds and gives ∂ₜχₙ.
+    ndarray, shape (n_modes, n_modes, 3, 3), float64 [b/γ₀]: H_{nl} acts on the mode force
+    f_l = ∫ f(s) φₗ(s) ds [κ b^(−5/2)] and gives ∂ₜχₙ [b^(3/2) per time unit].
     """
     L = _positive(L, "L")
     eta = _positive(eta, "eta")

@@ -120,11 +120,15 @@ def rigid_body_operator(pos: np.ndarray) -> np.ndarray:
     return K.reshape(3 * m, 6)
 
 
-def _psd_pinv(A: np.ndarray, rcond: float = RCOND) -> np.ndarray:
-    """Pseudo-inverse of a symmetric positive semi-definite matrix, relative cut-off ``rcond``."""
+def _sym_pinv(A: np.ndarray, rcond: float = RCOND) -> np.ndarray:
+    """Pseudo-inverse of a symmetric matrix: eigenvalues with |λ| ≤ rcond·max|λ| are dropped.
+
+    Negative eigenvalues are kept (inverted), so an indefinite Oseen H_rr still gives the
+    exact solution of the resistance problem where it is regular.
+    """
     A = 0.5 * (A + A.T)
     w, V = np.linalg.eigh(A)
-    keep = w > rcond * max(w[-1], 0.0)
+    keep = np.abs(w) > rcond * np.abs(w).max(initial=0.0)
     inv = np.zeros_like(w)
     inv[keep] = 1.0 / w[keep]
     return (V * inv) @ V.T
@@ -175,7 +179,7 @@ def rigid_body_fit(pos, vel, weights=None):
     dv = vel - U
     ang = np.einsum("i,ij->j", w, np.cross(rho, dv))
     J = np.einsum("i,i->", w, np.einsum("ij,ij->i", rho, rho)) * np.eye(3) - np.einsum("i,ij,ik->jk", w, rho, rho)
-    Omega = _psd_pinv(J) @ ang
+    Omega = _sym_pinv(J) @ ang
     return U, Omega, U + np.cross(Omega, rho)
 
 
@@ -262,7 +266,7 @@ def constrained_rigid_velocities(pos, forces, H, bodies) -> np.ndarray:
     Hrr = H[np.ix_(dof, dof)]
     Y = np.linalg.solve(Hrr, np.column_stack([K, vel[rig].reshape(-1)]))
     YK, Yb = Y[:, :-1], Y[:, -1]
-    W = _psd_pinv(K.T @ YK) @ (K.T @ Yb)
+    W = _sym_pinv(K.T @ YK) @ (K.T @ Yb)
     v_rig = K @ W
     lam = np.zeros(3 * n)
     lam[dof] = YK @ W - Yb  # λ = H_rr⁻¹ (K W − (H F)_r)

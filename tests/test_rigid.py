@@ -105,12 +105,13 @@ def test_frozen_far_field_exponent_is_minus_two():
 
 
 # --------------------------------------------------------------------------- rigid
-def test_rigid_rod_matches_direct_resistance_solve():
+@pytest.mark.parametrize("mobility", ["rpy", "oseen"])  # Oseen: H of a 31-bead rod is indefinite
+def test_rigid_rod_matches_direct_resistance_solve(mobility):
     # oblique rod, uniform force: N = Kᵀ H⁻¹ K, [U, Ω] = N⁺ [F_tot, T_tot]
     axis = np.array([1.0, 0.3, 0.6]) / np.linalg.norm([1.0, 0.3, 0.6])
     pos = np.outer(np.arange(N) - 15.0, axis) + [2.0, -1.0, 5.0]
     F = field_forces(N, 195.0, 1.0 / (N * L * L))
-    H = mobility_matrix(pos, "rpy")
+    H = mobility_matrix(pos, mobility)
     K = _rigid_operator_by_hand(pos)
     R = K.T @ np.linalg.inv(H) @ K
     W = np.linalg.lstsq(R, K.T @ F.reshape(-1), rcond=1e-12)[0]
