@@ -41,12 +41,12 @@ def make_context(system: openmm.System, platform: str = "Reference", threads: in
 def bonded_hessian(pos: np.ndarray, beads: int, k_bond: float, kappa: float, K_bend: np.ndarray | None = None) -> np.ndarray:
     """Hessian ∂²U/∂r² of bonds + bending of one filament, shape (3N, 3N).
 
-    ``K_bend`` is the constant bending matrix (N, N) (computed if not given).
+    ``K_bend`` is the constant bending Hessian kron(K, I₃), (3N, 3N) (computed if not given).
     """
     N = beads
     if K_bend is None:
-        K_bend = Fk.bending_matrix(N, kappa)
-    K = np.kron(K_bend, np.eye(3))
+        K_bend = np.kron(Fk.bending_matrix(N, kappa), np.eye(3))
+    K = K_bend.copy()
     blocks = Fk.bond_hessian_blocks(pos, N, k_bond)  # (N-1, 3, 3)
     K4 = K.reshape(N, 3, N, 3)
     i = np.arange(N - 1)
@@ -82,7 +82,8 @@ class Dynamics:
         self.k_bond = cfg.bond_stiffness
         self.kappa = cfg.bending
         self.B = cfg.field
-        self.K_bend = Fk.bending_matrix(model.beads, self.kappa)
+        self.K_bend = np.kron(Fk.bending_matrix(model.beads, self.kappa), np.eye(3))
+        self._H_cache = (None, None)  # (positions array, dense H at them)
         sl = model.filament_slices()
         self.flexible = [k for k, kind in enumerate(model.kinds) if kind == "flexible"]
         self.frozen = [np.arange(sl[k].start, sl[k].stop) for k, kind in enumerate(model.kinds) if kind == "frozen"]
@@ -117,15 +118,19 @@ class Dynamics:
         return F
 
     def mobility_matrix(self, pos: np.ndarray) -> np.ndarray:
-        """Dense mobility (3n, 3n) at ``pos``."""
-        return mob.mobility_matrix(pos, self.mobility)
+        """Dense mobility (3n, 3n) at ``pos`` (the last one is cached by array identity)."""
+        cached_pos, H = self._H_cache
+        if cached_pos is not pos:
+            H = mob.mobility_matrix(pos, self.mobility)
+            self._H_cache = (pos, H)
+        return H
 
     def apply_mobility(self, pos: np.ndarray, F: np.ndarray) -> np.ndarray:
         """H(pos)·F for forces (n, 3)."""
         if self.mobility == "free":
             return F.copy()
         if self._dense:
-            return mob.apply_mobility(pos, F, self.mobility)
+            return (self.mobility_matrix(pos) @ F.reshape(-1)).reshape(F.shape)
         from .mobility_fast import mobility_apply
 
         return mobility_apply(pos, F, kind=self.mobility, method=self.method)
@@ -149,6 +154,8 @@ class Dynamics:
 
     def filament_mobility(self, pos: np.ndarray, k: int) -> np.ndarray:
         """Self-mobility block H_kk (3N, 3N) of filament k."""
+        if self.model.n_filaments == 1:
+            return self.mobility_matrix(pos)
         s = self.model.filament_slices()[k]
         return mob.mobility_matrix(pos[s], self.mobility)
 

@@ -40,12 +40,13 @@ def _pairs(pos: np.ndarray):
 
 
 def _assemble(a_coef: np.ndarray, b_coef: np.ndarray, rhat: np.ndarray) -> np.ndarray:
-    """Blocks a_ij I + b_ij r̂r̂ laid out as a (3n, 3n) matrix."""
+    """Blocks a_ij I + b_ij r̂r̂ laid out as a (3n, 3n) matrix (built in place, no transpose copy)."""
     n = len(a_coef)
-    blocks = b_coef[:, :, None, None] * rhat[:, :, :, None] * rhat[:, :, None, :]
+    rt = rhat.transpose(0, 2, 1)  # rt[i, α, j] = r̂_ij,α
+    out = (b_coef[:, None, :, None] * rt[:, :, :, None]) * rhat[:, None, :, :]  # (n, 3, n, 3)
     idx = np.arange(3)
-    blocks[:, :, idx, idx] += a_coef[:, :, None]
-    return blocks.transpose(0, 2, 1, 3).reshape(3 * n, 3 * n)
+    out[:, idx, :, idx] += a_coef[None, :, :]
+    return out.reshape(3 * n, 3 * n)
 
 
 def oseen_tensor(pos: np.ndarray, gamma0: float = GAMMA0, b: float = BOND_LENGTH) -> np.ndarray:
