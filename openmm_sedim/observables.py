@@ -530,7 +530,7 @@ def bundles(com, threshold: float):
     return labels, n_b
 
 
-def period_autocorr(time, series, min_corr: float = 0.3):
+def period_autocorr(time, series, min_corr: float = 0.3, refine: bool = True):
     """Period of each signal from its autocorrelation (FFT), NaN if not periodic.
 
     Parameters
@@ -541,10 +541,17 @@ def period_autocorr(time, series, min_corr: float = 0.3):
         The maximum of the first positive lobe of the normalised autocorrelation
         after its first zero crossing must exceed this value to count as a period.
 
+    refine : bool
+        Refine the autocorrelation estimate P₀ by the maximum of a floating-mean
+        Lomb–Scargle periodogram (variance explained by a least-squares sinusoid)
+        on a fine frequency grid in [0.8, 1.25]/P₀ (the autocorrelation alone is
+        biased by a few 0.1 % for records of a few periods).
+
     Returns
     -------
     period : float or ndarray (K,) [time]
-        Lag of that maximum, refined by a parabola through the three points around it.
+        Lag of that maximum, refined by a parabola through the three points around
+        it, then (``refine``) by the periodogram maximum.
     """
     x = _as_array(series, "series", ndim=(1, 2))
     one = x.ndim == 1
@@ -587,7 +594,25 @@ def period_autocorr(time, series, min_corr: float = 0.3):
         y0, y1, y2 = a[m - 1], a[m], a[m + 1]
         den = y0 - 2 * y1 + y2
         shift = 0.5 * (y0 - y2) / den if den != 0 else 0.0
-        out[k] = (m + shift) * h
+        p_ac = (m + shift) * h
+        if refine:
+            # Maximise the variance explained by a least-squares sinusoid c + a cos 2πft + b sin 2πft
+            # (a floating-mean Lomb–Scargle periodogram) on a fine grid of f around 1/p_ac.
+            f = np.linspace(0.8, 1.25, 901) / p_ac
+            arg = 2 * np.pi * np.outer(f, t - t[0])
+            C, S = np.cos(arg), np.sin(arg)
+            C -= C.mean(axis=1, keepdims=True)
+            S -= S.mean(axis=1, keepdims=True)
+            cc, ss, cs = np.sum(C * C, 1), np.sum(S * S, 1), np.sum(C * S, 1)
+            cy, sy = C @ y[:, k], S @ y[:, k]
+            pw = (ss * cy * cy - 2 * cs * cy * sy + cc * sy * sy) / (cc * ss - cs * cs)
+            j = int(np.argmax(pw))
+            if 0 < j < len(f) - 1:
+                y0, y1, y2 = pw[j - 1], pw[j], pw[j + 1]
+                den = y0 - 2 * y1 + y2
+                fj = f[j] + (0.5 * (y0 - y2) / den if den != 0 else 0.0) * (f[1] - f[0])
+                p_ac = 1.0 / fj
+        out[k] = p_ac
     return float(out[0]) if one else out
 
 

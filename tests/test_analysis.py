@@ -232,3 +232,50 @@ def test_analysis_does_not_modify_inputs(helix_run):
     obs.rotation_frequency(run.time, chi)
     obs.fit_helix(run.time, com[:, 0])
     np.testing.assert_array_equal(run.positions, pos)
+
+
+def test_analyze_three_filaments_periodic_bundle(tmp_path):
+    """Three filaments with χ_{2,z} = 1 + 0.3 cos(2πt/P + φ_k) sitting within L of each other."""
+    P = modes.beam_modes(N)
+    s = modes.bead_arclength(N)
+    t = np.arange(200) * 0.5
+    period = 10.0
+    shifts = np.array([0.0, 2.0, -2.0])
+    amp = 1.0 + 0.3 * np.cos(2 * math.pi * t[:, None] / period + shifts)  # (T, 3)
+    pos = np.zeros((len(t), 3 * N, 3))
+    for k in range(3):  # loop over 3 filaments to build the test data only
+        pos[:, k * N:(k + 1) * N, 0] = s
+        pos[:, k * N:(k + 1) * N, 1] = 5.0 * k
+        pos[:, k * N:(k + 1) * N, 2] = amp[:, k, None] * P[2] - 0.5 * t[:, None]
+    _write_h5md(tmp_path / "trajectory.h5", t, pos, 3)
+    res = analysis.analyze_run(tmp_path, plots=False)
+    np.testing.assert_allclose(res.period, period, rtol=2e-3)
+    np.testing.assert_allclose(res.phase_shift, shifts, atol=0.02)
+    np.testing.assert_array_equal(res.columns["n_bundles"], 1.0)
+    for name in ("d_01", "d_02", "d_12", "dv_12", "theta_02"):
+        assert name in res.columns
+    dz = (amp[:, 0] - amp[:, 2]) * P[2].mean()
+    np.testing.assert_allclose(res.columns["d_02"], np.hypot(10.0, dz), atol=1e-12)
+    _, rows = _read_csv(tmp_path / "modes.csv")
+    assert rows.shape == (len(t) * 3 * 7, 6)
+    assert "periodic" in analysis.summary_text(res)
+
+
+def test_transient_then_steady_is_detected(tmp_path):
+    """χ_{2,z} relaxing as 1 − e^{−t/τ}: the stationary start lies where it is within 5 %."""
+    P = modes.beam_modes(N)
+    s = modes.bead_arclength(N)
+    t = np.arange(300) * 1.0
+    tau = 20.0
+    a = 2.0 * (1 - np.exp(-t / tau))
+    pos = np.zeros((len(t), N, 3))
+    pos[:, :, 0] = s
+    pos[:, :, 2] = a[:, None] * P[2] - t[:, None]
+    _write_h5md(tmp_path / "trajectory.h5", t, pos, 1)
+    res = analysis.analyze_run(tmp_path, plots=False)
+    k = res.stationary_start[0]
+    assert k is not None
+    # Running means (window 30) within 5 % of the end value from t ≈ τ ln 20 ≈ 60 minus the window.
+    assert 30.0 <= t[k] <= 70.0
+    m, hw = res.stationary[0]["chi2z"]
+    assert abs(m - 2.0) < 0.1
