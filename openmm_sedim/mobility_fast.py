@@ -728,7 +728,7 @@ def oseen_apply_fmm(
     b = _check_positive(b, "b")
     eps = _check_eps(eps)
     fmm3dpy = _import_fmm3dpy()
-    if len(p) > 1 and len(_near_pairs(p, 1e-300)) > 0:
+    if len(p) > 1 and len(np.unique(p, axis=0)) < len(p):
         raise ValueError("oseen_apply_fmm: two beads coincide (r = 0); the Oseen tensor diverges there")
     vel = f / gamma0
     if len(p) > 1:
