@@ -90,6 +90,15 @@ class Dynamics:
         self.rigid = [np.arange(sl[k].start, sl[k].stop) for k, kind in enumerate(model.kinds) if kind == "rigid"]
         self.n_force_evals = 0
         self._dense = self._use_dense()
+        noise = model.config.noise
+        #: Variance per unit time of the random displacement of one coordinate
+        #: (2D + 2k_BT/γ₀); the adaptive integrator does not resolve deterministic
+        #: errors smaller than the random kick of the same step.
+        self.noise_variance_rate = 2.0 * (noise.amplitude + noise.kT)
+
+    def noise_rms(self, dt: float) -> float:
+        """RMS random displacement of one coordinate in a step dt [b]."""
+        return (self.noise_variance_rate * dt) ** 0.5
 
     # ------------------------------------------------------------------ pieces
     def _use_dense(self) -> bool:

@@ -19,8 +19,10 @@ positions and the step actually taken; the driver adds noise and reports.
   order for any W, so neglecting ∂H/∂r and the inter-filament blocks costs
   stability margin, never accuracy.  The embedded first-order solution r + h k₁
   (linearly implicit Euler) gives the error estimate e = (h/2)(k₁ + k₂); a step is
-  accepted when RMS(e) ≤ tolerance (an absolute length in b), and the next step
-  is h·min(5, max(0.2, 0.9·(tol/RMS(e))^{1/2})).
+  accepted when RMS(e) ≤ tolerance (an absolute length in b) + the RMS random
+  displacement of the same step (√(2(D + k_BT/γ₀)h) when there is noise: a
+  deterministic error below the step's own random kick is not resolved), and the
+  next step is h·min(5, max(0.2, 0.9·(tol/RMS(e))^{1/2})).
 """
 
 from __future__ import annotations
@@ -132,7 +134,7 @@ class RosenbrockW(_Base):
             if np.all(np.isfinite(y2)):
                 k2 = self._solve(dyn, lus, dyn.velocity(y2) - 2.0 * k1)
                 err = 0.5 * h * (k1 + k2)
-                en = math.sqrt(float(np.mean(err * err))) / self.tolerance
+                en = math.sqrt(float(np.mean(err * err))) / (self.tolerance + dyn.noise_rms(h))
             else:
                 en = math.inf
             if en <= 1.0:

@@ -1,0 +1,116 @@
+#!/usr/bin/env python
+"""Benchmark: steps per second and time-to-solution, as ratios measured in one run.
+
+* steps/s of explicit Euler (dt = 0.004) and of the default Rosenbrock-W for 1, 2,
+  3 and 10 filaments (N = 31, B = 1000, RPY, stacked 40 b apart);
+* the lean-step ratio: one Euler step against the bare OpenMM force evaluation
+  plus the mobility product at the same state (target ≤ 2);
+* time-to-solution: one filament at B = 1000 from straight to T = 10⁴ with
+  ``run_job`` (the code path of ``openmm-sedim run``, outputs included) and the
+  default integrator, against explicit Euler at dt = 0.004 timed over a segment
+  and extrapolated to T; χ₂,z(T) is compared with a tight-tolerance reference.
+
+BLAS and OpenMM threads are pinned to 1 before anything is imported.
+
+    python scripts/bench_step.py            # full (about a minute)
+    python scripts/bench_step.py --quick    # smoke run
+"""
+
+import os
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OPENMM_CPU_THREADS"):
+    os.environ[_v] = "1"
+
+import argparse  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from openmm_sedim import SedimentationSimulation, build_model, config_from_dict  # noqa: E402
+from openmm_sedim.integrators import ExplicitEuler  # noqa: E402
+from openmm_sedim.modes import mode_amplitudes  # noqa: E402
+from openmm_sedim.runner import run_job  # noqa: E402
+
+
+def make_config(filaments=1, B=1000.0, T=1e4, **integrator):
+    return config_from_dict({
+        "model": {"filaments": filaments, "field": B},
+        "initial": {"separation": 40.0},
+        "integrator": integrator,
+        "run": {"time": T, "report_interval": T / 100},
+    })
+
+
+def steps_per_second(sim, n_steps):
+    sim.step(2)  # warm caches
+    t = time.perf_counter()
+    sim.step(n_steps)
+    return n_steps / (time.perf_counter() - t)
+
+
+def lean_step_ratio(filaments, n=200):
+    """(Euler step time) / (force evaluation + mobility product time) at one state."""
+    sim = SedimentationSimulation(build_model(make_config(filaments)), integrator=ExplicitEuler(0.004))
+    sim.step(50)
+    dyn, pos = sim.dynamics, sim.positions
+    t = time.perf_counter()
+    for _ in range(n):
+        p = pos.copy()
+        dyn.apply_mobility(p, dyn.forces(p))
+    bare = (time.perf_counter() - t) / n
+    t = time.perf_counter()
+    sim.step(n)
+    step = (time.perf_counter() - t) / n
+    return step / bare, step, bare
+
+
+def chi2z_final(sim):
+    return float(mode_amplitudes(sim.positions, sim.model.beads)[0, 2, 2])
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    ap.add_argument("--quick", action="store_true", help="short smoke run")
+    args = ap.parse_args()
+    T = 1e3 if args.quick else 1e4
+    seg = 10.0 if args.quick else 40.0
+
+    print("== steps per second (N = 31, B = 1000, RPY, one thread)")
+    print(f"{'filaments':>9} {'euler steps/s':>14} {'rosenbrock steps/s':>19} {'rosenbrock mean dt':>19}")
+    for nf in (1, 2, 3, 10):
+        e = SedimentationSimulation(build_model(make_config(nf)), integrator=ExplicitEuler(0.004))
+        se = steps_per_second(e, 100 if args.quick else 400)
+        r = SedimentationSimulation(build_model(make_config(nf)))
+        r.run_until(50.0)
+        t0, s0 = r.time, r.currentStep
+        sr = steps_per_second(r, 20 if args.quick else 100)
+        print(f"{nf:9d} {se:14.0f} {sr:19.0f} {(r.time - t0) / (r.currentStep - s0):19.3g}")
+
+    print("\n== lean step: Euler step / (OpenMM forces + mobility product)")
+    for nf in (1, 3):
+        ratio, step, bare = lean_step_ratio(nf)
+        print(f"{nf} filament(s): step {step * 1e6:.0f} us, forces+mobility {bare * 1e6:.0f} us, ratio {ratio:.2f}")
+
+    print(f"\n== time-to-solution: 1 filament, B = 1000, T = {T:g}")
+    with tempfile.TemporaryDirectory() as d:
+        t = time.perf_counter()
+        res = run_job(make_config(1, T=T), os.path.join(d, "run"), progress=False, plot=False, log=lambda m: None)
+        wall_default = time.perf_counter() - t
+    chi_default = chi2z_final(res.simulation)
+    ref = SedimentationSimulation(build_model(make_config(1, T=T, tolerance=1e-7)))
+    ref.run_until(T)
+    chi_ref = chi2z_final(ref)
+    e = SedimentationSimulation(build_model(make_config(1, T=T)), integrator=ExplicitEuler(0.004))
+    t = time.perf_counter()
+    e.run_until(seg)
+    wall_euler = (time.perf_counter() - t) * T / seg
+    print(f"default (rosenbrock, run_job): {wall_default:.2f} s wall, {res.steps} steps, chi2z(T) = {chi_default:.8g}")
+    print(f"reference (tolerance 1e-7):    {ref.currentStep} steps, chi2z(T) = {chi_ref:.8g}, "
+          f"relative difference {abs(chi_default - chi_ref) / abs(chi_ref):.2e}")
+    print(f"explicit Euler dt = 0.004:     {wall_euler:.1f} s wall (extrapolated from t = {seg:g})")
+    print(f"speed-up (time-to-solution):   {wall_euler / wall_default:.0f}x")
+
+
+if __name__ == "__main__":
+    main()
