@@ -47,11 +47,12 @@ def model_factory(config_factory):
 
 @pytest.fixture
 def simulation_factory(model_factory):
-    """``simulation_factory(positions=None, integrator=None, platform=None, **sections)``
-    → SedimentationSimulation, optionally starting from given positions."""
+    """``simulation_factory(positions=None, integrator_obj=None, platform=None, **sections)``
+    → SedimentationSimulation, optionally with an integrator object (else the one
+    the ``integrator`` section describes) and starting positions."""
 
-    def make(positions=None, integrator=None, platform=None, **sections):
-        sim = SedimentationSimulation(model_factory(**sections), integrator=integrator, platform=platform)
+    def make(positions=None, integrator_obj=None, platform=None, **sections):
+        sim = SedimentationSimulation(model_factory(**sections), integrator=integrator_obj, platform=platform)
         if positions is not None:
             sim.positions = np.array(positions, dtype=np.float64)
             sim.context.setPositions(sim.positions)
