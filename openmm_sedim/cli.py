@@ -1,20 +1,23 @@
 """Command line: ``openmm-sedim run | analyze | presets``.
 
 Only wiring: every piece of work is a library call.  Exit codes: 0 success,
-2 bad input (the message names the key or argument and what is allowed),
-3 the run blew up (cause, time and filament named).
+1 an I/O error of the system (disk full, ...), 2 bad input (the message names
+the key or argument and what is allowed), 3 the run blew up (cause, time and
+filament named; the last good state is in the run's checkpoint.npz),
+128 + signal number when SIGINT (130) or SIGTERM (143) stopped a run (state saved).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
 import warnings
 
 from .errors import BlowUpError, ConfigError
 
-EXIT_OK, EXIT_USAGE, EXIT_BLOWUP = 0, 2, 3
+EXIT_OK, EXIT_IO, EXIT_USAGE, EXIT_BLOWUP = 0, 1, 2, 3
 
 
 class _Parser(argparse.ArgumentParser):
@@ -32,6 +35,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", help="run directory (default: runs/<config name>)")
     r.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="override one configuration key (repeatable)")
     r.add_argument("--force", action="store_true", help="overwrite a run already in --out")
+    r.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its checkpoint.npz "
+                   "(with DIR/config.toml; --set may change settings, e.g. a smaller dt after a blow-up)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument("--no-plot", action="store_true", help="skip shape.png")
     a = sub.add_parser("analyze", help="mode amplitudes and observables of a run directory")
@@ -44,9 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _load(args):
     from . import params
 
-    overrides = {}
-    for text in args.set:
-        overrides = params.merge(overrides, params.parse_override(text))
+    overrides = _overrides(args)
     if args.config and args.preset:
         raise ConfigError("--preset", "give either a CONFIG file or --preset, not both")
     name = args.preset or "default"
@@ -56,15 +59,35 @@ def _load(args):
     return params.load_config(path, overrides), name
 
 
-def cmd_run(args) -> int:
-    from .runner import final_chi2z, run_job
+def _overrides(args) -> dict:
+    from . import params
 
-    config, name = _load(args)
-    out = args.out or os.path.join("runs", name)
+    overrides = {}
+    for text in args.set:
+        overrides = params.merge(overrides, params.parse_override(text))
+    return overrides
+
+
+def cmd_run(args) -> int:
+    from .runner import final_chi2z, resume_job, run_job
+
+    if args.resume is not None:
+        for flag, given in (("CONFIG", args.config), ("--preset", args.preset), ("--force", args.force)):
+            if given:
+                raise ConfigError(flag, "cannot be combined with --resume (a resumed run uses DIR/config.toml; change settings with --set)")
+        if args.out and os.path.abspath(args.out) != os.path.abspath(args.resume):
+            raise ConfigError("--out", "cannot differ from --resume DIR (a run continues in its own directory)")
+        overrides = _overrides(args)
+    else:
+        config, name = _load(args)
+        out = args.out or os.path.join("runs", name)
     with warnings.catch_warnings():
         warnings.simplefilter("always")
         warnings.showwarning = lambda msg, cat, *a, **k: print(f"warning: {msg}", file=sys.stderr)
-        result = run_job(config, out, progress=not args.no_progress, force=args.force, plot=not args.no_plot)
+        if args.resume is not None:
+            result = resume_job(args.resume, overrides, progress=not args.no_progress, plot=not args.no_plot)
+        else:
+            result = run_job(config, out, progress=not args.no_progress, force=args.force, plot=not args.no_plot)
     chi = ", ".join(f"{c:.4g}" for c in final_chi2z(result))
     print(f"{result.out_dir}: t = {result.sim_time:g}, {result.steps} steps, {result.frames} frames, "
           f"final chi2z = [{chi}], {result.wall_time:.2f} s")
@@ -90,8 +113,13 @@ def cmd_presets(args) -> int:
 
 
 def main(argv=None) -> int:
+    from .driver import StopRequested
+
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse: --help (0) or a usage error (2, message printed)
+        return exc.code if isinstance(exc.code, int) else EXIT_USAGE
     if args.command is None:
         parser.print_help(sys.stderr)
         return EXIT_USAGE
@@ -103,10 +131,18 @@ def main(argv=None) -> int:
         return EXIT_USAGE
     except BlowUpError as exc:
         print(f"openmm-sedim: run stopped: {exc}", file=sys.stderr)
+        if getattr(exc, "saved", None):
+            print(f"openmm-sedim: {exc.saved}", file=sys.stderr)
         return EXIT_BLOWUP
+    except StopRequested as exc:
+        print(f"openmm-sedim: {exc}; the state is saved, continue with --resume", file=sys.stderr)
+        return 128 + int(getattr(signal.Signals, exc.signame, signal.SIGTERM))
     except KeyboardInterrupt:
         print("openmm-sedim: interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:
+        print(f"openmm-sedim: I/O error: {exc}", file=sys.stderr)
+        return EXIT_IO
 
 
 if __name__ == "__main__":  # pragma: no cover

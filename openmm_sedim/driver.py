@@ -8,13 +8,21 @@ package are triggered by simulated time instead (attribute ``time_interval``)::
 
     report every time-triggered reporter at t = 0
     while t < t_end:
+        last_good = capture_state()                           # kept for a blow-up
         h_limit = next time-triggered report time − t
         r, h = integrator.advance(dynamics, r, t, h_limit)   # accepted step
         r += noise.increment(r, h)                            # if any
         t += h; currentStep += 1
-        check the state (NaN/Inf, bond strain, overlaps)
+        check the state (NaN/Inf, bond strain, overlaps)      # every step
         report step-triggered reporters whose step has come (OpenMM protocol)
         report time-triggered reporters whose time has come
+        checkpointer.after_step(simulation)                   # if one is attached
+        stop here if a signal asked for it (stop_requested)
+
+``capture_state()`` / ``restore_state()`` hold everything the trajectory depends
+on (positions, time, step, integrator and RNG state, the next report times), so
+a restored simulation continues bit for bit (see :mod:`openmm_sedim.checkpoint`).
+A :class:`BlowUpError` leaves the state of the step before it in ``last_good``.
 """
 
 from __future__ import annotations
@@ -31,6 +39,20 @@ from .integrators import make_integrator
 from .noise import Noise
 
 _TIME_EPS = 1e-9
+
+
+class StopRequested(Exception):
+    """A signal (SIGTERM, SIGINT) asked the run to stop after the current step."""
+
+    def __init__(self, signame: str, time: float):
+        self.signame = signame
+        self.time = time
+        super().__init__(f"stopped by {signame} at t = {time:.6g}")
+
+
+def reporter_key(index: int, reporter) -> str:
+    """Stable name of a reporter in a checkpoint (its ``name`` or position and class)."""
+    return getattr(reporter, "name", None) or f"{index}:{type(reporter).__name__}"
 
 
 class SedimentationSimulation:
@@ -67,6 +89,9 @@ class SedimentationSimulation:
         self._next_step_report: dict = {}
         self._next_time_report: dict = {}
         self._velocity_cache = None
+        self.checkpointer = None  # object with after_step(simulation), e.g. checkpoint.Checkpointer
+        self.stop_requested = None  # set to a signal name to stop after the current step
+        self.last_good = None  # capture_state() before the step in progress
         self.context.setPositions(self.positions)
         self.mobility_min_eigenvalue = self._check_mobility()
 
@@ -202,8 +227,101 @@ class SedimentationSimulation:
         self.time += h
         self.currentStep += 1
         self._velocity_cache = None
-        if not np.all(np.isfinite(new)):
-            self.check_state()
+        self.check_state()
+
+    def _guarded_step(self, dt_limit: float) -> None:
+        """One step; on a blow-up, name the filament if the raiser could not."""
+        self.last_good = self.capture_state()
+        try:
+            self._one_step(dt_limit)
+        except BlowUpError as exc:
+            if exc.filament is not None:
+                raise
+            raise BlowUpError(exc.cause, blowup_message(exc), exc.time, self._blame(exc.cause)) from None
+
+    def _blame(self, cause: str):
+        """The filament most likely responsible for a blow-up raised without one, or None.
+
+        ``mobility_indefinite``: the filament carrying most of the eigenvector of
+        the smallest mobility eigenvalue.  Otherwise (``dt_min``, ``nan``): the
+        filament with the largest explicit (Euler–Heun) local error estimate
+        |v(r + h v) − v(r)| h/2 at the last good state.
+        """
+        good = self.last_good
+        if good is None or self.model.n_filaments == 1:
+            return 0
+        pos = good["positions"]
+        nf, N = self.model.n_filaments, self.model.beads
+        try:
+            if cause == "mobility_indefinite":
+                w, v = np.linalg.eigh(self.dynamics.mobility_matrix(pos))
+                weight = (v[:, 0] ** 2).reshape(nf, N * 3).sum(axis=1)
+            else:
+                h = float(good["integrator"].get("dt", 1e-3))
+                v0 = self.dynamics.velocity(pos)
+                v1 = self.dynamics.velocity(pos + h * v0)
+                e = (0.5 * h * (v1 - v0)).reshape(nf, N * 3)
+                weight = np.where(np.isfinite(e).all(axis=1), np.sqrt(np.mean(e * e, axis=1)), np.inf)
+            return int(np.argmax(weight))
+        except Exception:  # the diagnosis must never hide the blow-up itself
+            return None
+
+    # ------------------------------------------------------------------ checkpoint state
+    def capture_state(self) -> dict:
+        """Everything the trajectory depends on, plus the frames each reporter wrote.
+
+        Keys: positions (copy, float64), time, step, integrator (``get_state()``),
+        integrator_name, rng (bit-generator state), field, next_time_report and
+        next_step_report (by reporter key), frames (by reporter key).
+        """
+        keys = {id(r): reporter_key(i, r) for i, r in enumerate(self.reporters)}
+        return {
+            "positions": np.array(self.positions, dtype=np.float64, copy=True),
+            "time": self.time,
+            "step": self.currentStep,
+            "integrator": dict(self.integrator.get_state()),
+            "integrator_name": getattr(self.integrator, "name", type(self.integrator).__name__),
+            "rng": self.noise.get_state(),
+            "field": float(self.dynamics.B),
+            "next_time_report": {keys[i]: t for i, t in self._next_time_report.items() if i in keys},
+            "next_step_report": {keys[i]: d[0] for i, d in self._next_step_report.items() if i in keys},
+            "frames": {keys[id(r)]: int(r.n_frames) for r in self.reporters if hasattr(r, "n_frames")},
+        }
+
+    def restore_state(self, state: dict, integrator: bool = True) -> None:
+        """Continue from ``capture_state()`` output (reporters must already be attached).
+
+        ``integrator=False`` keeps the integrator's own settings and trial step
+        (used when the integrator settings changed on resume); only its counters
+        are restored.
+        """
+        pos = np.asarray(state["positions"], dtype=np.float64)
+        if pos.shape != self.positions.shape:
+            raise ValueError(f"checkpoint positions have shape {pos.shape}, the model {self.positions.shape}")
+        self.positions = pos.copy()
+        self.time = float(state["time"])
+        self.currentStep = int(state["step"])
+        ist = dict(state["integrator"])
+        if integrator:
+            self.integrator.set_state(ist)
+        else:
+            self.integrator.n_accepted = int(ist.get("n_accepted", 0))
+            self.integrator.n_rejected = int(ist.get("n_rejected", 0))
+        self.noise.set_state(state["rng"])
+        if float(state.get("field", self.dynamics.B)) != self.dynamics.B:
+            self.set_field(float(state["field"]))
+        self._velocity_cache = None
+        self._next_time_report = {}
+        self._next_step_report = {}
+        nt, ns = state.get("next_time_report", {}), state.get("next_step_report", {})
+        for i, r in enumerate(self.reporters):
+            key = reporter_key(i, r)
+            if getattr(r, "time_interval", None):
+                if key in nt:
+                    self._next_time_report[id(r)] = float(nt[key])
+            elif key in ns:
+                self._next_step_report[id(r)] = (int(ns[key]), self._describe(r)[1])
+        self._sync_context()
 
     def _after_step(self) -> None:
         for r in self._step_reporters():
@@ -214,16 +332,19 @@ class SedimentationSimulation:
                 self._next_step_report[id(r)] = (self.currentStep + steps, desc)
         for r in self._time_reporters():
             if self.time >= self._next_time_report[id(r)] - _TIME_EPS * r.time_interval:
-                self.check_state()
                 r.report(self, None)
                 k = round(self.time / r.time_interval) + 1
                 self._next_time_report[id(r)] = k * r.time_interval
+        if self.checkpointer is not None:
+            self.checkpointer.after_step(self)
+        if self.stop_requested:
+            raise StopRequested(self.stop_requested, self.time)
 
     def step(self, steps: int) -> None:
         """Take ``steps`` integrator steps (of adaptive length for Rosenbrock)."""
         self._schedule()
         for _ in range(int(steps)):
-            self._one_step(self._dt_limit(math.inf))
+            self._guarded_step(self._dt_limit(math.inf))
             self._after_step()
 
     def _dt_limit(self, t_end: float) -> float:
@@ -240,7 +361,7 @@ class SedimentationSimulation:
         self._schedule()
         while self.time < t_end - _TIME_EPS * max(1.0, abs(t_end)):
             limit = self._dt_limit(t_end)
-            self._one_step(limit)
+            self._guarded_step(limit)
             if abs(self.time - t_end) < _TIME_EPS * max(1.0, abs(t_end)):
                 self.time = t_end
             for r in self._time_reporters():
@@ -254,3 +375,13 @@ class SedimentationSimulation:
     def run(self, duration: float, progress=None) -> None:
         """Advance the simulated time by ``duration``."""
         self.run_until(self.time + duration, progress)
+
+
+def blowup_message(exc: BlowUpError) -> str:
+    """The message of a :class:`BlowUpError` without its cause prefix and time suffix."""
+    text = str(exc)
+    prefix = f"{exc.cause}: "
+    if text.startswith(prefix):
+        text = text[len(prefix):]
+    cut = text.rfind(" (t = ")
+    return text[:cut] if cut >= 0 else text
