@@ -1,0 +1,202 @@
+#!/usr/bin/env python
+"""Cost of one RPY mobility product H·F against the number of beads, per path.
+
+Paths (``openmm_sedim.mobility_fast``): ``dense`` (``mobility.apply_mobility``:
+build the (3N, 3N) matrix, then matvec), ``numba`` (serial pair loop, each pair
+once) and ``fmm`` (``fmm3dpy`` Stokeslet + Laplace dipole far field, exact near
+field, ``eps`` = 1e-6).  Configurations: n_fil straight 31-bead filaments along
+x on a square y–z lattice of spacing 5b (a bundle), jittered by 0.05b.
+Everything runs on one core (threads pinned before numpy is imported).  Each time
+is the minimum over repeats (at least 3, or as many as fit in ~0.3 s).
+
+Writes, under ``--out`` (default ``runs/bench_scaling/``):
+
+* ``bench_scaling.csv``: n_beads, path, seconds (min), seconds (median), repeats,
+  rel_err (against dense where it ran, else against numba), ratio against dense
+  measured in the same run;
+* ``bench_scaling.png``: log-log time against N with O(N²) and O(N) guides;
+* ``summary.txt``: machine, threads, numba compile/cache-load time, and the
+  100 × 31-bead product (the engine's target: ≥ 50 steps/s on one core, so
+  the product must stay well under 20 ms).
+
+Run: ``OMP_NUM_THREADS=1 python scripts/bench_scaling.py`` (a few minutes; the
+largest numba product, 31 000 beads, takes ~1–2 s) or ``--quick`` (seconds).
+
+Scaling notes (one core of a shared 2-core AMD EPYC (Zen 4) VM, numba 0.68,
+fmm3dpy from pip; full run of this script, 36 s; other developers were using the
+machine, so single timings scatter by up to ~30 %):
+
+=======  ==========  ==========  ===========  =================================
+N        dense [ms]  numba [ms]  fmm [ms]     fmm rel. L2 error (eps = 1e-6)
+=======  ==========  ==========  ===========  =================================
+31       0.10        0.014       —            —
+124      1.2         0.042       —            —
+496      44          0.33        29           5e-15 (direct evaluation)
+992      232         1.2         118          8e-15 (direct evaluation)
+1984     2600        4.7         460          3.2e-7 vs dense
+3100     —           12          600          1.6e-7 vs numba
+9920     —           147         1700         2.5e-7 vs numba
+31000    —           1190        7500         2.1e-7 vs numba
+=======  ==========  ==========  ===========  =================================
+
+* dense: O(N²) memory and worse than O(N²) time at large N (the (N,3,N,3) block
+  temporaries leave the cache); numba is ~8× faster at 31 beads, ~130× at 500,
+  ~550× at 2000.  ``AUTO_NUMBA_MIN_BEADS`` = 64 keeps tiny systems on the dense
+  path only to spare them numba's cache load (~0.2 s once per process).
+* numba: O(N²) at ~1.2 ns per bead pair (N²·1.2e-9 s, i.e. ~2.5 ns per visited
+  pair i < j): vectorised pair pass + 4-way partial sums, no fastmath.
+  100 × 31 beads: ~11.5 ms (RPY), ~10–11.5 ms (Oseen), i.e. well inside the 20 ms
+  budget of a 50 steps/s simulation step on one core.
+* fmm: O(N) at ~0.24 ms per bead with this fmm3dpy build on one core; the
+  Laplace FMM itself runs at only ~10⁵ points/s here.  Extrapolating, it
+  overtakes the numba loop only near N ≈ 2·10⁵ beads, so on this machine the
+  numba path is the faster one at every size the project runs; the FMM is an
+  option for very large N, for more cores, or for a faster fmm3dpy build.
+  Relative L2 error for eps = 1e-3 / 1e-6 / 1e-9: ~1e-4 / ~3e-7 / ~5e-11.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import csv  # noqa: E402
+import platform  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from openmm_sedim import mobility as dense  # noqa: E402
+from openmm_sedim import mobility_fast as fast  # noqa: E402
+
+BEADS = 31
+FULL_FILAMENTS = (1, 2, 4, 8, 16, 32, 64, 100, 200, 320, 500, 1000)
+QUICK_FILAMENTS = (1, 2, 4, 8, 16, 32)
+
+
+def bundle(n_fil: int, rng: np.random.Generator, n_beads: int = BEADS, spacing: float = 5.0) -> np.ndarray:
+    """Parallel straight filaments along x on a square y–z lattice [b], shape (n_fil·n_beads, 3)."""
+    k = int(np.ceil(np.sqrt(n_fil)))
+    chains = [
+        np.c_[np.arange(n_beads, dtype=float), np.full(n_beads, (m // k) * spacing), np.full(n_beads, (m % k) * spacing)]
+        for m in range(n_fil)
+    ]
+    return np.concatenate(chains) + rng.normal(scale=0.05, size=(n_fil * n_beads, 3))
+
+
+def timed(fn, min_repeats: int = 3, budget_s: float = 0.3):
+    """(result, min seconds, median seconds, repeats) of fn()."""
+    times = []
+    result = None
+    t_start = time.perf_counter()
+    while len(times) < min_repeats or (time.perf_counter() - t_start < budget_s and len(times) < 50):
+        t0 = time.perf_counter()
+        result = fn()
+        times.append(time.perf_counter() - t0)
+        if times[-1] > 2.0 and len(times) >= 1:  # the large sizes: once is enough
+            break
+    return result, min(times), float(np.median(times)), len(times)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--quick", action="store_true", help="small sizes only, a few seconds")
+    ap.add_argument("--out", type=Path, default=Path("runs/bench_scaling"), help="output folder")
+    ap.add_argument("--dense-max", type=int, default=2000, help="largest bead count for the dense path")
+    ap.add_argument("--fmm-min", type=int, default=400, help="smallest bead count for the FMM path")
+    ap.add_argument("--eps", type=float, default=fast.FMM_EPS, help="FMM precision")
+    args = ap.parse_args(argv)
+
+    try:
+        import fmm3dpy  # noqa: F401
+
+        have_fmm = True
+    except ImportError:
+        have_fmm = False
+        print("fmm3dpy not installed: skipping the FMM path (pip install fmm3dpy)", file=sys.stderr)
+
+    args.out.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(2015)
+    t_compile = fast.warmup()
+    if have_fmm:
+        fast.rpy_apply_fmm(bundle(2, rng), np.ones((2 * BEADS, 3)))  # library load, normalisation probe
+
+    rows = []
+    sizes = QUICK_FILAMENTS if args.quick else FULL_FILAMENTS
+    budget = 0.1 if args.quick else 0.3
+    for n_fil in sizes:
+        pos = bundle(n_fil, rng)
+        f = rng.normal(size=pos.shape)
+        n = len(pos)
+        got = {}
+        if n <= args.dense_max:
+            got["dense"] = timed(lambda: dense.apply_mobility(pos, f, "rpy"), budget_s=budget)
+        got["numba"] = timed(lambda: fast.rpy_apply(pos, f), budget_s=budget)
+        if have_fmm and n >= args.fmm_min:
+            got["fmm"] = timed(lambda: fast.rpy_apply_fmm(pos, f, eps=args.eps), budget_s=budget)
+        ref = got["dense"][0] if "dense" in got else got["numba"][0]
+        ref_name = "dense" if "dense" in got else "numba"
+        for path, (v, t_min, t_med, reps) in got.items():
+            err = float(np.linalg.norm(v - ref) / np.linalg.norm(ref)) if path != ref_name else 0.0
+            ratio = got["dense"][1] / t_min if "dense" in got else float("nan")
+            rows.append(dict(n_beads=n, path=path, seconds_min=t_min, seconds_median=t_med, repeats=reps,
+                             rel_err=err, err_reference=ref_name, speedup_vs_dense=ratio))
+            print(f"N={n:6d} {path:6s} {t_min * 1e3:10.3f} ms  (median {t_med * 1e3:.3f}, x{reps})"
+                  f"  err vs {ref_name} {err:.1e}  dense/this {ratio:.1f}", flush=True)
+
+    with open(args.out / "bench_scaling.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+    # the engine's target case: 100 filaments × 31 beads
+    pos = bundle(100, rng)
+    f = rng.normal(size=pos.shape)
+    _, t_rpy, t_rpy_med, _ = timed(lambda: fast.rpy_apply(pos, f), min_repeats=10, budget_s=budget)
+    _, t_os, t_os_med, _ = timed(lambda: fast.oseen_apply(pos, f), min_repeats=10, budget_s=budget)
+    summary = [
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cpus, python {platform.python_version()}",
+        "threads: " + ", ".join(f"{k}={os.environ[k]}" for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")),
+        f"numba kernels compile / cache load: {t_compile:.2f} s",
+        f"FMM eps: {args.eps:g}",
+        f"100 x 31 beads ({len(pos)}): numba RPY {t_rpy * 1e3:.2f} ms (median {t_rpy_med * 1e3:.2f}), "
+        f"numba Oseen {t_os * 1e3:.2f} ms (median {t_os_med * 1e3:.2f}); target well under 20 ms",
+    ]
+    (args.out / "summary.txt").write_text("\n".join(summary) + "\n")
+    print("\n".join(summary))
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4.5))
+    for path, marker in (("dense", "s"), ("numba", "o"), ("fmm", "^")):
+        pts = [(r["n_beads"], r["seconds_min"]) for r in rows if r["path"] == path]
+        if pts:
+            x, y = np.array(pts).T
+            ax.loglog(x, y, marker + "-", label=path)
+    nb = np.array(sorted({r["n_beads"] for r in rows}), dtype=float)
+    t_n = [r for r in rows if r["path"] == "numba"]
+    anchor = t_n[len(t_n) // 2]
+    ax.loglog(nb, anchor["seconds_min"] * (nb / anchor["n_beads"]) ** 2, "k--", lw=0.8, label="∝ N²")
+    t_f = [r for r in rows if r["path"] == "fmm"] or t_n
+    ax.loglog(nb, t_f[-1]["seconds_min"] * (nb / t_f[-1]["n_beads"]), "k:", lw=0.8, label="∝ N")
+    ax.axhline(0.02, color="grey", lw=0.5)
+    ax.set_xlabel("beads N")
+    ax.set_ylabel("seconds per RPY product (one core)")
+    ax.set_title("mobility product H·F: dense vs numba vs FMM")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(args.out / "bench_scaling.png", dpi=120)
+    print(f"wrote {args.out}/bench_scaling.csv, bench_scaling.png, summary.txt")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
