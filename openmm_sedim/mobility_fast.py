@@ -45,9 +45,12 @@ call.  Pairs closer than 2a are then corrected exactly (subtract the far
 form, add the overlap form) from a ``scipy.spatial.cKDTree`` neighbour list,
 and the self term is added.  The kernel normalisation of the installed
 ``fmm3dpy`` (with or without 1/4π) is measured once on two beads, so the code
-does not rely on a version's convention.  Accuracy: the relative L2 error
-against the dense path is below ``eps`` in the tested range (see the tests and
-``scripts/bench_scaling.py``); ``eps = 1e-6`` gives ~1e-7 – 1e-8.  Beads that
+does not rely on a version's convention.  Accuracy: the relative L2 error of the
+velocities against the dense (or numba) path is below ``eps``: measured ~1e-4 /
+~3e-7 / ~5e-11 for eps = 1e-3 / 1e-6 / 1e-9 on bundles of 2·10³ – 3·10⁴ beads
+(below ~10³ beads fmm3dpy sums directly, error ~1e-14).  Speed: on one core
+with the pip build of fmm3dpy (~0.24 ms per bead) it beats the numba loop only
+for N ≳ 2·10⁵ beads; see ``scripts/bench_scaling.py``.  Beads that
 coincide exactly (r = 0) are skipped by the FMM and handled by the correction;
 beads closer than ~1e-12 b but not coincident lose precision to cancellation.
 
@@ -94,9 +97,10 @@ METHODS = ("auto", "dense", "numba", "fmm")
 
 #: Bead count from which ``method="auto"`` uses the numba pair loop instead of the
 #: dense build + matvec.  Measured with ``scripts/bench_scaling.py`` (one core, AMD
-#: EPYC): numba is faster from a few beads on (31 beads: dense 0.15 ms, numba
-#: 0.01 ms); below this count the dense path is kept so that small systems and
-#: tests never pay numba's compile/cache-load time.
+#: EPYC): numba is faster at every size (31 beads: dense 0.10 ms, numba 0.014 ms;
+#: 124 beads: 1.2 ms vs 0.042 ms); below this count the dense path is kept only
+#: so that tiny systems and tests never pay numba's cache load (~0.2 s once).
+#: ``"auto"`` never picks the FMM: numba is faster up to N ~ 2·10⁵ on one core.
 AUTO_NUMBA_MIN_BEADS = 64
 
 #: Default FMM precision ``eps`` of :func:`rpy_apply_fmm` / :func:`oseen_apply_fmm`.
