@@ -33,15 +33,17 @@ N        dense [ms]  numba [ms]  fmm [ms]     fmm rel. L2 error (eps = 1e-6)
 124      1.2         0.042       —            —
 496      44          0.33        29           5e-15 (direct evaluation)
 992      232         1.2         118          8e-15 (direct evaluation)
-1984     2600        4.7         460          3.2e-7 vs dense
+1984     540 (*)     4.7         460          3.2e-7 vs dense
 3100     —           12          600          1.6e-7 vs numba
 9920     —           147         1700         2.5e-7 vs numba
 31000    —           1190        7500         2.1e-7 vs numba
 =======  ==========  ==========  ===========  =================================
 
+(*) 2600 ms in the full run while the machine was loaded; 540 ms re-measured alone.
+
 * dense: O(N²) memory and worse than O(N²) time at large N (the (N,3,N,3) block
   temporaries leave the cache); numba is ~8× faster at 31 beads, ~130× at 500,
-  ~550× at 2000.  ``AUTO_NUMBA_MIN_BEADS`` = 64 keeps tiny systems on the dense
+  ~115× at 2000 (quiet machine).  ``AUTO_NUMBA_MIN_BEADS`` = 64 keeps tiny systems on the dense
   path only to spare them numba's cache load (~0.2 s once per process).
 * numba: O(N²) at ~1.2 ns per bead pair (N²·1.2e-9 s, i.e. ~2.5 ns per visited
   pair i < j): vectorised pair pass + 4-way partial sums, no fastmath.
