@@ -33,7 +33,10 @@ def _p(default, doc, lo=None, hi=None, choices=None, lo_open=False, kind=None):
     """A parameter: default, doc string [with dimension], allowed range or choices."""
     return field(
         default=default,
-        metadata={"doc": doc, "lo": lo, "hi": hi, "choices": choices, "lo_open": lo_open, "kind": kind},
+        metadata={
+            "doc": doc, "lo": lo, "hi": hi, "choices": choices, "lo_open": lo_open, "kind": kind,
+            "integer": isinstance(default, int) and not isinstance(default, bool),
+        },
     )
 
 
@@ -176,6 +179,8 @@ def _range_text(meta) -> str:
     if meta["choices"]:
         return "one of " + ", ".join(repr(c) for c in meta["choices"])
     left = "(" if meta["lo_open"] else "["
+    if meta.get("integer"):
+        return f"an integer in {left}{lo}, {hi}]"
     return f"a number in {left}{lo:g}, {hi:g}]"
 
 
