@@ -1,0 +1,199 @@
+"""Noise: seeding, fluctuation–dissipation statistics, the free-diffusion limit.
+
+Statistical tests use fixed seeds (so they are deterministic) and state their
+tolerance in standard errors (SE) of the estimated quantity.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import reference as ref
+from openmm_sedim.errors import BlowUpError
+from openmm_sedim.integrators import ExplicitEuler
+from openmm_sedim.noise import Noise
+
+N_SE = 4.0  # every statistical tolerance below is 4 standard errors
+
+
+class StubDynamics:
+    """What Noise reads from a Dynamics: ``mobility`` and ``mobility_matrix(pos)``.
+
+    ``blocks=True`` makes the beads hydrodynamically independent: the mobility is
+    the block diagonal of single-bead tensors (each I/γ₀), i.e. many free beads.
+    """
+
+    def __init__(self, kind, blocks=False):
+        self.mobility = kind
+        self.blocks = blocks
+
+    def mobility_matrix(self, pos):
+        if self.blocks:
+            return np.kron(np.eye(len(pos)), ref.mobility(pos[:1], self.mobility))
+        return ref.mobility(pos, self.mobility)
+
+
+def _cov_se(C, M):
+    """SE of the entries of a sample covariance of M Gaussian samples."""
+    d = np.diag(C)
+    return np.sqrt((np.outer(d, d) + C**2) / M)
+
+
+# ----------------------------------------------------------------------------- seeding
+def _trajectory(simulation_factory, seed, integ, noise, steps=40):
+    sim = simulation_factory(integrator_obj=integ, model=dict(beads=7, filaments=2, field=500.0),
+                             initial=dict(separation=5.0), noise=dict(seed=seed, **noise))
+    out = []
+    for _ in range(steps // 10):
+        sim.step(10)
+        out.append(sim.positions.copy())
+    return np.array(out)
+
+
+@pytest.mark.parametrize("noise", [dict(amplitude=1e-3), dict(kT=0.005), dict(amplitude=1e-3, kT=0.005)],
+                         ids=["weak", "thermal", "both"])
+@pytest.mark.parametrize("method", ["euler", "rosenbrock"])
+def test_seeded_noise_reproducible(simulation_factory, noise, method):
+    mk = (lambda: ExplicitEuler(0.002)) if method == "euler" else (lambda: None)
+    a = _trajectory(simulation_factory, 7, mk(), noise)
+    b = _trajectory(simulation_factory, 7, mk(), noise)
+    c = _trajectory(simulation_factory, 8, mk(), noise)
+    np.testing.assert_array_equal(a, b)  # bitwise: same seed, same trajectory
+    assert np.max(np.abs(a - c)) > 1e-4  # a different seed differs by the noise scale
+
+
+def test_noise_state_round_trip():
+    n = Noise(amplitude=0.1, seed=3)
+    dyn, pos = StubDynamics("free"), np.zeros((5, 3))
+    n.increment(dyn, pos, 0.1, 0.0)
+    state = n.get_state()
+    a = n.increment(dyn, pos, 0.1, 0.0)
+    n.set_state(state)
+    np.testing.assert_array_equal(n.increment(dyn, pos, 0.1, 0.0), a)
+
+
+def test_inactive_and_masked():
+    pos = np.zeros((6, 3))
+    assert not Noise().active
+    np.testing.assert_array_equal(Noise().increment(StubDynamics("free"), pos, 1.0, 0.0), 0.0)
+    mask = np.array([True, True, True, False, False, False])
+    dx = Noise(amplitude=1.0, kT=1.0, seed=2, flexible_mask=mask).increment(StubDynamics("free"), pos, 1.0, 0.0)
+    assert np.all(dx[3:] == 0.0) and np.all(dx[:3] != 0.0)
+
+
+def test_thermal_noise_refuses_indefinite_oseen():
+    pos = np.zeros((9, 3))
+    pos[:, 0] = np.arange(9)  # straight chain of 9: Oseen indefinite
+    with pytest.raises(BlowUpError) as e:
+        Noise(kT=1.0).increment(StubDynamics("oseen"), pos, 0.01, 0.0)
+    assert e.value.cause == "mobility_indefinite"
+
+
+# ----------------------------------------------------------------------------- statistics
+@pytest.mark.parametrize("kind,D,kT", [("free", 0.3, 0.0), ("free", 0.0, 0.7), ("rpy", 0.0, 0.7), ("rpy", 0.2, 0.5)])
+def test_increment_covariance_is_2dt_D_plus_kT_H(kind, D, kT):
+    """One increment of a close RPY pair (r = 1.3 b, overlapping hydrodynamically)
+    has covariance 2Δt (D·I + kT·H): fluctuation–dissipation with correlations."""
+    rng = np.random.default_rng(0)
+    e = rng.standard_normal(3)
+    pos = np.array([[0.0, 0, 0], 1.3 * e / np.linalg.norm(e)])
+    dyn, dt, M = StubDynamics(kind), 0.01, 8000
+    noise = Noise(amplitude=D, kT=kT, seed=11)
+    X = np.array([noise.increment(dyn, pos, dt, 0.0).ravel() for _ in range(M)])
+    C = X.T @ X / M  # mean is zero by construction
+    expect = 2 * dt * (D * np.eye(6) + kT * ref.mobility(pos, kind))
+    z = np.abs(C - expect) / _cov_se(expect, M)
+    assert np.max(z) < N_SE, np.max(z)
+    assert np.max(np.abs(X.mean(axis=0)) / np.sqrt(np.diag(expect) / M)) < N_SE
+
+
+@pytest.mark.parametrize("kind", ["free", "rpy"])
+def test_free_bead_msd(kind):
+    """⟨Δr²⟩ = 6 k_BT t/γ₀ for M = 300 hydrodynamically independent beads after
+    K = 40 steps; also at t/2.  SE of the mean of |Δr|² is √(2/(3M)) × 6kTt."""
+    M, K, dt, kT = 300, 40, 0.02, 1.3
+    noise = Noise(kT=kT, seed=5)
+    dyn = StubDynamics(kind, blocks=True)
+    x = np.zeros((M, 3))
+    msd = {}
+    for k in range(1, K + 1):
+        x = x + noise.increment(dyn, x, dt, k * dt)
+        if k in (K // 2, K):
+            msd[k * dt] = float(np.mean(np.sum(x**2, axis=1)))
+    for t, val in msd.items():
+        expect = 6 * kT * t / ref.GAMMA0
+        assert abs(val - expect) < N_SE * math.sqrt(2 / (3 * M)) * expect, (t, val, expect)
+
+
+def _com_msd(simulation_factory, integ, n_fil, beads, kT, t_end):
+    sim = simulation_factory(
+        integrator_obj=integ,
+        model=dict(beads=beads, filaments=n_fil, field=0.0, yukawa_strength=0.0),
+        hydrodynamics=dict(mobility="free"), initial=dict(separation=50.0),
+        noise=dict(kT=kT, seed=3), run=dict(time=t_end, report_interval=t_end))
+    c0 = sim.com_positions().copy()
+    sim.run_until(t_end)
+    sim.check_state()
+    return float(np.mean(np.sum((sim.com_positions() - c0) ** 2, axis=1)))
+
+
+def test_filament_com_diffusion_through_driver(simulation_factory):
+    """Through the whole driver (explicit Euler, dt = 0.002): free-draining 3-bead
+    filaments (bonds, bending on) far apart, thermal noise kT = 0.1: the internal
+    forces cancel in the centre of mass, which diffuses with D = kT/(Nγ₀):
+    ⟨ΔR²⟩ = 6 kT t/(N γ₀).  300 filaments, t = 0.5; tolerance 4 SE =
+    4·√(2/(3·300)) ≈ 19 %.  (Not with Rosenbrock: see test_bond_equipartition.)"""
+    M, N, kT, t = 300, 3, 0.1, 0.5
+    val = _com_msd(simulation_factory, ExplicitEuler(0.002), M, N, kT, t)
+    expect = 6 * kT * t / (N * ref.GAMMA0)
+    assert abs(val - expect) < N_SE * math.sqrt(2 / (3 * M)) * expect, (val, expect)
+
+
+@pytest.mark.validate
+def test_filament_com_diffusion_high_statistics(simulation_factory):
+    """As above (explicit Euler) with 3000 filaments and t = 2: tolerance 4 SE ≈ 6 %."""
+    M, N, kT, t = 3000, 3, 0.1, 2.0
+    val = _com_msd(simulation_factory, ExplicitEuler(0.002), M, N, kT, t)
+    expect = 6 * kT * t / (N * ref.GAMMA0)
+    assert abs(val - expect) < N_SE * math.sqrt(2 / (3 * M)) * expect, (val, expect)
+
+
+BUG_ROS_NOISE = (
+    "bug: driver adds thermal noise √(2kT h)·H^½ξ after a Rosenbrock step whose length h "
+    "is set by the deterministic error estimate only, so h ≫ 1/(k_b μ) and the bond "
+    "fluctuations are far above equipartition (rpy: ⟨δl²⟩ ≈ 8 kT/k_b; free: blow-up at t ≈ 0.06)"
+)
+
+
+@pytest.mark.parametrize(
+    "mobility,integ",
+    [
+        ("free", "euler"),
+        pytest.param("free", "rosenbrock", marks=pytest.mark.xfail(strict=True, reason=BUG_ROS_NOISE)),
+        pytest.param("rpy", "rosenbrock", marks=pytest.mark.xfail(strict=True, reason=BUG_ROS_NOISE)),
+    ],
+)
+def test_bond_equipartition(simulation_factory, mobility, integ):
+    """Thermal equilibrium of the bonds: ⟨(l − b)²⟩ = k_BT/k_b (bending 0, B = 0;
+    bond vectors of a free chain are independent, so the 2970 samples — 270
+    bonds × 11 times, spaced 10 bond relaxation times — give SE = √(2/n) ≈ 2.6 %).
+    Explicit Euler at dt = 2e-4 inflates the variance by ≈ 1/(1 − λ̄dt/2) ≈ 2 %
+    (λ̄ = 2k_b); tolerance 4 SE around that.  Measured: Euler 1.053."""
+    kT, kb, N, M, T = 0.01, 100.0, 10, 30, 0.6
+    sim = simulation_factory(
+        integrator_obj=ExplicitEuler(2e-4) if integ == "euler" else None,
+        model=dict(beads=N, filaments=M, field=0.0, bending=0.0, bond_stiffness=kb, yukawa_strength=0.0),
+        hydrodynamics=dict(mobility=mobility), initial=dict(separation=50.0),
+        noise=dict(kT=kT, seed=2), run=dict(time=T, report_interval=T))
+    samples = []
+    for t in np.arange(0.1, T + 1e-9, 0.05):
+        sim.run_until(t)
+        x = sim.positions.reshape(M, N, 3)
+        samples.append(np.linalg.norm(np.diff(x, axis=1), axis=2).ravel() - 1.0)
+    s = np.concatenate(samples)
+    ratio = float(np.mean(s**2)) / (kT / kb)
+    bias = 1.0 / (1.0 - 2 * kb * 2e-4 / 2) if integ == "euler" else 1.0
+    assert abs(ratio - bias) < N_SE * math.sqrt(2 / len(s)), ratio
