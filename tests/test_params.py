@@ -1,0 +1,213 @@
+"""Configuration: defaults, TOML round trip, errors that name the key, ranges."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+
+from openmm_sedim import params
+from openmm_sedim.errors import ConfigError
+from openmm_sedim.params import Config, config_from_dict, load_config, parse_override
+
+# (section, key, default) — the documented defaults (shared/CONVENTIONS.md, issue text)
+DEFAULTS = [
+    ("model", "beads", 31), ("model", "filaments", 1), ("model", "field", 1000.0),
+    ("model", "bond_stiffness", 100.0), ("model", "bending", 1.0),
+    ("model", "yukawa_strength", 1.0), ("model", "yukawa_screening", 1.0), ("model", "yukawa_cutoff", 8.0),
+    ("hydrodynamics", "mobility", "rpy"), ("hydrodynamics", "method", "auto"),
+    ("noise", "amplitude", 0.0), ("noise", "kT", 0.0), ("noise", "seed", 1),
+    ("integrator", "method", "rosenbrock"), ("integrator", "dt", 0.01), ("integrator", "tolerance", 1e-4),
+    ("integrator", "dt_min", 1e-7), ("integrator", "dt_max", 100.0),
+    ("run", "time", 3000.0), ("run", "report_interval", 30.0), ("run", "platform", "Reference"),
+    ("initial", "layout", "straight"), ("initial", "separation", 60.0),
+]
+
+
+@pytest.mark.parametrize("section,key,value", DEFAULTS, ids=[f"{s}.{k}" for s, k, _ in DEFAULTS])
+def test_defaults(section, key, value):
+    got = getattr(getattr(Config(), section), key)
+    assert got == value and type(got) is type(value)
+
+
+def test_default_preset_is_the_default_config():
+    assert load_config(params.preset_path("default")) == Config()
+    assert "default" in params.preset_names()
+
+
+def test_empty_dict_is_default():
+    assert config_from_dict({}) == Config()
+
+
+NONTRIVIAL = {
+    "model": {"beads": 21, "filaments": 3, "field": 1800.5, "bond_stiffness": 250.0, "yukawa_cutoff": 5.0},
+    "hydrodynamics": {"mobility": "oseen", "method": "dense"},
+    "noise": {"amplitude": 1e-4, "seed": 123456789012},
+    "integrator": {"method": "euler", "dt": 0.0025},
+    "run": {"time": 10.0, "report_interval": 0.1, "platform": "CPU", "threads": 2},
+    "initial": {"separation": 12.5, "rotation": [0.0, 30.0, 90.0], "offset": [[0, 0], [1.5, -2], [3, 0.25]]},
+}
+WITH_FILAMENTS = {
+    "filament": [
+        {"shape": "frozen", "chi2z": 3.5, "center": [0, 0, 0]},
+        {"shape": "flexible", "chi4z": -1.0, "center": [1, 2, -30], "rotation": 45.0},
+    ],
+    "initial": {"rotation": 15.0},
+}
+
+
+@pytest.mark.parametrize("d", [{}, NONTRIVIAL, WITH_FILAMENTS], ids=["default", "nontrivial", "filaments"])
+def test_toml_round_trip(d, tmp_path):
+    cfg = config_from_dict(d)
+    text = cfg.to_toml()
+    again = config_from_dict(params.tomllib.loads(text))
+    assert again == cfg
+    assert again.to_toml() == text
+    p = tmp_path / "c.toml"
+    p.write_text(text)
+    assert load_config(p) == cfg
+
+
+def test_round_trip_keeps_types_and_values():
+    cfg = config_from_dict(NONTRIVIAL)
+    assert cfg.model.beads == 21 and isinstance(cfg.model.beads, int)
+    assert cfg.noise.seed == 123456789012
+    assert cfg.initial.offset == ((0.0, 0.0), (1.5, -2.0), (3.0, 0.25))
+    assert cfg.initial.rotation == (0.0, 30.0, 90.0)
+    assert config_from_dict(WITH_FILAMENTS).model.filaments == 2
+    assert config_from_dict(WITH_FILAMENTS).filament_kinds == ("frozen", "flexible")
+
+
+def test_frozen_dataclasses():
+    cfg = Config()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.model.beads = 5  # type: ignore[misc]
+
+
+@pytest.mark.parametrize("d,key", [
+    ({"model": {"bead": 31}}, "model.bead"),
+    ({"run": {"tmie": 1.0}}, "run.tmie"),
+    ({"modle": {}}, "modle"),
+    ({"filament": [{"shape": "frozen", "chi3z": 1.0}]}, "filament[0].chi3z"),
+])
+def test_unknown_key_or_section_named(d, key):
+    with pytest.raises(ConfigError) as e:
+        config_from_dict(d)
+    assert e.value.key == key
+    assert key in str(e.value)
+
+
+# (section, key, bad value): out of range, wrong type, non-finite, not a choice
+BAD_VALUES = [
+    ("model", "beads", 2), ("model", "beads", 0), ("model", "beads", 3.5), ("model", "beads", "31"),
+    ("model", "beads", True), ("model", "filaments", 0), ("model", "field", -1.0),
+    ("model", "field", math.nan), ("model", "field", math.inf), ("model", "bond_stiffness", 0.0),
+    ("model", "yukawa_screening", 0.0), ("model", "bending", -0.1),
+    ("hydrodynamics", "mobility", "stokes"), ("hydrodynamics", "mobility", 1),
+    ("noise", "kT", -1.0), ("noise", "seed", -1), ("noise", "amplitude", "small"),
+    ("integrator", "method", "rk4"), ("integrator", "dt", 0.0), ("integrator", "dt", -0.01),
+    ("integrator", "tolerance", 0.0), ("integrator", "tolerance", 2.0),
+    ("run", "time", 0.0), ("run", "platform", "Metal"), ("run", "report_interval", -1.0),
+    ("initial", "layout", "helix"), ("initial", "separation", -1.0),
+]
+
+
+@pytest.mark.parametrize("section,key,value", BAD_VALUES, ids=[f"{s}.{k}={v!r}" for s, k, v in BAD_VALUES])
+def test_bad_value_names_key_and_allowed(section, key, value):
+    with pytest.raises(ConfigError) as e:
+        config_from_dict({section: {key: value}})
+    assert e.value.key == f"{section}.{key}"
+    assert "allowed" in str(e.value)
+
+
+# (section, key, value at the boundary that is allowed)
+EDGE_OK = [
+    ("model", "beads", 3), ("model", "field", 0.0), ("model", "bending", 0.0), ("noise", "seed", 0),
+    ("integrator", "tolerance", 1.0), ("model", "beads", 31.0),  # an integral float is an integer
+]
+
+
+@pytest.mark.parametrize("section,key,value", EDGE_OK)
+def test_boundaries_allowed(section, key, value):
+    cfg = config_from_dict({section: {key: value}})
+    assert getattr(getattr(cfg, section), key) == value
+
+
+@pytest.mark.parametrize("d,key", [
+    ({"run": {"time": 1.0, "report_interval": 2.0}}, "run.report_interval"),
+    ({"integrator": {"dt_min": 1.0, "dt_max": 0.5}}, "integrator.dt_min"),
+    ({"noise": {"kT": 1.0}, "hydrodynamics": {"mobility": "oseen"}}, "noise.kT"),
+    ({"model": {"filaments": 2}, "initial": {"rotation": [1.0, 2.0, 3.0]}}, "initial.rotation"),
+    ({"model": {"filaments": 2}, "initial": {"offset": [[0, 0]]}}, "initial.offset"),
+    ({"initial": {"offset": [[0, 0, 1]]}}, "initial.offset[0]"),
+    ({"initial": {"layout": "file"}}, "initial.positions"),
+    ({"model": {"filaments": 3}, "filament": [{}, {}]}, "model.filaments"),
+])
+def test_cross_checks_name_key(d, key):
+    with pytest.raises(ConfigError) as e:
+        config_from_dict(d)
+    assert e.value.key == key
+
+
+def test_replace_validates():
+    cfg = Config().replace("model", field=1500.0)
+    assert cfg.model.field == 1500.0 and Config().model.field == 1000.0
+    with pytest.raises(ConfigError) as e:
+        Config().replace("model", beads=1)
+    assert e.value.key == "model.beads"
+
+
+@pytest.mark.parametrize("text,expect", [
+    ("model.field=1500", {"model": {"field": 1500}}),
+    ("model.field = 1.5e3", {"model": {"field": 1500.0}}),
+    ("hydrodynamics.mobility=oseen", {"hydrodynamics": {"mobility": "oseen"}}),
+    ('hydrodynamics.mobility="free"', {"hydrodynamics": {"mobility": "free"}}),
+    ("initial.rotation=[0, 90]", {"initial": {"rotation": [0, 90]}}),
+])
+def test_parse_override(text, expect):
+    assert parse_override(text) == expect
+
+
+@pytest.mark.parametrize("text", ["model.field", "field=3", "a.b.c=1", ".x=1", "model.=1"])
+def test_parse_override_bad_syntax(text):
+    with pytest.raises(ConfigError) as e:
+        parse_override(text)
+    assert e.value.key == "--set"
+
+
+def test_load_config_errors(tmp_path):
+    with pytest.raises(ConfigError) as e:
+        load_config(tmp_path / "missing.toml")
+    assert e.value.key == "CONFIG"
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[model\nbeads = 3")
+    with pytest.raises(ConfigError) as e:
+        load_config(bad)
+    assert e.value.key == "CONFIG" and "TOML" in str(e.value)
+    with pytest.raises(ConfigError):
+        load_config(tmp_path)  # a directory
+
+
+def test_overrides_merge_over_file(tmp_path):
+    p = tmp_path / "c.toml"
+    p.write_text("[model]\nbeads = 11\nfield = 10.0\n")
+    cfg = load_config(p, {"model": {"field": 20.0}})
+    assert (cfg.model.beads, cfg.model.field) == (11, 20.0)
+
+
+def test_relative_positions_path_resolved_against_file(tmp_path):
+    import numpy as np
+
+    np.save(tmp_path / "p.npy", np.zeros((31, 3)))
+    p = tmp_path / "c.toml"
+    p.write_text('[initial]\nlayout = "file"\npositions = "p.npy"\n')
+    cfg = load_config(p)
+    assert cfg.initial.positions == str(tmp_path / "p.npy")
+
+
+def test_reference_markdown_lists_every_key():
+    md = params.reference_markdown()
+    for section, key, _ in DEFAULTS:
+        assert f"`{key}`" in md
+    assert "### `[model]`" in md
