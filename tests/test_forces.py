@@ -102,11 +102,12 @@ def test_force_groups_table():
 def test_group_forces_and_energy_match_reference(case, platform, term):
     model, pos, params = case
     nf = params[0]
-    if term == "yukawa" and nf == 1:
-        pytest.skip("no Yukawa force for a single filament")
     ctx = make_context(model.system, platform, 1)
     ctx.setPositions(pos)
     U, F = _group_state(ctx, FORCE_GROUPS[term])
+    if term == "yukawa" and nf == 1:  # no Yukawa force at all for one filament
+        assert U == 0.0 and np.all(F == 0.0)
+        return
     Ur, Fr = _reference(term, pos, *params)
     if term == "yukawa":
         # the configuration must exercise inside- and outside-cutoff cross pairs
