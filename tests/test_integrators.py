@@ -214,3 +214,16 @@ def test_rosenbrock_stable_at_large_fixed_step(simulation_factory, mobility):
         out.append(mode_amplitudes(sim.positions, 31)[..., 2, 2])
     assert sim.integrator.n_rejected == 0
     np.testing.assert_allclose(out[0], out[1], rtol=1e-3, atol=1e-5)
+
+
+@pytest.mark.validate
+def test_implicit_and_explicit_agree_long(simulation_factory):
+    """As test_implicit_and_explicit_agree, B = 1000 to t = 60 (30 000 Euler steps,
+    χ₂,z well into the nonlinear bending): agreement to 0.5 %."""
+    chi = []
+    for integ in (ExplicitEuler(0.002), None):
+        sim = simulation_factory(integrator_obj=integ, model=dict(field=1000.0), run=dict(time=60.0, report_interval=60.0))
+        sim.run_until(60.0)
+        chi.append(mode_amplitudes(sim.positions, 31)[..., 2, 2])
+    assert abs(chi[0][0]) > 1.0
+    np.testing.assert_allclose(chi[1], chi[0], rtol=5e-3)
