@@ -83,7 +83,7 @@ class Dynamics:
         self.kappa = cfg.bending
         self.B = cfg.field
         self.K_bend = np.kron(Fk.bending_matrix(model.beads, self.kappa), np.eye(3))
-        self._H_cache = (None, None)  # (positions array, dense H at them)
+        self._H_cache = (None, None)  # (copy of the positions, dense H at them)
         sl = model.filament_slices()
         self.flexible = [k for k, kind in enumerate(model.kinds) if kind == "flexible"]
         self.frozen = [np.arange(sl[k].start, sl[k].stop) for k, kind in enumerate(model.kinds) if kind == "frozen"]
@@ -127,11 +127,11 @@ class Dynamics:
         return F
 
     def mobility_matrix(self, pos: np.ndarray) -> np.ndarray:
-        """Dense mobility (3n, 3n) at ``pos`` (the last one is cached by array identity)."""
+        """Dense mobility (3n, 3n) at ``pos`` (the last one is cached, keyed by the positions' values)."""
         cached_pos, H = self._H_cache
-        if cached_pos is not pos:
+        if cached_pos is None or not np.array_equal(cached_pos, pos):
             H = mob.mobility_matrix(pos, self.mobility)
-            self._H_cache = (pos, H)
+            self._H_cache = (np.array(pos, dtype=np.float64), H)
         return H
 
     def apply_mobility(self, pos: np.ndarray, F: np.ndarray) -> np.ndarray:
