@@ -162,10 +162,10 @@ def _h5_series_time(grp, T: int):
 
 
 def _load_h5(path: Path) -> RunData:
-    import h5py
+    from .h5md import open_h5md
 
     try:
-        f = h5py.File(path, "r")
+        f = open_h5md(str(path))  # also a file left flagged "open for SWMR writing" by a killed run
     except OSError as exc:
         raise ConfigError(key="RUN_DIR", message=f"cannot open {path}: {exc}") from None
     with f:

@@ -220,9 +220,12 @@ class SedimentationSimulation:
 
     # ------------------------------------------------------------------ stepping
     def _one_step(self, dt_limit: float) -> None:
-        new, h = self.integrator.advance(self.dynamics, self.positions, self.time, dt_limit)
-        if self.noise.active:
-            new = new + self.noise.increment(self.dynamics, self.positions, h, self.time)
+        if getattr(self.integrator, "stochastic", False):  # noise inside its linear solve
+            new, h = self.integrator.advance(self.dynamics, self.positions, self.time, dt_limit, noise=self.noise)
+        else:
+            new, h = self.integrator.advance(self.dynamics, self.positions, self.time, dt_limit)
+            if self.noise.active:
+                new = new + self.noise.increment(self.dynamics, self.positions, h, self.time)
         self.positions = new
         self.time += h
         self.currentStep += 1

@@ -5,7 +5,19 @@ dt_limit)`` takes one accepted step of at most ``dt_limit`` and returns the new
 positions and the step actually taken; the driver adds noise and reports.
 
 * :class:`ExplicitEuler` — r ← r + dt·v(r), fixed dt; the reference.  Stable only
-  for dt ≲ 0.004 with the default bond stiffness k_b = 100.
+  for dt < 2/λ_max(H·K): 0.0048 free-draining and 0.019 with RPY at the default
+  bond stiffness k_b = 100 (the brief's dt = 0.004 is safe for both).
+* :class:`ThetaMaruyama` — for thermal noise: the linearly implicit θ = ½
+  (Crank–Nicolson) Euler–Maruyama step with the noise *inside* the linear solve,
+  fixed dt::
+
+      (I − (h/2) W) Δ = h v(r) + √(2k_BT h) H^{1/2} ξ (+ √(2Dh) ξ'),   r ← r + Δ
+
+  For the linearised bonded dynamics (W = J) its stationary covariance is exactly
+  k_BT K⁻¹ at any h, so bond and bending fluctuations obey equipartition even when
+  h is far above the bond relaxation time.  (Adding the noise after a stiff
+  implicit step, as the adaptive integrator would, inflates ⟨δl²⟩ roughly
+  by (1 + λh)²/(2λh) and is refused for k_BT > 0.)
 * :class:`RosenbrockW` — the two-stage, second-order Rosenbrock-W method ROS2
   (Verwer, Spee, Blom & Hundsdorfer, SIAM J. Sci. Comput. 20, 1456 (1999)),
   γ = 1 + 1/√2::
@@ -101,9 +113,9 @@ class RosenbrockW(_Base):
         self.last_error = 0.0
 
     # ---------------------------------------------------------------- linear algebra
-    def _factor(self, dyn, pos: np.ndarray, h: float):
+    def _factor(self, dyn, pos: np.ndarray, h: float, gamma: float = GAMMA_ROS2):
         """LU factors of M_k = I + γh H_kk K_k for every flexible filament k."""
-        g = GAMMA_ROS2 * h
+        g = gamma * h
         out = []
         for k in dyn.flexible:
             Hk = dyn.filament_mobility(pos, k)
@@ -158,8 +170,40 @@ class RosenbrockW(_Base):
                 )
 
 
+class ThetaMaruyama(RosenbrockW):
+    """Fixed-step linearly implicit Crank–Nicolson–Maruyama (θ = ½), noise inside the solve.
+
+    ``stochastic = True`` tells the driver to pass its :class:`~openmm_sedim.noise.Noise`
+    to :meth:`advance` instead of adding the increment itself.
+    """
+
+    name = "theta"
+    adaptive = False
+    stochastic = True
+    THETA = 0.5
+
+    def __init__(self, dt: float):
+        super().__init__(dt, tolerance=1.0, dt_min=0.0, dt_max=dt)
+
+    def advance(self, dyn, pos: np.ndarray, t: float, dt_limit: float = math.inf, noise=None):
+        h = min(self.dt, dt_limit)
+        v0 = dyn.velocity(pos)
+        rhs = h * v0
+        if noise is not None and noise.active:
+            rhs = rhs + noise.increment(dyn, pos, h, t)
+        lus = self._factor(dyn, pos, h, self.THETA)
+        new = pos + self._solve(dyn, lus, rhs)
+        if not np.all(np.isfinite(new)):
+            raise BlowUpError("nan", f"positions became non-finite in a theta step of dt = {h:g}; reduce integrator.dt", t)
+        self.n_accepted += 1
+        self.last_dt = h
+        return new, h
+
+
 def make_integrator(params):
     """Integrator from :class:`~openmm_sedim.params.IntegratorParams`."""
     if params.method == "euler":
         return ExplicitEuler(params.dt)
+    if params.method == "theta":
+        return ThetaMaruyama(params.dt)
     return RosenbrockW(params.dt, params.tolerance, params.dt_min, params.dt_max)

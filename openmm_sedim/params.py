@@ -75,7 +75,7 @@ class NoiseParams:
 class IntegratorParams:
     """``[integrator]``: time stepping."""
 
-    method: str = _p("rosenbrock", "rosenbrock: adaptive linearly implicit (Rosenbrock-W, order 2); euler: fixed-step explicit", choices=("rosenbrock", "euler"))
+    method: str = _p("rosenbrock", "rosenbrock: adaptive linearly implicit (Rosenbrock-W, order 2); euler: fixed-step explicit; theta: fixed-step linearly implicit Crank–Nicolson–Maruyama, needed for thermal noise (exact equipartition of the bonded modes at any dt)", choices=("rosenbrock", "euler", "theta"))
     dt: float = _p(0.01, "time step of euler; initial step of rosenbrock [γ₀b³/κ]", 0.0, 1e6, lo_open=True)
     tolerance: float = _p(1e-4, "rosenbrock: local error tolerance per bead coordinate [b]", 0.0, 1.0, lo_open=True)
     dt_min: float = _p(1e-7, "rosenbrock: smallest step before the run is stopped [γ₀b³/κ]", 0.0, 1e6, lo_open=True)
@@ -193,7 +193,11 @@ def _check_number(key: str, value: Any, meta: dict, integer: bool):
             value = int(value)
         else:
             raise ConfigError(key, f"must be an integer, got {value!r}; allowed: {_range_text(meta)}")
-    if not math.isfinite(value):
+    try:
+        finite = math.isfinite(value)
+    except OverflowError:  # an integer beyond float range (TOML allows them)
+        finite = False
+    if not finite:
         raise ConfigError(key, f"must be finite, got {value!r}; allowed: {_range_text(meta)}")
     lo, hi = meta["lo"], meta["hi"]
     bad = (lo is not None and (value < lo or (meta["lo_open"] and value == lo))) or (hi is not None and value > hi)
@@ -285,6 +289,9 @@ def config_from_dict(d: dict) -> Config:
         raise ConfigError("run.report_interval", f"{run.report_interval:g} exceeds run.time = {run.time:g}")
     if integ.dt_min > integ.dt_max:
         raise ConfigError("integrator.dt_min", f"{integ.dt_min:g} exceeds integrator.dt_max = {integ.dt_max:g}")
+    if secs["noise"].kT > 0 and integ.method == "rosenbrock":
+        raise ConfigError("integrator.method", "thermal noise (noise.kT > 0) needs method = \"theta\" (or \"euler\" with a small dt): "
+                          "the adaptive step grows past the bond relaxation time and breaks equipartition")
     if secs["noise"].kT > 0 and secs["hydrodynamics"].mobility == "oseen":
         raise ConfigError("noise.kT", "thermal noise needs a positive-definite mobility; the paper's Oseen tensor is not (use mobility = \"rpy\" or \"free\")")
     if n > 1 and model.yukawa_cutoff <= 0:

@@ -345,8 +345,7 @@ def test_argparse_errors_exit_2(capsys):
         assert rc == 2 and "error:" in err, (argv, err)
 
 
-@pytest.mark.xfail(strict=True, reason="params._check_number: math.isfinite(int) overflows for ints beyond float "
-                   "(TOML allows only 64-bit ints, but tomllib parses any); fix belongs in params.py")
 def test_huge_integer_is_a_config_error():
+    """tomllib parses integers beyond float range; math.isfinite(int) used to overflow."""
     with pytest.raises(ConfigError):
         params.config_from_dict({"model": {"field": 10**400}})

@@ -43,9 +43,10 @@ def _cov_se(C, M):
 
 
 # ----------------------------------------------------------------------------- seeding
-def _trajectory(simulation_factory, seed, integ, noise, steps=40):
+def _trajectory(simulation_factory, seed, integ, noise, steps=40, method="rosenbrock"):
     sim = simulation_factory(integrator_obj=integ, model=dict(beads=7, filaments=2, field=500.0),
-                             initial=dict(separation=5.0), noise=dict(seed=seed, **noise))
+                             initial=dict(separation=5.0), noise=dict(seed=seed, **noise),
+                             integrator=dict(method=method, dt=0.01))
     out = []
     for _ in range(steps // 10):
         sim.step(10)
@@ -55,12 +56,15 @@ def _trajectory(simulation_factory, seed, integ, noise, steps=40):
 
 @pytest.mark.parametrize("noise", [dict(amplitude=1e-3), dict(kT=0.005), dict(amplitude=1e-3, kT=0.005)],
                          ids=["weak", "thermal", "both"])
-@pytest.mark.parametrize("method", ["euler", "rosenbrock"])
+@pytest.mark.parametrize("method", ["euler", "rosenbrock", "theta"])
 def test_seeded_noise_reproducible(simulation_factory, noise, method):
+    if method == "rosenbrock" and "kT" in noise:
+        pytest.skip("thermal noise is refused with the adaptive integrator (see test_rosenbrock_refuses_thermal)")
     mk = (lambda: ExplicitEuler(0.002)) if method == "euler" else (lambda: None)
-    a = _trajectory(simulation_factory, 7, mk(), noise)
-    b = _trajectory(simulation_factory, 7, mk(), noise)
-    c = _trajectory(simulation_factory, 8, mk(), noise)
+    cfg_method = "euler" if method == "euler" else method
+    a = _trajectory(simulation_factory, 7, mk(), noise, method=cfg_method)
+    b = _trajectory(simulation_factory, 7, mk(), noise, method=cfg_method)
+    c = _trajectory(simulation_factory, 8, mk(), noise, method=cfg_method)
     np.testing.assert_array_equal(a, b)  # bitwise: same seed, same trajectory
     assert np.max(np.abs(a - c)) > 1e-4  # a different seed differs by the noise scale
 
@@ -133,7 +137,8 @@ def _com_msd(simulation_factory, integ, n_fil, beads, kT, t_end):
         integrator_obj=integ,
         model=dict(beads=beads, filaments=n_fil, field=0.0, yukawa_strength=0.0),
         hydrodynamics=dict(mobility="free"), initial=dict(separation=50.0),
-        noise=dict(kT=kT, seed=3), run=dict(time=t_end, report_interval=t_end))
+        noise=dict(kT=kT, seed=3), run=dict(time=t_end, report_interval=t_end),
+        integrator=dict(method="euler", dt=0.002))
     c0 = sim.com_positions().copy()
     sim.run_until(t_end)
     sim.check_state()
@@ -145,7 +150,7 @@ def test_filament_com_diffusion_through_driver(simulation_factory):
     filaments (bonds, bending on) far apart, thermal noise kT = 0.1: the internal
     forces cancel in the centre of mass, which diffuses with D = kT/(Nγ₀):
     ⟨ΔR²⟩ = 6 kT t/(N γ₀).  300 filaments, t = 0.5; tolerance 4 SE =
-    4·√(2/(3·300)) ≈ 19 %.  (Not with Rosenbrock: see test_bond_equipartition.)"""
+    4·√(2/(3·300)) ≈ 19 %.  (Rosenbrock refuses thermal noise: see test_rosenbrock_refuses_thermal.)"""
     M, N, kT, t = 300, 3, 0.1, 0.5
     val = _com_msd(simulation_factory, ExplicitEuler(0.002), M, N, kT, t)
     expect = 6 * kT * t / (N * ref.GAMMA0)
@@ -161,39 +166,42 @@ def test_filament_com_diffusion_high_statistics(simulation_factory):
     assert abs(val - expect) < N_SE * math.sqrt(2 / (3 * M)) * expect, (val, expect)
 
 
-BUG_ROS_NOISE = (
-    "bug: driver adds thermal noise √(2kT h)·H^½ξ after a Rosenbrock step whose length h "
-    "is set by the deterministic error estimate only, so h ≫ 1/(k_b μ) and the bond "
-    "fluctuations are far above equipartition (rpy: ⟨δl²⟩ ≈ 8 kT/k_b; free: blow-up at t ≈ 0.06)"
-)
+def test_rosenbrock_refuses_thermal():
+    """The adaptive step would grow past the bond relaxation time; with noise added after
+    the step that inflated ⟨δl²⟩ ≈ 8× (RPY) or blew up (free).  Refused at config time."""
+    from openmm_sedim.errors import ConfigError
+    from openmm_sedim.params import config_from_dict
+
+    with pytest.raises(ConfigError) as e:
+        config_from_dict({"noise": {"kT": 0.01}, "integrator": {"method": "rosenbrock"}})
+    assert e.value.key == "integrator.method" and "theta" in str(e.value)
 
 
-@pytest.mark.parametrize(
-    "mobility,integ",
-    [
-        ("free", "euler"),
-        pytest.param("free", "rosenbrock", marks=pytest.mark.xfail(strict=True, reason=BUG_ROS_NOISE)),
-        pytest.param("rpy", "rosenbrock", marks=pytest.mark.xfail(strict=True, reason=BUG_ROS_NOISE)),
-    ],
-)
+@pytest.mark.parametrize("mobility,integ", [("free", "euler"), ("free", "theta"), ("rpy", "theta")])
 def test_bond_equipartition(simulation_factory, mobility, integ):
-    """Thermal equilibrium of the bonds: ⟨(l − b)²⟩ = k_BT/k_b (bending 0, B = 0;
-    bond vectors of a free chain are independent, so the 2970 samples — 270
-    bonds × 11 times, spaced 10 bond relaxation times — give SE = √(2/n) ≈ 2.6 %).
-    Explicit Euler at dt = 2e-4 inflates the variance by ≈ 1/(1 − λ̄dt/2) ≈ 2 %
-    (λ̄ = 2k_b); tolerance 4 SE around that.  Measured: Euler 1.053."""
-    kT, kb, N, M, T = 0.01, 100.0, 10, 30, 0.6
+    """Thermal equilibrium of the bonds: var(l − b) = k_BT/k_b (bending 0, B = 0).
+
+    Bond vectors of a free chain are independent at equal times; samples are taken
+    every 0.25 ≥ 2.5 slowest bond relaxation times (1/λ_min ≈ 0.1 for N = 10), from
+    t = 0.5 to 3, so the 270 bonds × 11 times are close to independent and
+    SE = √(2/n) ≈ 2.6 %; tolerance 4 SE.  (Sampling every 0.05 from a 0.6-long run,
+    as first written, left correlated samples: two seeds of explicit Euler gave
+    1.05 and 1.12.)  Explicit Euler at dt = 2e-4 inflates the variance by
+    ≈ 1/(1 − λ̄dt/2) ≈ 2 % (λ̄ = 2k_b).  The θ = ½ integrator runs at dt = 0.02 =
+    4/λ̄ (explicit Euler would be unstable there) and must show no bias."""
+    kT, kb, N, M, T = 0.01, 100.0, 10, 30, 3.0
     sim = simulation_factory(
         integrator_obj=ExplicitEuler(2e-4) if integ == "euler" else None,
         model=dict(beads=N, filaments=M, field=0.0, bending=0.0, bond_stiffness=kb, yukawa_strength=0.0),
         hydrodynamics=dict(mobility=mobility), initial=dict(separation=50.0),
-        noise=dict(kT=kT, seed=2), run=dict(time=T, report_interval=T))
+        noise=dict(kT=kT, seed=2), run=dict(time=T, report_interval=T),
+        integrator=dict(method="theta" if integ == "theta" else "euler", dt=0.02 if integ == "theta" else 2e-4))
     samples = []
-    for t in np.arange(0.1, T + 1e-9, 0.05):
+    for t in np.arange(0.5, T + 1e-9, 0.25):
         sim.run_until(t)
         x = sim.positions.reshape(M, N, 3)
         samples.append(np.linalg.norm(np.diff(x, axis=1), axis=2).ravel() - 1.0)
     s = np.concatenate(samples)
-    ratio = float(np.mean(s**2)) / (kT / kb)
+    ratio = float(np.var(s)) / (kT / kb)
     bias = 1.0 / (1.0 - 2 * kb * 2e-4 / 2) if integ == "euler" else 1.0
     assert abs(ratio - bias) < N_SE * math.sqrt(2 / len(s)), ratio

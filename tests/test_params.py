@@ -137,7 +137,8 @@ def test_boundaries_allowed(section, key, value):
 @pytest.mark.parametrize("d,key", [
     ({"run": {"time": 1.0, "report_interval": 2.0}}, "run.report_interval"),
     ({"integrator": {"dt_min": 1.0, "dt_max": 0.5}}, "integrator.dt_min"),
-    ({"noise": {"kT": 1.0}, "hydrodynamics": {"mobility": "oseen"}}, "noise.kT"),
+    ({"noise": {"kT": 1.0}, "hydrodynamics": {"mobility": "oseen"}, "integrator": {"method": "theta"}}, "noise.kT"),
+    ({"noise": {"kT": 1.0}}, "integrator.method"),
     ({"model": {"filaments": 2}, "initial": {"rotation": [1.0, 2.0, 3.0]}}, "initial.rotation"),
     ({"model": {"filaments": 2}, "initial": {"offset": [[0, 0]]}}, "initial.offset"),
     ({"initial": {"offset": [[0, 0, 1]]}}, "initial.offset[0]"),

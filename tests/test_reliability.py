@@ -356,7 +356,7 @@ def test_indefinite_mobility_in_thermal_run(tmp_path, capsys, monkeypatch):
     from openmm_sedim.dynamics import Dynamics
 
     monkeypatch.setattr(Dynamics, "mobility_matrix", lambda self, pos: mob.mobility_matrix(pos, "oseen"))
-    d = {"model": {"beads": 11, "filaments": 2}, "noise": {"kT": 1e-3}, "initial": {"separation": 20.0},
+    d = {"model": {"beads": 11, "filaments": 2}, "noise": {"kT": 1e-3}, "integrator": {"method": "theta", "dt": 0.01}, "initial": {"separation": 20.0},
          "run": {"time": 5.0, "report_interval": 1.0}}
     _assert_blowup(*_run_cli(tmp_path, d, capsys), "mobility_indefinite")
 
