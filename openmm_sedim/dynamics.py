@@ -39,22 +39,26 @@ def make_context(system: openmm.System, platform: str = "Reference", threads: in
 
 
 def bonded_hessian(pos: np.ndarray, beads: int, k_bond: float, kappa: float, K_bend: np.ndarray | None = None) -> np.ndarray:
-    """Hessian ∂²U/∂r² of bonds + bending of one filament, shape (3N, 3N).
+    """Hessian ∂²U/∂r² of bonds + bending per filament.
 
-    ``K_bend`` is the constant bending Hessian kron(K, I₃), (3N, 3N) (computed if not given).
+    ``pos`` holds whole filaments, shape (m·N, 3); returns (m, 3N, 3N) — or (3N, 3N)
+    when ``pos`` is a single filament of shape (N, 3).  ``K_bend`` is the constant
+    bending Hessian kron(K, I₃), (3N, 3N) (computed if not given).
     """
     N = beads
+    pos = np.asarray(pos, dtype=np.float64)
+    m = len(pos) // N
     if K_bend is None:
         K_bend = np.kron(Fk.bending_matrix(N, kappa), np.eye(3))
-    K = K_bend.copy()
-    blocks = Fk.bond_hessian_blocks(pos, N, k_bond)  # (N-1, 3, 3)
-    K4 = K.reshape(N, 3, N, 3)
+    K = np.repeat(K_bend[None], m, axis=0)
+    blocks = Fk.bond_hessian_blocks(pos, N, k_bond).reshape(m, N - 1, 3, 3)
+    K5 = K.reshape(m, N, 3, N, 3)
     i = np.arange(N - 1)
-    K4[i, :, i, :] += blocks
-    K4[i + 1, :, i + 1, :] += blocks
-    K4[i, :, i + 1, :] -= blocks
-    K4[i + 1, :, i, :] -= blocks
-    return K
+    K5[:, i, :, i, :] += blocks.transpose(1, 0, 2, 3)
+    K5[:, i + 1, :, i + 1, :] += blocks.transpose(1, 0, 2, 3)
+    K5[:, i, :, i + 1, :] -= blocks.transpose(1, 0, 2, 3)
+    K5[:, i + 1, :, i, :] -= blocks.transpose(1, 0, 2, 3)
+    return K[0] if pos.ndim == 2 and m == 1 and len(pos) == N else K
 
 
 class Dynamics:
@@ -102,10 +106,14 @@ class Dynamics:
 
     # ------------------------------------------------------------------ pieces
     def _use_dense(self) -> bool:
+        """Dense H for the product?  Frozen/rigid bodies need the matrix; a single
+        filament reuses the H that the implicit integrator's Jacobian needs anyway;
+        otherwise ``"auto"`` leaves the choice to :func:`mobility_fast.mobility_apply`
+        (matrix-free numba from 64 beads, about 8× faster than dense at 100 beads)."""
         if self.method == "dense" or self.frozen or self.rigid:
             return True
         if self.method == "auto":
-            return self.model.n_beads <= 600
+            return self.model.n_filaments == 1
         return False
 
     def set_field(self, B: float) -> None:
@@ -172,3 +180,22 @@ class Dynamics:
         """Hessian of the bonded energy of filament k, (3N, 3N)."""
         s = self.model.filament_slices()[k]
         return bonded_hessian(pos[s], self.model.beads, self.k_bond, self.kappa, self.K_bend)
+
+    def flexible_blocks(self, pos: np.ndarray):
+        """Self-mobility blocks H_kk and bonded Hessians K_k of all flexible filaments.
+
+        Returns two arrays of shape (n_flexible, 3N, 3N), computed batched (no loop
+        over filaments).
+        """
+        N = self.model.beads
+        x = np.asarray(pos, dtype=np.float64).reshape(self.model.n_filaments, N, 3)[self.flexible]
+        if self.model.n_filaments == 1:
+            H = self.mobility_matrix(pos)[None]
+        elif self.mobility == "rpy" and self.method != "dense":
+            from .mobility_fast import rpy_blocks
+
+            H = rpy_blocks(x)
+        else:
+            H = mob.mobility_matrix(x, self.mobility)
+        K = bonded_hessian(x.reshape(-1, 3), N, self.k_bond, self.kappa, self.K_bend)
+        return H, K

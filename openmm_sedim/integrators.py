@@ -116,15 +116,13 @@ class RosenbrockW(_Base):
     def _factor(self, dyn, pos: np.ndarray, h: float, gamma: float = GAMMA_ROS2):
         """LU factors of M_k = I + γh H_kk K_k for every flexible filament k."""
         g = gamma * h
-        out = []
-        for k in dyn.flexible:
-            Hk = dyn.filament_mobility(pos, k)
-            Kk = dyn.stiffness(pos, k)
-            M = Hk @ Kk
-            M *= g
-            M[np.diag_indices_from(M)] += 1.0
-            out.append(sla.lu_factor(M, check_finite=False))
-        return out
+        if not dyn.flexible:
+            return []
+        H, K = dyn.flexible_blocks(pos)
+        M = np.matmul(H, K)
+        M *= g
+        M += np.eye(M.shape[-1])
+        return [sla.lu_factor(Mk, check_finite=False) for Mk in M]
 
     @staticmethod
     def _solve(dyn, lus, rhs: np.ndarray) -> np.ndarray:

@@ -29,35 +29,38 @@ MOBILITIES = ("rpy", "oseen", "free")
 
 
 def _pairs(pos: np.ndarray):
-    """Pair separations r_ij = r_i − r_j, distances and unit vectors (diagonal r̂ = 0)."""
+    """Pair separations r_ij = r_i − r_j, distances and unit vectors (diagonal r̂ = 0).
+
+    ``pos`` is (n, 3) or a batch (..., n, 3).
+    """
     pos = np.asarray(pos, dtype=np.float64)
-    rij = pos[:, None, :] - pos[None, :, :]
-    r = np.sqrt(np.einsum("ijk,ijk->ij", rij, rij))
-    n = len(pos)
+    rij = pos[..., :, None, :] - pos[..., None, :, :]
+    r = np.sqrt(np.einsum("...ijk,...ijk->...ij", rij, rij))
+    n = pos.shape[-2]
     r_safe = r + np.eye(n)  # avoid 0/0 on the diagonal
-    rhat = rij / r_safe[:, :, None]
+    rhat = rij / r_safe[..., None]
     return r, r_safe, rhat
 
 
 def _assemble(a_coef: np.ndarray, b_coef: np.ndarray, rhat: np.ndarray) -> np.ndarray:
-    """Blocks a_ij I + b_ij r̂r̂ laid out as a (3n, 3n) matrix (built in place, no transpose copy)."""
-    n = len(a_coef)
-    rt = rhat.transpose(0, 2, 1)  # rt[i, α, j] = r̂_ij,α
-    out = (b_coef[:, None, :, None] * rt[:, :, :, None]) * rhat[:, None, :, :]  # (n, 3, n, 3)
-    idx = np.arange(3)
-    out[:, idx, :, idx] += a_coef[None, :, :]
-    return out.reshape(3 * n, 3 * n)
+    """Blocks a_ij I + b_ij r̂r̂ laid out as a (..., 3n, 3n) matrix (built in place, no transpose copy)."""
+    n = a_coef.shape[-1]
+    rt = np.swapaxes(rhat, -1, -2)  # rt[..., i, α, j] = r̂_ij,α
+    out = (b_coef[..., :, None, :, None] * rt[..., :, :, :, None]) * rhat[..., :, None, :, :]  # (..., n, 3, n, 3)
+    for k in range(3):
+        out[..., :, k, :, k] += a_coef
+    return out.reshape(out.shape[:-4] + (3 * n, 3 * n))
 
 
 def oseen_tensor(pos: np.ndarray, gamma0: float = GAMMA0, b: float = BOND_LENGTH) -> np.ndarray:
-    """The paper's Oseen mobility (eq. 6), shape (3n, 3n) [1/γ₀].
+    """The paper's Oseen mobility (eq. 6), shape (3n, 3n) [1/γ₀] (or (..., 3n, 3n) for a batch).
 
     Coincident beads of different index (r = 0) are not allowed.
     """
     r, r_safe, rhat = _pairs(pos)
-    n = len(r)
+    n = r.shape[-1]
     off = ~np.eye(n, dtype=bool)
-    if np.any(r[off] == 0.0):
+    if np.any(r[..., off] == 0.0):
         raise ValueError("oseen_tensor: two beads coincide (r = 0); the Oseen tensor diverges there")
     c = np.where(off, 3.0 * b / (8.0 * gamma0 * r_safe), 0.0)
     a_coef = c + np.eye(n) / gamma0
@@ -66,6 +69,9 @@ def oseen_tensor(pos: np.ndarray, gamma0: float = GAMMA0, b: float = BOND_LENGTH
 
 def rpy_tensor(pos: np.ndarray, a: float = BEAD_RADIUS, eta: float = VISCOSITY) -> np.ndarray:
     """Rotne–Prager–Yamakawa mobility with the overlap correction, shape (3n, 3n).
+
+    ``pos`` may be a batch (..., n, 3) of independent bead sets (→ (..., 3n, 3n)),
+    e.g. the self-mobility blocks of all filaments at once.
 
     Positive definite for every configuration.  With the defaults a = b/2 and
     η = γ₀/(3πb) the self term is I/γ₀ and the far field equals the Oseen tensor.
@@ -85,9 +91,10 @@ def rpy_tensor(pos: np.ndarray, a: float = BEAD_RADIUS, eta: float = VISCOSITY) 
 
 
 def free_draining_tensor(pos: np.ndarray, gamma0: float = GAMMA0) -> np.ndarray:
-    """Free-draining mobility H = I/γ₀, shape (3n, 3n)."""
-    n = len(np.asarray(pos))
-    return np.eye(3 * n) / gamma0
+    """Free-draining mobility H = I/γ₀, shape (3n, 3n) (or (..., 3n, 3n) for a batch)."""
+    pos = np.asarray(pos)
+    n = pos.shape[-2]
+    return np.broadcast_to(np.eye(3 * n) / gamma0, pos.shape[:-2] + (3 * n, 3 * n)).copy()
 
 
 def mobility_matrix(pos: np.ndarray, kind: str = "rpy") -> np.ndarray:

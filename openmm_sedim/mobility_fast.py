@@ -541,6 +541,68 @@ def warmup(parallel: bool = False) -> float:
 
 
 # --------------------------------------------------------------------------- #
+# dense blocks (numba twin of mobility.rpy_tensor for a batch of bead sets)
+# --------------------------------------------------------------------------- #
+@njit(cache=True, fastmath=False)
+def _rpy_blocks_kernel(X, a, eta, out):  # pragma: no cover - compiled
+    m, n, _ = X.shape
+    c_near = 1.0 / (6.0 * math.pi * eta * a)
+    for k in range(m):
+        for i in range(n):
+            for al in range(3):
+                for be in range(3):
+                    out[k, 3 * i + al, 3 * i + be] = c_near if al == be else 0.0
+            for j in range(i + 1, n):
+                d0 = X[k, i, 0] - X[k, j, 0]
+                d1 = X[k, i, 1] - X[k, j, 1]
+                d2 = X[k, i, 2] - X[k, j, 2]
+                r = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+                if r >= 2.0 * a:
+                    c = 1.0 / (8.0 * math.pi * eta * r)
+                    A = c * (1.0 + 2.0 * a * a / (3.0 * r * r))
+                    B = c * (1.0 - 2.0 * a * a / (r * r))
+                elif r > 0.0:
+                    A = c_near * (1.0 - 9.0 * r / (32.0 * a))
+                    B = c_near * (3.0 * r / (32.0 * a))
+                else:
+                    A = c_near
+                    B = 0.0
+                inv = 1.0 / r if r > 0.0 else 0.0
+                u0, u1, u2 = d0 * inv, d1 * inv, d2 * inv
+                u = (u0, u1, u2)
+                for al in range(3):
+                    for be in range(3):
+                        v = B * u[al] * u[be]
+                        if al == be:
+                            v += A
+                        out[k, 3 * i + al, 3 * j + be] = v
+                        out[k, 3 * j + be, 3 * i + al] = v
+    return 0
+
+
+def rpy_blocks(pos: np.ndarray, a: float = BEAD_RADIUS, eta: float = VISCOSITY) -> np.ndarray:
+    """Dense RPY matrices of a batch of independent bead sets, (m, n, 3) → (m, 3n, 3n).
+
+    The numba twin of ``mobility.rpy_tensor`` on a batch (e.g. the self-mobility
+    blocks of all filaments, needed by the implicit integrator's Jacobian);
+    ``tests/test_mobility_fast.py`` holds them equal.  Falls back to the dense
+    NumPy path without numba.  Coincident beads get the r → 0 limit I/(6πηa).
+    """
+    X = np.ascontiguousarray(pos, dtype=np.float64)
+    if X.ndim != 3 or X.shape[-1] != 3:
+        raise ConfigError("pos", f"must have shape (m, n, 3), got {X.shape}")
+    a = _check_positive(a, "a")
+    eta = _check_positive(eta, "eta")
+    if not HAVE_NUMBA:
+        _fallback_warning()
+        return _dense.rpy_tensor(X, a, eta)
+    m, n, _ = X.shape
+    out = np.empty((m, 3 * n, 3 * n))
+    _rpy_blocks_kernel(X, a, eta, out)
+    return out
+
+
+# --------------------------------------------------------------------------- #
 # FMM products
 # --------------------------------------------------------------------------- #
 def _import_fmm3dpy():

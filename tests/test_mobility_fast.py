@@ -405,3 +405,19 @@ def test_lanczos_not_converged_warns(rpy_3x31, rng):
     with pytest.warns(RuntimeWarning, match="not converged"):
         _, n_iter, err = fast.lanczos_sqrt_apply(lambda v: H @ v, rng.normal(size=len(H)), tol=1e-12, max_iter=3)
     assert n_iter == 3 and err > 1e-12
+
+
+# ----------------------------------------------------------------------------- dense blocks
+def test_rpy_blocks_equal_dense_batch():
+    """The numba dense-block builder equals the (batched) NumPy rpy_tensor, overlaps included."""
+    from openmm_sedim.mobility import rpy_tensor
+    from openmm_sedim.mobility_fast import rpy_blocks
+
+    rng = np.random.default_rng(11)
+    X = rng.uniform(0, 3.0, size=(4, 17, 3))  # many pairs with r < 2a
+    X.setflags(write=False)
+    got = rpy_blocks(X)
+    want = rpy_tensor(X)
+    np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-15)
+    for k in range(4):  # batched NumPy path equals the single-set path
+        np.testing.assert_allclose(want[k], rpy_tensor(X[k]), rtol=0, atol=1e-15)

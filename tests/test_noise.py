@@ -35,6 +35,9 @@ class StubDynamics:
             return np.kron(np.eye(len(pos)), ref.mobility(pos[:1], self.mobility))
         return ref.mobility(pos, self.mobility)
 
+    def apply_mobility(self, pos, F):  # the matrix-free product the Lanczos path uses
+        return (self.mobility_matrix(pos) @ np.asarray(F).reshape(-1)).reshape(np.shape(F))
+
 
 def _cov_se(C, M):
     """SE of the entries of a sample covariance of M Gaussian samples."""
@@ -97,15 +100,18 @@ def test_thermal_noise_refuses_indefinite_oseen():
 
 
 # ----------------------------------------------------------------------------- statistics
-@pytest.mark.parametrize("kind,D,kT", [("free", 0.3, 0.0), ("free", 0.0, 0.7), ("rpy", 0.0, 0.7), ("rpy", 0.2, 0.5)])
-def test_increment_covariance_is_2dt_D_plus_kT_H(kind, D, kT):
+@pytest.mark.parametrize("kind,D,kT,sqrt_method", [
+    ("free", 0.3, 0.0, "auto"), ("free", 0.0, 0.7, "auto"), ("rpy", 0.0, 0.7, "cholesky"),
+    ("rpy", 0.2, 0.5, "cholesky"), ("rpy", 0.0, 0.7, "lanczos"), ("rpy", 0.2, 0.5, "lanczos")])
+def test_increment_covariance_is_2dt_D_plus_kT_H(kind, D, kT, sqrt_method):
     """One increment of a close RPY pair (r = 1.3 b, overlapping hydrodynamically)
-    has covariance 2Δt (D·I + kT·H): fluctuation–dissipation with correlations."""
+    has covariance 2Δt (D·I + kT·H): fluctuation–dissipation with correlations —
+    with the dense Cholesky factor and with the matrix-free Lanczos square root."""
     rng = np.random.default_rng(0)
     e = rng.standard_normal(3)
     pos = np.array([[0.0, 0, 0], 1.3 * e / np.linalg.norm(e)])
     dyn, dt, M = StubDynamics(kind), 0.01, 8000
-    noise = Noise(amplitude=D, kT=kT, seed=11)
+    noise = Noise(amplitude=D, kT=kT, seed=11, sqrt_method=sqrt_method)
     X = np.array([noise.increment(dyn, pos, dt, 0.0).ravel() for _ in range(M)])
     C = X.T @ X / M  # mean is zero by construction
     expect = 2 * dt * (D * np.eye(6) + kT * ref.mobility(pos, kind))
