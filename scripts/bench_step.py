@@ -5,6 +5,10 @@
   3 and 10 filaments (N = 31, B = 1000, RPY, stacked 40 b apart);
 * the lean-step ratio: one Euler step against the bare OpenMM force evaluation
   plus the mobility product at the same state (target ≤ 2);
+* many filaments: steps/s for 100 filaments × 31 beads (CPU platform, one
+  thread; matrix-free numba mobility product) — target ≥ 50 for Euler;
+* thermal noise at scale: one H^{1/2}ξ by dense Cholesky against the matrix-free
+  Lanczos square root, same configuration;
 * time-to-solution: one filament at B = 1000 from straight to T = 10⁴ with
   ``run_job`` (the code path of ``openmm-sedim run``, outputs included) and the
   default integrator, against explicit Euler at dt = 0.004 timed over a segment
@@ -33,12 +37,17 @@ from openmm_sedim.modes import mode_amplitudes  # noqa: E402
 from openmm_sedim.runner import run_job  # noqa: E402
 
 
-def make_config(filaments=1, B=1000.0, T=1e4, **integrator):
+def make_config(filaments=1, B=1000.0, T=1e4, grid=False, platform="Reference", **integrator):
+    """Stacked 40 b apart along z, or (``grid``) side by side on a square grid 40 b apart."""
+    initial = {"separation": 40.0}
+    if grid:
+        side = int(np.ceil(np.sqrt(filaments)))
+        initial = {"separation": 0.0, "offset": [[(k % side) * 40.0, (k // side) * 40.0] for k in range(filaments)]}
     return config_from_dict({
         "model": {"filaments": filaments, "field": B},
-        "initial": {"separation": 40.0},
+        "initial": initial,
         "integrator": integrator,
-        "run": {"time": T, "report_interval": T / 100},
+        "run": {"time": T, "report_interval": T / 100, "platform": platform, "threads": 1},
     })
 
 
@@ -91,6 +100,30 @@ def main():
     for nf in (1, 3):
         ratio, step, bare = lean_step_ratio(nf)
         print(f"{nf} filament(s): step {step * 1e6:.0f} us, forces+mobility {bare * 1e6:.0f} us, ratio {ratio:.2f}")
+
+    print("\n== many filaments: 100 x 31 beads on a 10 x 10 grid, CPU platform, one thread")
+    from openmm_sedim.mobility_fast import warmup
+
+    warmup()
+    for name, integ in (("euler dt=0.004", ExplicitEuler(0.004)), ("rosenbrock", None)):
+        sim = SedimentationSimulation(build_model(make_config(100, grid=True, platform="CPU")), integrator=integ)
+        sps = steps_per_second(sim, 10 if args.quick else 40)
+        print(f"{name:15s} {sps:6.1f} steps/s, dt {sim.integrator.last_dt:.3g}, "
+              f"{sps * sim.integrator.last_dt:.3g} time units per second")
+
+    print("\n== thermal noise: one H^(1/2) xi, RPY")
+    from openmm_sedim.noise import Noise
+
+    for nf in ((10,) if args.quick else (10, 30)):
+        sim = SedimentationSimulation(build_model(make_config(nf, grid=True)))
+        wall = {}
+        for method in ("cholesky", "lanczos"):
+            noise = Noise(kT=1.0, seed=1, sqrt_method=method)
+            t = time.perf_counter()
+            noise.increment(sim.dynamics, sim.positions, 1.0, 0.0)
+            wall[method] = time.perf_counter() - t
+        print(f"{nf * 31:5d} beads: cholesky {wall['cholesky'] * 1e3:8.1f} ms, lanczos {wall['lanczos'] * 1e3:8.1f} ms, "
+              f"ratio {wall['cholesky'] / wall['lanczos']:.1f}")
 
     print(f"\n== time-to-solution: 1 filament, B = 1000, T = {T:g}")
     with tempfile.TemporaryDirectory() as d:
