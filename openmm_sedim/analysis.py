@@ -23,8 +23,6 @@ Student t); ω from the unwrapped phase of χ_{2,⊥} over the stationary part.
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -34,6 +32,7 @@ import numpy as np
 from . import analysis_plots as aplots
 from . import observables as obs
 from .errors import ConfigError
+from .fileio import atomic_path
 from .modes import mode_amplitudes
 
 try:  # Python ≥ 3.11
@@ -258,15 +257,10 @@ def load_run(run_dir) -> RunData:
 
 # ----------------------------------------------------------------------------- writing
 def _atomic_text(path: Path, write) -> Path:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", newline="") as fh:
+    """Write a text file through :func:`openmm_sedim.fileio.atomic_path`; ``write(fh)`` fills it."""
+    with atomic_path(str(path)) as tmp:
+        with open(tmp, "w", newline="") as fh:
             write(fh)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
     return path
 
 

@@ -7,8 +7,6 @@ returns the path.  Uses the non-interactive Agg backend.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import matplotlib
@@ -18,25 +16,15 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from .errors import ConfigError  # noqa: E402
+from .plotting import save_figure as _save  # noqa: E402
 
 __all__ = ["save_figure", "plot_amplitudes", "plot_snapshots", "plot_com_projections", "plot_dv_vs_d"]
 
 
 def save_figure(fig, path) -> Path:
-    """Save ``fig`` as PNG to ``path`` via a temporary file + os.replace; closes the figure."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
-        fig.savefig(tmp, format="png", dpi=120)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    finally:
-        plt.close(fig)
-    return path
+    """Save ``fig`` as PNG to ``path`` atomically (see :func:`openmm_sedim.plotting.save_figure`); closes it."""
+    _save(fig, str(path))
+    return Path(path)
 
 
 def plot_amplitudes(time, chi, path) -> Path:

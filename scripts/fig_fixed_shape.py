@@ -14,12 +14,12 @@ import argparse
 import os
 import subprocess
 import sys
-import tempfile
 
 import numpy as np
 
 from openmm_sedim.continuum import FIXED_SHAPE_COLUMNS, fixed_shape_summary, fixed_shape_table
 from openmm_sedim.errors import ConfigError
+from openmm_sedim.fileio import atomic_path
 from openmm_sedim.mobility import MOBILITIES
 
 
@@ -49,19 +49,9 @@ def _provenance(argv: list[str]) -> str:
 
 
 def _write_atomic(path: str, write) -> None:
-    folder = os.path.dirname(path) or "."
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp_", suffix=os.path.splitext(path)[1])
-    os.close(fd)
-    try:
+    """``write(tmp_path)`` fills a temporary file that then replaces ``path`` (fileio.atomic_path)."""
+    with atomic_path(path) as tmp:
         write(tmp)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; give the file the usual permissions
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
 
 
 def _plot(table, summary, args, path):

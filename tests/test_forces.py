@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-import openmm
 import pytest
 
 import reference as ref
