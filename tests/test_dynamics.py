@@ -1,0 +1,101 @@
+"""The equation of motion as the integrators see it: Jacobian blocks, product paths,
+frozen and rigid filaments wired from [[filament]] tables."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import reference as ref
+from openmm_sedim.dynamics import bonded_hessian
+from openmm_sedim.rigid import pair_delta_v
+
+
+def _bonded_forces(pos, beads, kb, kappa):
+    return ref.bond_energy_forces(pos, beads, kb)[1] + ref.bending_energy_forces(pos, beads, kappa)[1]
+
+
+def _fd_hessian(pos, beads, kb, kappa, eps=1e-6):
+    """−∂F/∂r of the independent reference forces (bonds + bending), central differences."""
+    n = pos.size
+    K = np.empty((n, n))
+    for j in range(n):
+        p = pos.reshape(-1).copy()
+        p[j] += eps
+        fp = _bonded_forces(p.reshape(-1, 3), beads, kb, kappa)
+        p[j] -= 2 * eps
+        fm = _bonded_forces(p.reshape(-1, 3), beads, kb, kappa)
+        K[:, j] = -(fp - fm).reshape(-1) / (2 * eps)
+    return K
+
+
+def test_bonded_hessian_equals_finite_differences(rng):
+    """The analytic Jacobian the implicit integrator uses, against the reference forces."""
+    N, kb, kappa = 9, 100.0, 1.0
+    pos = np.cumsum(rng.normal(0.0, 0.6, size=(N, 3)), axis=0)
+    pos.setflags(write=False)
+    K = bonded_hessian(pos, N, kb, kappa)
+    np.testing.assert_allclose(K, _fd_hessian(pos, N, kb, kappa), rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(K, K.T, atol=1e-12)
+
+
+def test_flexible_blocks_batched_equal_per_filament(simulation_factory, rng):
+    sim = simulation_factory(model=dict(beads=11, filaments=3, field=500.0), initial=dict(separation=6.0))
+    pos = sim.positions + rng.normal(0.0, 0.05, size=sim.positions.shape)
+    H, K = sim.dynamics.flexible_blocks(pos)
+    for k in range(3):
+        np.testing.assert_allclose(H[k], sim.dynamics.filament_mobility(pos, k), rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(K[k], sim.dynamics.stiffness(pos, k), rtol=1e-13, atol=1e-12)
+
+
+@pytest.mark.filterwarnings("ignore:the paper.s Oseen mobility is not positive definite")
+@pytest.mark.parametrize("kind", ["rpy", "oseen"])
+@pytest.mark.parametrize("method", ["numba", "fmm"])
+def test_velocity_paths_agree_with_dense(model_factory, kind, method, rng):
+    """hydrodynamics.method = numba / fmm give the dense H·F through the whole Dynamics."""
+    if method == "fmm":
+        pytest.importorskip("fmm3dpy")
+    from openmm_sedim.driver import SedimentationSimulation
+
+    sections = dict(model=dict(beads=11, filaments=4, field=800.0), initial=dict(separation=5.0))
+    pos = None
+    out = {}
+    for m in ("dense", method):
+        sim = SedimentationSimulation(model_factory(hydrodynamics=dict(mobility=kind, method=m), **sections))
+        if pos is None:
+            pos = sim.positions + rng.normal(0.0, 0.1, size=sim.positions.shape)
+        out[m] = sim.dynamics.velocity(pos)
+    tol = 1e-12 if method == "numba" else 1e-5
+    assert np.linalg.norm(out[method] - out["dense"]) <= tol * np.linalg.norm(out["dense"])
+
+
+def test_frozen_pair_through_the_engine_equals_library(simulation_factory):
+    """Two frozen χ₂,z = 1 shapes 3L apart from [[filament]] tables: the engine's COM
+    velocities give the library's Δv (rigid.pair_delta_v) to round-off."""
+    N, d, B = 31, 90.0, 195.0
+    fil = [dict(shape="frozen", chi2z=1.0, center=[0.0, 0.0, d / 2]),
+           dict(shape="frozen", chi2z=1.0, center=[0.0, 0.0, -d / 2])]
+    sim = simulation_factory(model=dict(beads=N, field=B), filament=fil)
+    v = sim.com_velocities()
+    dv = v[1, 2] - v[0, 2]  # lower − upper: > 0 is attraction
+    want = pair_delta_v(N, d, 1.0, B=B)
+    assert want > 0
+    assert abs(dv - want) < 1e-6 * abs(want) + 1e-15
+    vb = sim.velocities().reshape(2, N, 3)
+    for k in range(2):  # rigid motion: pure translation for this symmetric shape
+        np.testing.assert_allclose(vb[k], np.broadcast_to(vb[k].mean(axis=0), (N, 3)), atol=1e-13)
+
+
+def test_frozen_and_rigid_runs_keep_their_shape(simulation_factory):
+    fil = [dict(shape="rigid", chi2z=2.0, center=[0.0, 0.0, 0.0]),
+           dict(shape="frozen", chi2z=2.0, center=[0.0, 0.0, -45.0]),
+           dict(shape="flexible", center=[0.0, 0.0, -90.0])]
+    sim = simulation_factory(model=dict(beads=15, field=500.0), filament=fil, run=dict(time=50.0, report_interval=25.0))
+    x0 = sim.positions.reshape(3, 15, 3).copy()
+    sim.run_until(50.0)
+    x1 = sim.positions.reshape(3, 15, 3)
+    for k in (0, 1):  # internal distances unchanged (translation, tiny rotation)
+        d0 = np.linalg.norm(x0[k][:, None] - x0[k][None], axis=-1)
+        d1 = np.linalg.norm(x1[k][:, None] - x1[k][None], axis=-1)
+        assert np.abs(d1 - d0).max() < 1e-6
+    assert np.ptp(x1[2, :, 2]) > 0.1  # the flexible one bent
