@@ -208,7 +208,7 @@ class PairPoint:
     chi2z : ndarray (2,), mean χ₂,z of (upper, lower) [b^(3/2)]
     vz_upper : float, settling velocity of the upper filament [κ/(γ₀b²)]
     drift : float, (d₀ − d_end)/d₀
-    quasi_static : bool, drift ≤ max_drift and no contact
+    quasi_static : bool, drift ≤ max_drift and no contact (after a contact d, dv, Δ are those of the frame where the run stopped)
     wall : float [s]
     trajectory : Trajectory or None (kept when asked for)
     """
@@ -244,14 +244,19 @@ def pair_point(B: float, d0: float, t_relax: float = 10000.0, t_window: float = 
     if frames < 4:
         raise ConfigError("frames", f"must be >= 4, got {frames!r}")
     cfg = pair_config(B, d0, 0.0, beads, overrides)
-    tr = simulate(cfg, t_relax + t_window, t_window / (frames - 1), t_record=t_relax,
+    # Frames on one grid from t = 0 (so that a contact during the relaxation is caught);
+    # the window is the last ``frames`` of them.
+    step = t_window / (frames - 1)
+    t_end = t_relax + t_window
+    tr = simulate(cfg, t_end, step, t_record=t_end - step * math.floor(t_end / step + 1e-9),
                   stop=_contact_stop(beads, d_contact))
     N = tr.beads
-    com, vcom = tr.com, tr.vcom
+    win = slice(-frames, None) if tr.stopped is None else slice(-1, None)
+    com, vcom = tr.com[win], tr.vcom[win]
     dv = -obs.upper_minus_lower_vz(com, vcom, 0, 1)
-    asym = obs.bending_asymmetry(tr.positions, N, 0, 1)
+    asym = obs.bending_asymmetry(tr.positions[win], N, 0, 1)
     d = obs.pairwise_distances(com)[:, 0, 1]
-    chi2z = tr.chi[:, :, 2, 2]
+    chi2z = tr.chi[win][:, :, 2, 2]
     contact = tr.stopped is not None
     nb = min(5, len(dv)) if len(dv) >= 2 else 2
     if len(dv) >= 2:
