@@ -1,0 +1,245 @@
+#!/usr/bin/env python
+"""Single-filament results of the paper (Fig. 2 analogue, thresholds B1*, B2*, helix addendum).
+
+Wires library calls only (``openmm_sedim.sweep.sweep``); writes to ``--out``:
+
+* ``single_filament.csv`` — one row per B (columns: ``openmm_sedim.sweep.TABLE_COLUMNS``);
+* ``thresholds.txt`` — B1*, B2* and the noisy-run ranges, with the command that made them;
+* ``fig2_stationary.png`` — stationary chi_2z, |chi_2perp|, chi_4z vs B (66 % bands),
+  transient max chi_4z (crosses), |omega|/omega_2 on a twin axis, lines at B1*, B2*;
+* ``thresholds.png`` — sigma(B), transient max chi_4z(B) and the W indicator with zero crossings;
+* ``helix.png`` — helix radius, pitch, |omega| of the COM path vs B (B > B2*; rotating runs only).
+
+    OMP_NUM_THREADS=1 python scripts/fig_single_filament.py            # full, ~15 min on one core
+    OMP_NUM_THREADS=1 python scripts/fig_single_filament.py --quick    # 3 B values, < 60 s
+"""
+
+from __future__ import annotations
+
+import os
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OPENMM_CPU_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+import argparse  # noqa: E402
+import math  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from openmm_sedim import sweep as sw  # noqa: E402
+from openmm_sedim.fileio import atomic_path, write_text_atomic  # noqa: E402
+from openmm_sedim.plotting import save_figure  # noqa: E402
+
+DEFAULT_B = [50, 100, 195, 400, 700, 1000, 1500, 2000, 2500, 3000, 4000, 6000, 8000, 10000]
+QUICK_B = [1000, 3000, 6000]
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--B", type=float, nargs="+", default=None,
+                   help=f"field strengths (default: {' '.join(map(str, DEFAULT_B))}; --quick: {' '.join(map(str, QUICK_B))})")
+    p.add_argument("--noise", type=float, default=1e-6, help="noise diffusion constant D (default 1e-6)")
+    p.add_argument("--seed", type=int, default=1, help="base seed; each B gets sweep.seed_for(B, seed) (default 1)")
+    p.add_argument("--t-max", type=float, default=None, help="longest noisy run (default 40000; --quick 3000)")
+    p.add_argument("--refine", type=int, default=None, help="bisection steps for B2* (default 4; --quick 0)")
+    p.add_argument("--out", default="runs/fig_single_filament", help="output folder (default runs/fig_single_filament)")
+    p.add_argument("--quick", action="store_true",
+                   help="3 B values, short runs, sigma at the end of a short transient (smoke test, < 60 s)")
+    return p
+
+
+def _provenance(argv: list[str]) -> str:
+    try:
+        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                             cwd=os.path.dirname(os.path.abspath(__file__)), check=False).stdout.strip()
+    except OSError:
+        rev = ""
+    return f"python scripts/fig_single_filament.py {' '.join(argv)}".strip() + (f"  (git {rev})" if rev else "")
+
+
+def _write_csv(path: str, rows: list, header_comment: str) -> None:
+    names = [k for k, _ in sw.TABLE_COLUMNS]
+    units = [u for _, u in sw.TABLE_COLUMNS]
+
+    def fmt(v):
+        if isinstance(v, str):
+            return v
+        return "nan" if not np.isfinite(v) else f"{v:.10g}"
+
+    lines = [f"# {header_comment}", "# units: " + ",".join(units), ",".join(names)]
+    lines += [",".join(fmt(r[k]) for k in names) for r in rows]
+    write_text_atomic(path, "\n".join(lines) + "\n")
+
+
+def _vlines(ax, th):
+    for x, lab, ls in ((th.B1_sigma, "$B_1^*$ (σ = 0)", "--"), (th.B2_w, "$B_2^*$ (W)", ":")):
+        if np.isfinite(x):
+            ax.axvline(x, color="k", ls=ls, lw=1, label=lab)
+
+
+def _fig2(res, th, w2, path):
+    import matplotlib.pyplot as plt
+
+    rows = sw.table_rows(res)
+    B = np.array([r["B"] for r in rows])
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for key, lab, col in (("chi2z", r"$\chi_{2,z}$", "tab:green"), ("chi2perp", r"$|\chi_{2,\perp}|$", "tab:blue"),
+                          ("chi4z", r"$\chi_{4,z}$", "k")):
+        m = np.array([r[key] for r in rows])
+        hw = np.nan_to_num(np.array([r[key + "_hw"] for r in rows]))
+        ax.plot(B, m, "-o", ms=3, color=col, label=lab)
+        ax.fill_between(B, m - hw, m + hw, color=col, alpha=0.25)
+    ax.plot(B, [r["chi4z_max"] for r in rows], "kx", ms=7, label=r"max $\chi_{4,z}$ (transient)")
+    _vlines(ax, th)
+    ax.set_xscale("log")
+    ax.set_xlabel("B")
+    ax.set_ylabel(r"stationary amplitude [$b^{3/2}$]")
+    ax2 = ax.twinx()
+    om = np.abs(np.array([r["omega_over_omega2"] for r in rows]))
+    ax2.plot(B, om, "-s", ms=3, color="tab:orange", label=r"$|\omega|/\omega_2$")
+    ax2.set_ylabel(r"$|\omega|/\omega_2$" + f"  ($\\omega_2$ = {w2:.3g})", color="tab:orange")
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = ax2.get_legend_handles_labels()
+    ax.legend(h1 + h2, l1 + l2, fontsize=7, loc="upper left")
+    ax.set_title(f"single filament, N = 31, RPY, noise D = {res.noisy[0].D:g}" if res.noisy else "single filament")
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+def _fig_thresholds(res, th, path):
+    import matplotlib.pyplot as plt
+
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
+    B = np.array([p.B for p in res.stability])
+    if len(B):
+        a1.plot(B, [p.sigma for p in res.stability], "-o", label=r"$\sigma$ = max Re λ (out of plane)")
+        a1.plot(B, [p.sigma_imag for p in res.stability], "--", lw=1, label=r"Im λ of that eigenvalue")
+    a1.axhline(0, color="gray", lw=0.8)
+    if np.isfinite(th.B1_sigma):
+        a1.axvline(th.B1_sigma, color="k", ls="--", label=f"$B_1^*$ = {th.B1_sigma:.0f}")
+    a1.set_xscale("log")
+    a1.set_xlabel("B")
+    a1.set_ylabel(r"$\sigma$ [$\kappa/\gamma_0 b^3$]")
+    a1.legend(fontsize=8)
+    pts = sorted([(q.B, q.chi4z_max, q.w_max) for q in res.transient])
+    if pts:
+        x, c4, w = np.array(pts).T
+        a2.plot(x, c4, "-x", color="k", label=r"max $\chi_{4,z}$ (planar transient)")
+        a2.plot(x, w, "-o", color="tab:red", ms=3, label=r"W indicator max $-z''(0)L$")
+    if res.w_refined:
+        xr, wr = np.array(res.w_refined).T
+        a2.plot(xr, wr, "o", mfc="none", color="tab:red", label="bisection")
+    a2.axhline(0, color="gray", lw=0.8)
+    if np.isfinite(th.B2_w):
+        a2.axvline(th.B2_w, color="k", ls=":", label=f"$B_2^*$ = {th.B2_w:.0f}")
+    a2.set_xscale("log")
+    a2.set_yscale("symlog", linthresh=1e-2)
+    a2.set_xlabel("B")
+    a2.legend(fontsize=8)
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+def _fig_helix(res, th, w2, path):
+    import matplotlib.pyplot as plt
+
+    hs = [(r.B, r.helix) for r in res.noisy if r.helix is not None]
+    fig, axs = plt.subplots(1, 3, figsize=(11, 3.6))
+    if hs:
+        B = np.array([b for b, _ in hs])
+        for ax, (v, e, lab) in zip(axs, (("radius", "radius_err", "radius R [b]"), ("pitch", "pitch_err", "pitch [b]"),
+                                         ("omega", "omega_err", r"$|\omega|/\omega_2$"))):
+            val = np.array([abs(getattr(h, v)) for _, h in hs])
+            err = np.array([getattr(h, e) for _, h in hs])
+            if v == "omega":
+                val, err = val / w2, err / w2
+            ax.errorbar(B, val, yerr=err, fmt="o-", capsize=3)
+            ax.set_xlabel("B")
+            ax.set_ylabel(lab)
+            ax.set_xscale("log")
+    else:
+        axs[1].text(0.5, 0.5, "no rotating run: no helix", ha="center", va="center", transform=axs[1].transAxes)
+    for ax in axs:
+        if np.isfinite(th.B2_w):
+            ax.axvline(th.B2_w, color="k", ls=":", lw=1)
+    fig.suptitle("helical COM paths of rotating filaments (fit of the stationary part)")
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
+def _thresholds_text(res, th, prov) -> str:
+    f = lambda x: "nan" if not np.isfinite(x) else f"{x:.0f}"  # noqa: E731
+    D = res.noisy[0].D if res.noisy else math.nan
+    floor = res.noisy[0].noise_floor if res.noisy else math.nan
+    return "\n".join([
+        f"# {prov}",
+        f"B1* (zero crossing of sigma(B), linear stability of the planar shape) = {f(th.B1_sigma)}",
+        f"B2* (zero crossing of transient max chi4z) = {f(th.B2_chi4z)}"
+        + ("   [max chi4z > 0 at every B: no crossing]" if not np.isfinite(th.B2_chi4z) else ""),
+        f"B2* (zero crossing of the W indicator max -z''(0) L, planar transient) = {f(th.B2_w)}"
+        f"   bracket {f(th.B2_w_bracket[0])} .. {f(th.B2_w_bracket[1])}",
+        f"noisy runs (D = {D:g}; out of plane: |chi2perp| - hw > 10 sqrt(D/omega2) = {10 * floor:.3g}):",
+        f"  first out-of-plane B bracket {f(th.out_of_plane_bracket[0])} .. {f(th.out_of_plane_bracket[1])},"
+        f" out-of-plane range {f(th.out_of_plane_range[0])} .. {f(th.out_of_plane_range[1])}",
+        f"  first rotating B bracket {f(th.rotation_bracket[0])} .. {f(th.rotation_bracket[1])},"
+        f" rotating range {f(th.rotation_range[0])} .. {f(th.rotation_range[1])}",
+        "paper (Saggiorato et al. 2015): B1* ~ 1200, B2* ~ 1800, helix angle alpha ~ 4 pi/9 = 80 deg",
+    ]) + "\n"
+
+
+def _table_text(rows) -> str:
+    head = (f"{'B':>7} {'sigma':>10} {'maxc4z_tr':>9} {'W_ind':>8} {'T':>6} {'st':>2} {'chi2z':>13} {'|chi2perp|':>13} "
+            f"{'chi4z':>13} {'maxc4z':>7} {'om/om2':>14} {'drift':>7} {'oop':>3} {'rot':>3}")
+    out = [head]
+    pm = lambda m, h: f"{m:7.3f}±{h:5.3f}" if np.isfinite(m) else f"{'nan':>13}"  # noqa: E731
+    for r in rows:
+        out.append(
+            f"{r['B']:7g} {r['sigma']:10.3e} {r['trans_chi4z_max']:9.3f} {r['trans_w_max']:8.3f} {r['t_end']:6.0f} "
+            f"{int(r['stationary']) if np.isfinite(r['stationary']) else -1:2d} {pm(r['chi2z'], r['chi2z_hw'])} "
+            f"{pm(r['chi2perp'], r['chi2perp_hw'])} {pm(r['chi4z'], r['chi4z_hw'])} {r['chi4z_max']:7.3f} "
+            f"{r['omega_over_omega2']:7.3f}±{r['omega_over_omega2_err']:6.3f} {r['drift']:7.4f} "
+            f"{int(r['out_of_plane']) if np.isfinite(r['out_of_plane']) else -1:3d} "
+            f"{int(r['rotating']) if np.isfinite(r['rotating']) else -1:3d}")
+        if np.isfinite(r["helix_radius"]):
+            out.append(f"{'':7} helix: R = {r['helix_radius']:.3g} ± {r['helix_radius_err']:.2g} b, pitch = "
+                       f"{r['helix_pitch']:.4g} ± {r['helix_pitch_err']:.2g} b, alpha = {math.degrees(r['helix_alpha']):.1f}"
+                       f" ± {math.degrees(r['helix_alpha_err']):.1f} deg, omega = {r['helix_omega']:.3g} ± "
+                       f"{r['helix_omega_err']:.2g}, {r['helix_turns']:.2g} turns")
+    return "\n".join(out)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    a = _parser().parse_args(argv)
+    B = a.B if a.B is not None else (QUICK_B if a.quick else DEFAULT_B)
+    t_max = a.t_max if a.t_max is not None else (3000.0 if a.quick else 40000.0)
+    refine = a.refine if a.refine is not None else (0 if a.quick else 4)
+    nk = {"t_min": min(2000.0, t_max), "chunk": 1000.0} if a.quick else {}
+    tk = {"T": 600.0, "frames": 120} if a.quick else {}
+    os.makedirs(a.out, exist_ok=True)
+    prov = _provenance(argv)
+    t0 = time.perf_counter()
+    res = sw.sweep(B, D=a.noise, base_seed=a.seed, t_max=t_max, quick=a.quick, refine=refine,
+                   noisy_kwargs=nk, transient_kwargs=tk, log=lambda s: print(s, flush=True))
+    th = res.thresholds
+    rows = sw.table_rows(res)
+    w2 = sw.omega2(31)
+    _write_csv(os.path.join(a.out, "single_filament.csv"), rows, prov)
+    text = _thresholds_text(res, th, prov)
+    write_text_atomic(os.path.join(a.out, "thresholds.txt"), text + "\n" + _table_text(rows) + "\n")
+    _fig2(res, th, w2, os.path.join(a.out, "fig2_stationary.png"))
+    _fig_thresholds(res, th, os.path.join(a.out, "thresholds.png"))
+    _fig_helix(res, th, w2, os.path.join(a.out, "helix.png"))
+    print()
+    print(text)
+    print(_table_text(rows))
+    print(f"\nomega_2 = kappa zeta_2^4 / gamma = (4.7300408/30)^4 = {w2:.4g};  wall time {time.perf_counter() - t0:.0f} s;"
+          f"  outputs in {a.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
