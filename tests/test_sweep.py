@@ -1,0 +1,137 @@
+"""Tests of openmm_sedim.sweep: threshold helpers (fast) and the N = 31 physics (validate)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from openmm_sedim import stability
+from openmm_sedim import sweep as sw
+from openmm_sedim.modes import beam_modes
+
+
+# ----------------------------------------------------------------------------- fast
+def test_omega2_value():
+    assert sw.omega2(31) == pytest.approx((4.7300408 / 30.0) ** 4, rel=1e-7)
+    assert sw.omega2(31) == pytest.approx(6.18e-4, rel=2e-3)
+
+
+def test_seed_for_is_deterministic_and_distinct():
+    assert sw.seed_for(3000.0, 1) == sw.seed_for(3000.0, 1)
+    seeds = {sw.seed_for(b, 1) for b in (50, 100, 195, 3000, 3000.5)} | {sw.seed_for(3000.0, 2)}
+    assert len(seeds) == 6
+    assert all(0 <= s < 2**63 for s in seeds)
+
+
+def test_zero_crossing_synthetic():
+    B = np.array([1000.0, 1500.0, 2000.0, 2500.0])
+    assert stability.zero_crossing(B, 1e-6 * (B - 2170.0)) == pytest.approx(2170.0, rel=1e-12)
+    assert math.isnan(stability.zero_crossing(B, np.ones(4)))  # no crossing
+    assert math.isnan(stability.zero_crossing(B, -(B - 2170.0)))  # + to − is not a crossing
+
+
+def test_refine_crossing_brackets_the_root():
+    lo, hi, ev = sw.refine_crossing(lambda b: b - 3141.0, 3000.0, 4000.0, iterations=6)
+    assert lo < 3141.0 <= hi and hi - lo == pytest.approx(1000.0 / 64)
+    assert len(ev) == 6
+
+
+def test_central_curvature_sign_on_synthetic_shapes():
+    N = 31
+    s = np.arange(N) - 15.0
+    L = 30.0
+    P = np.zeros((3, N, 3))
+    P[:, :, 0] = s
+    P[0, :, 2] = 0.01 * s**2  # U/V: centre lowest, z'' = 0.02
+    P[1, :, 2] = np.cos(2 * np.pi * s / 20.0)  # centre a local maximum (middle of a W)
+    P[2, :, 2] = 0.0  # straight
+    w = sw.central_curvature(P, N)
+    assert w[0] == pytest.approx(-0.02 * L, rel=1e-10)
+    assert w[1] > 0
+    assert w[2] == pytest.approx(0.0, abs=1e-12)
+
+
+def _series(T, perp, c2z=20.0, c4z=-2.0):
+    chi = np.zeros((len(T), 7, 3))
+    chi[:, 2, 2] = c2z
+    chi[:, 4, 2] = c4z
+    chi[:, 2, 1] = perp
+    return chi
+
+
+def test_stationary_window_rejects_slow_out_of_plane_growth():
+    t = np.arange(0.0, 10000.0, 10.0)
+    floor = 0.04
+    grow = _series(t, 0.04 * np.exp(5e-4 * t))  # e^5 over the run, still ≪ χ₂,z
+    flat = _series(t, 0.04 + 0.01 * np.sin(t / 300.0))
+    sat = _series(t, 13.0 * np.tanh(t / 1000.0))
+    assert sw.stationary_window(t, grow, floor) is None
+    assert sw.stationary_window(t, flat, floor) == 0
+    s = sw.stationary_window(t, sat, floor)
+    assert s is not None and 1000 < t[s] < 6000
+
+
+def test_thresholds_combination():
+    S = [sw.StabilityPoint(b, sg, 0.0, -1.0, 20.0, 0.0) for b, sg in ((1000, -1.0), (2000, -0.2), (3000, 0.8))]
+    th = sw.thresholds(S, [], [])
+    assert th.B1_sigma == pytest.approx(2200.0)
+    assert math.isnan(th.B2_w) and math.isnan(th.out_of_plane_bracket[0])
+
+
+def test_out_of_plane_eigenvalues_matches_stability_on_a_short_chain():
+    """The twin of stability.out_of_plane_spectrum's projection, on the same relaxed state."""
+    pos, sim = stability.relax_planar(50.0, beads=5, rtol=1e-7)
+    lam, resid = sw.out_of_plane_eigenvalues(sim.dynamics, pos)
+    ref = stability.out_of_plane_spectrum(50.0, beads=5)
+    np.testing.assert_allclose(np.sort(lam.real), np.sort(ref.eigenvalues.real), rtol=1e-6, atol=1e-12)
+    assert resid < 1e-6
+
+
+# ----------------------------------------------------------------------------- validate (N = 31, slow)
+@pytest.mark.validate
+def test_sigma_changes_sign_between_1500_and_3000():
+    """B₁*: σ(1500) < 0 < σ(3000) (measured −8.3e-4 and +1.44e-3), ~40 s."""
+    s1, s3 = sw.stability_point(1500.0), sw.stability_point(3000.0)
+    assert s1.sigma < -3e-4 and s3.sigma > 1e-3
+    assert abs(s3.sigma_imag) < 1e-8  # a real (non-oscillating) unstable mode
+    assert 1500 < stability.zero_crossing([1500, 3000], [s1.sigma, s3.sigma]) < 3000
+
+
+@pytest.mark.validate
+def test_w_indicator_changes_sign_between_3000_and_4000():
+    """B₂*: no W (centre stays the lowest point) at 3000, a W at 4000; max χ₄,z > 0 at both, ~15 s."""
+    lo, hi = sw.transient_point(3000.0), sw.transient_point(4000.0)
+    assert lo.w_max < 0 < hi.w_max
+    assert lo.chi4z_max > 0 and hi.chi4z_max > lo.chi4z_max  # why max χ₄,z has no zero crossing
+    ref = stability.w_transient(3000.0, T=1500.0, frames=300)
+    assert lo.chi4z_max == pytest.approx(ref.chi4z_max, rel=1e-9)
+
+
+@pytest.mark.validate
+def test_noisy_run_at_3000_becomes_out_of_plane():
+    """Above B₁* the noise (D = 1e-6) grows into a stationary out-of-plane shape with sideways drift, ~10 s."""
+    r = sw.noisy_point(3000.0, t_max=20000.0)
+    assert r.stationary and r.out_of_plane
+    assert r.chi2perp[0] > 100 * r.noise_floor
+    assert r.drift[0] > 0.01
+    assert not r.rotating
+
+
+@pytest.mark.validate
+def test_noisy_run_at_1000_stays_planar():
+    r = sw.noisy_point(1000.0, t_max=10000.0)
+    assert r.stationary and not r.out_of_plane
+    assert r.chi2perp[0] < 3 * r.noise_floor
+
+
+@pytest.mark.validate
+def test_perturbation_growth_matches_sigma():
+    """Deterministic growth of an out-of-plane kick of the relaxed planar shape at B = 3000
+    matches σ(B) of the same state within 5 % (the next eigenvalue, −0.017, has decayed
+    by e^−6.8 at the start of the fit window), ~40 s."""
+    g = sw.out_of_plane_growth(3000.0, amplitude=1e-6, t_fit=(400.0, 2000.0))
+    assert g.sigma == pytest.approx(1.44e-3, rel=0.02)
+    assert g.rate == pytest.approx(g.sigma, rel=0.05)
+    assert g.thickness[-1] < 1e-2  # still linear
