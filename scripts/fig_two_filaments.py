@@ -88,10 +88,10 @@ def _plot(sweep, rot, path: str) -> None:
             b.loglog(xf, sweep.prefactor[i] * xf ** sweep.exponent[i], "-", color=col, lw=1)
     good = sweep.quasi_static & (sweep.dv > 0)
     if good.any():
-        x0 = np.nanmax(np.where(good, sweep.d / sweep.L, np.nan))
-        y0 = np.nanmax(np.where(good, sweep.dv, np.nan))
-        xg = np.geomspace(1.0, x0 * 1.2, 10)
-        b.loglog(xg, y0 * (xg / x0) ** -2.0, "k--", lw=0.8, label=r"$\propto d^{-2}$")
+        xq = (sweep.d / sweep.L)[good]
+        amp = float(np.exp(np.mean(np.log(sweep.dv[good] * xq**2))))  # geometric mean of dv·(d/L)²
+        xg = np.geomspace(1.0, xq.max() * 1.2, 10)
+        b.loglog(xg, 2.0 * amp * xg**-2.0, "k--", lw=0.8, label=r"$\propto d^{-2}$ (guide)")
     a.set_ylabel(r"$\Delta = (A_{up} - A_{low})/(L/2)$")
     b.set_ylabel(r"$\Delta v = v_z^{low} - v_z^{up}$ [$\kappa/\gamma_0 b^2$]  (> 0: attraction)")
     for z in (a, b):
@@ -111,12 +111,15 @@ def _plot(sweep, rot, path: str) -> None:
     c.legend(loc="upper left", fontsize=7)
     c2.legend(loc="upper right", fontsize=7)
     c.set_title(f"(c) rotated pair, B = {rot.B:g}, θ₀ = {rot.theta0:g}°, d₀ = {rot.d0:g} b", fontsize=9)
-    e.plot(rot.d / sweep.L, rot.dv, "k-", label="rotated pair")
+    pos = (rot.dv > 0) & (rot.time > 0)
+    e.plot(rot.d[pos] / sweep.L, rot.dv[pos], "k-", label="rotated pair (t > 0, dv > 0)")
     for i, B in enumerate(sweep.B):
         if B == rot.B:
             e.plot(sweep.d[i] / sweep.L, sweep.dv[i], "o", color=colors[i % len(colors)], label=f"co-planar, B = {B:g}")
     e.set_xscale("log")
     e.set_yscale("log")
+    if pos.any():
+        e.set_ylim(max(1e-7, 0.3 * rot.dv[pos].min()), 3 * rot.dv[pos].max())
     e.set_xlabel("d / L")
     e.set_ylabel(r"$\Delta v$ [$\kappa/\gamma_0 b^2$]")
     e.legend(fontsize=7)
