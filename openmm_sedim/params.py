@@ -49,7 +49,7 @@ class ModelParams:
     field: float = _p(1000.0, "field strength B = N f L²/κ [dimensionless]", 0.0, 1e8)
     bond_stiffness: float = _p(100.0, "bond stiffness k_b [κ/b³]", 0.0, 1e8, lo_open=True)
     bending: float = _p(1.0, "bending rigidity κ [κ]; 1 in reduced units", 0.0, 1e8)
-    yukawa_strength: float = _p(1.0, "Yukawa prefactor ε between beads of different filaments [κ]", 0.0, 1e8)
+    yukawa_strength: float = _p(0.2, "Yukawa prefactor ε between beads of different filaments [κ]; 0.2 gives the paper's minimal distance ≈ 5 b at B = 195", 0.0, 1e8)
     yukawa_screening: float = _p(1.0, "Yukawa screening length λ [b]", 0.0, 1e4, lo_open=True)
     yukawa_cutoff: float = _p(8.0, "Yukawa cutoff r_c [b] (force-shifted to zero there)", 0.0, 1e4, lo_open=True)
 

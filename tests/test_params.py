@@ -15,7 +15,7 @@ from openmm_sedim.params import Config, config_from_dict, load_config, parse_ove
 DEFAULTS = [
     ("model", "beads", 31), ("model", "filaments", 1), ("model", "field", 1000.0),
     ("model", "bond_stiffness", 100.0), ("model", "bending", 1.0),
-    ("model", "yukawa_strength", 1.0), ("model", "yukawa_screening", 1.0), ("model", "yukawa_cutoff", 8.0),
+    ("model", "yukawa_strength", 0.2), ("model", "yukawa_screening", 1.0), ("model", "yukawa_cutoff", 8.0),
     ("hydrodynamics", "mobility", "rpy"), ("hydrodynamics", "method", "auto"),
     ("noise", "amplitude", 0.0), ("noise", "kT", 0.0), ("noise", "seed", 1),
     ("integrator", "method", "rosenbrock"), ("integrator", "dt", 0.01), ("integrator", "tolerance", 1e-4),
