@@ -463,14 +463,17 @@ class GrowthCheck:
     thickness: np.ndarray = field(repr=False)
 
 
-def out_of_plane_growth(B: float, amplitude: float = 1e-6, t_fit: tuple = (400.0, 2000.0), frames: int = 100,
+def out_of_plane_growth(B: float, amplitude: float = 1e-4, t_fit: tuple = (400.0, 2000.0), frames: int = 100,
                         beads: int = 31, mobility: str = "rpy") -> GrowthCheck:
     """Perturb the relaxed planar shape by ``amplitude``·√L·φ₂(s) along y and measure the growth.
 
     The perturbation excites every even out-of-plane mode; after the stable ones
     have decayed (|Re λ₂| ≳ 0.017 at B ≈ 3000) the thickness grows as e^{σt} while
-    it stays small (linear regime).  Compares the dynamics with the linear stability
-    of the same relaxed state.  ~20–40 s at N = 31.
+    it stays small (linear regime: 1e-4 → 1.2e-3 b at B = 3000 over t = 2000).  Compares
+    the dynamics with the linear stability of the same relaxed state.  The amplitude
+    must be well above the integrator tolerance of :func:`stability.relax_planar`
+    (1e-7 b per step): with 1e-6 the measured rate is 8 % too high, with 1e-4 it
+    agrees with σ to 0.5 %.  ~20–40 s at N = 31.
     """
     pos, sim = stability.relax_planar(B, beads, mobility)
     lam, _ = out_of_plane_eigenvalues(sim.dynamics, pos)

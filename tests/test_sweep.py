@@ -129,9 +129,9 @@ def test_noisy_run_at_1000_stays_planar():
 @pytest.mark.validate
 def test_perturbation_growth_matches_sigma():
     """Deterministic growth of an out-of-plane kick of the relaxed planar shape at B = 3000
-    matches σ(B) of the same state within 5 % (the next eigenvalue, −0.017, has decayed
-    by e^−6.8 at the start of the fit window), ~40 s."""
-    g = sw.out_of_plane_growth(3000.0, amplitude=1e-6, t_fit=(400.0, 2000.0))
+    matches σ(B) of the same state within 2 % (measured 0.5 %; the next eigenvalue, −0.017,
+    has decayed by e^−6.8 at the start of the fit window), ~25 s."""
+    g = sw.out_of_plane_growth(3000.0, amplitude=1e-4, t_fit=(400.0, 2000.0))
     assert g.sigma == pytest.approx(1.44e-3, rel=0.02)
-    assert g.rate == pytest.approx(g.sigma, rel=0.05)
+    assert g.rate == pytest.approx(g.sigma, rel=0.02)
     assert g.thickness[-1] < 1e-2  # still linear
