@@ -10,9 +10,13 @@
   J is computed by central finite differences of the full H(r)·F(r) (including
   ∂H/∂r), so this is an exact linear stability analysis of the bead model.
 * **B₂* — transient W shape.**  From a straight start, planar and deterministic, the
-  shape passes through a W (χ₄,z > 0: centre and ends up) before settling into the
-  U (χ₄,z < 0) when B > B₂*.  The largest χ₄,z along the transient is the order
-  parameter; B₂* is where it crosses zero.
+  shape passes through a W (centre above its neighbours) before settling into the U
+  when B > B₂*.  :func:`w_transient` records χ(t) along that transient.  χ₄,z alone
+  is *not* an order parameter: the first velocity profile of a straight chain
+  already has a φ₄ component, so max χ₄,z > 0 at every B > 0.  B₂* is the zero
+  crossing of the signed W indicator, the largest centre curvature −z''(0)·L along
+  the transient (:func:`openmm_sedim.sweep.transient_point`,
+  :func:`openmm_sedim.sweep.central_curvature`).
 
 All functions build their own single-filament model from a few arguments, so
 sweeps are cheap (seconds per B).
@@ -125,7 +129,7 @@ class WTransient:
     time : ndarray (frames,)
     chi : ndarray (frames, 7, 3) mode amplitudes
     chi4z_max : float
-        Largest χ₄,z along the transient (> 0: a W forms).
+        Largest χ₄,z along the transient (> 0 at every B: not a W criterion by itself).
     t_max : float
         When it occurs.
     """
