@@ -33,6 +33,8 @@ import numpy as np  # noqa: E402
 
 from openmm_sedim import SedimentationSimulation, build_model, config_from_dict  # noqa: E402
 from openmm_sedim.integrators import ExplicitEuler  # noqa: E402
+from openmm_sedim.mobility import apply_mobility  # noqa: E402
+from openmm_sedim.mobility_fast import mobility_apply  # noqa: E402
 from openmm_sedim.modes import mode_amplitudes  # noqa: E402
 from openmm_sedim.runner import run_job  # noqa: E402
 
@@ -63,10 +65,15 @@ def lean_step_ratio(filaments, n=200):
     sim = SedimentationSimulation(build_model(make_config(filaments)), integrator=ExplicitEuler(0.004))
     sim.step(50)
     dyn, pos = sim.dynamics, sim.positions
+    # the bare work: OpenMM forces + the mobility product by the library path the run
+    # uses (dense build + matvec for one filament, matrix-free numba for several),
+    # without the driver's cache of H
+    product = (lambda p, F: apply_mobility(p, F, dyn.mobility)) if filaments == 1 else \
+        (lambda p, F: mobility_apply(p, F, dyn.mobility))
     t = time.perf_counter()
     for _ in range(n):
         p = pos.copy()
-        dyn.apply_mobility(p, dyn.forces(p))
+        product(p, dyn.forces(p))
     bare = (time.perf_counter() - t) / n
     t = time.perf_counter()
     sim.step(n)
