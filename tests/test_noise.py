@@ -57,17 +57,20 @@ def _trajectory(simulation_factory, seed, integ, noise, steps=40, method="rosenb
     return np.array(out)
 
 
-@pytest.mark.parametrize("noise", [dict(amplitude=1e-3), dict(kT=0.005), dict(amplitude=1e-3, kT=0.005)],
-                         ids=["weak", "thermal", "both"])
-@pytest.mark.parametrize("method", ["euler", "rosenbrock", "theta"])
+_WEAK, _THERMAL, _BOTH = dict(amplitude=1e-3), dict(kT=0.005), dict(amplitude=1e-3, kT=0.005)
+
+
+# thermal noise is refused with the adaptive integrator (test_rosenbrock_refuses_thermal)
+@pytest.mark.parametrize("method,noise", [
+    ("euler", _WEAK), ("euler", _THERMAL), ("euler", _BOTH),
+    ("rosenbrock", _WEAK),
+    ("theta", _WEAK), ("theta", _THERMAL), ("theta", _BOTH),
+], ids=["euler-weak", "euler-thermal", "euler-both", "rosenbrock-weak", "theta-weak", "theta-thermal", "theta-both"])
 def test_seeded_noise_reproducible(simulation_factory, noise, method):
-    if method == "rosenbrock" and "kT" in noise:
-        pytest.skip("thermal noise is refused with the adaptive integrator (see test_rosenbrock_refuses_thermal)")
     mk = (lambda: ExplicitEuler(0.002)) if method == "euler" else (lambda: None)
-    cfg_method = "euler" if method == "euler" else method
-    a = _trajectory(simulation_factory, 7, mk(), noise, method=cfg_method)
-    b = _trajectory(simulation_factory, 7, mk(), noise, method=cfg_method)
-    c = _trajectory(simulation_factory, 8, mk(), noise, method=cfg_method)
+    a = _trajectory(simulation_factory, 7, mk(), noise, method=method)
+    b = _trajectory(simulation_factory, 7, mk(), noise, method=method)
+    c = _trajectory(simulation_factory, 8, mk(), noise, method=method)
     np.testing.assert_array_equal(a, b)  # bitwise: same seed, same trajectory
     assert np.max(np.abs(a - c)) > 1e-4  # a different seed differs by the noise scale
 
