@@ -15,8 +15,9 @@ Writes, each atomically (temporary name in RUN_DIR, then :func:`os.replace`):
 
 Method choices (also in :func:`summary_text`): stationarity by running means
 (:func:`observables.stationary_start`) of χ_{2,z}, |χ_{2,⊥}| and χ_{4,z} over
-windows of max(5, T/10) frames with relative tolerance 5 % of the largest of the
-three amplitudes; stationary means with 66 % block-averaging intervals (10 blocks,
+windows of max(5, T/10) frames, every running mean within 1 % of the final one plus
+1 % of the largest of the three amplitudes (:data:`STATIONARY_RTOL`; 5 % + 5 % called the
+default run's still-growing U stationary at t = 450 of 3000, mean χ₂,z 21.32 vs 21.41); stationary means with 66 % block-averaging intervals (10 blocks,
 Student t); ω from the unwrapped phase of χ_{2,⊥} over the stationary part.
 """
 
@@ -41,6 +42,9 @@ except ModuleNotFoundError:  # pragma: no cover
     import tomli as tomllib
 
 __all__ = ["RunData", "AnalysisResult", "load_run", "analyze_run", "summary_text", "N_MODES", "COLUMN_DOC"]
+
+#: Relative tolerance of the stationarity test of :func:`analyze_run` (see module docstring).
+STATIONARY_RTOL = 0.01
 
 #: Modes written to modes.csv (n = 0 … N_MODES − 1).
 N_MODES = 7
@@ -396,7 +400,7 @@ def analyze_run(run_dir, plots: bool = True) -> AnalysisResult:
     for k in range(F):
         amps = np.stack([chi[:, k, 2, 2], chi2perp_abs[:, k], chi[:, k, 4, 2]], axis=1)
         scale = float(np.max(np.abs(amps))) if amps.size else 0.0
-        s = obs.stationary_start(amps, window=window, rtol=0.05, atol=0.05 * scale + 1e-12) if T >= 2 * window else None
+        s = obs.stationary_start(amps, window=window, rtol=STATIONARY_RTOL, atol=STATIONARY_RTOL * scale + 1e-12) if T >= 2 * window else None
         starts.append(s)
         stat.append(_stationary_summary(
             {"chi2z": chi[:, k, 2, 2], "chi2perp_abs": chi2perp_abs[:, k], "chi4z": chi[:, k, 4, 2],

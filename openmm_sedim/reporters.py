@@ -138,7 +138,7 @@ class ProgressBar:
         self._t = t_start
         self._bar = tqdm(
             total=t_end, initial=t_start, unit="τ", unit_scale=False, disable=not enabled,
-            bar_format="{l_bar}{bar}| t={n:.4g}/{total:.4g} [{elapsed}<{remaining}, {postfix}]",
+            bar_format="{l_bar}{bar}| t={n:.4g}/{total:.4g} [{elapsed}<{remaining}{postfix}]",
             dynamic_ncols=True, mininterval=0.5,
         )
 
