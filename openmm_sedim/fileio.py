@@ -39,3 +39,21 @@ def write_text_atomic(path: str, text: str) -> None:
     with atomic_path(path) as tmp:
         with open(tmp, "w") as fh:
             fh.write(text)
+
+
+def provenance(script: str, argv) -> str:
+    """``"python scripts/NAME.py ARGS  (git REV)"``: the command that regenerates a data file.
+
+    ``script`` is the script's ``__file__``; the git revision is that of the checkout the
+    script lives in (omitted when git or the repository is not there).
+    """
+    import subprocess
+
+    folder = os.path.dirname(os.path.abspath(script))
+    try:
+        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                             cwd=folder, check=False).stdout.strip()
+    except OSError:
+        rev = ""
+    cmd = f"python scripts/{os.path.basename(script)} {' '.join(argv)}".strip()
+    return cmd + (f"  (git {rev})" if rev else "")

@@ -12,14 +12,13 @@ from __future__ import annotations
 
 import argparse
 import os
-import subprocess
 import sys
 
 import numpy as np
 
 from openmm_sedim.continuum import FIXED_SHAPE_COLUMNS, fixed_shape_summary, fixed_shape_table
 from openmm_sedim.errors import ConfigError
-from openmm_sedim.fileio import atomic_path
+from openmm_sedim.fileio import atomic_path, provenance
 from openmm_sedim.mobility import MOBILITIES
 
 
@@ -37,15 +36,6 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--fit-from", type=float, default=5.0, help="fit exponents and delta over d/L >= this (default 5)")
     p.add_argument("--out", default="runs/fig_fixed_shape", help="output folder (default runs/fig_fixed_shape)")
     return p
-
-
-def _provenance(argv: list[str]) -> str:
-    try:
-        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                             cwd=os.path.dirname(os.path.abspath(__file__)), check=False).stdout.strip()
-    except OSError:
-        rev = ""
-    return f"python scripts/fig_fixed_shape.py {' '.join(argv)}".strip() + (f"  (git {rev})" if rev else "")
 
 
 def _write_atomic(path: str, write) -> None:
@@ -103,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
     header = "\n".join([
         "Relative velocity of two identical fixed shapes stacked along z (paper Fig. 4); "
         "dv = v_z(lower) - v_z(upper), > 0 = attraction",
-        f"regenerate: {_provenance(argv)}",
+        f"regenerate: {provenance(__file__, argv)}",
         f"beads={args.beads} mobility={args.mobility} B={args.B:g} units: " +
         ", ".join(f"{n} [{u}]" for n, u in FIXED_SHAPE_COLUMNS),
         ",".join(n for n, _ in FIXED_SHAPE_COLUMNS),

@@ -23,14 +23,13 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OPENMM
 
 import argparse  # noqa: E402
 import math  # noqa: E402
-import subprocess  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
 from openmm_sedim import sweep as sw  # noqa: E402
-from openmm_sedim.fileio import atomic_path, write_text_atomic  # noqa: E402
+from openmm_sedim.fileio import provenance, write_text_atomic  # noqa: E402
 from openmm_sedim.plotting import save_figure  # noqa: E402
 
 DEFAULT_B = [50, 100, 195, 400, 700, 1000, 1500, 2000, 2500, 3000, 4000, 6000, 8000, 10000]
@@ -49,15 +48,6 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true",
                    help="3 B values, short runs, sigma at the end of a short transient (smoke test, < 60 s)")
     return p
-
-
-def _provenance(argv: list[str]) -> str:
-    try:
-        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                             cwd=os.path.dirname(os.path.abspath(__file__)), check=False).stdout.strip()
-    except OSError:
-        rev = ""
-    return f"python scripts/fig_single_filament.py {' '.join(argv)}".strip() + (f"  (git {rev})" if rev else "")
 
 
 def _write_csv(path: str, rows: list, header_comment: str) -> None:
@@ -220,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
     nk = {"t_min": min(2000.0, t_max), "chunk": 1000.0} if a.quick else {}
     tk = {"T": 600.0, "frames": 120} if a.quick else {}
     os.makedirs(a.out, exist_ok=True)
-    prov = _provenance(argv)
+    prov = provenance(__file__, argv)
     t0 = time.perf_counter()
     res = sw.sweep(B, D=a.noise, base_seed=a.seed, t_max=t_max, quick=a.quick, refine=refine,
                    noisy_kwargs=nk, transient_kwargs=tk, log=lambda s: print(s, flush=True))

@@ -19,7 +19,6 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OPENMM
     os.environ[_v] = "1"
 
 import argparse  # noqa: E402
-import subprocess  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 
@@ -27,7 +26,7 @@ import numpy as np  # noqa: E402
 
 from openmm_sedim import collective  # noqa: E402
 from openmm_sedim.errors import ConfigError  # noqa: E402
-from openmm_sedim.fileio import write_text_atomic  # noqa: E402
+from openmm_sedim.fileio import provenance, write_text_atomic  # noqa: E402
 from openmm_sedim.params import load_config, preset_path  # noqa: E402
 from openmm_sedim.plotting import save_figure  # noqa: E402
 
@@ -41,15 +40,6 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="short smoke version (< 60 s; too short for a period)")
     p.add_argument("--out", default="runs/fig_three_filaments", help="output folder (default runs/fig_three_filaments)")
     return p
-
-
-def _provenance(argv: list[str]) -> str:
-    try:
-        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                             cwd=os.path.dirname(os.path.abspath(__file__)), check=False).stdout.strip()
-    except OSError:
-        rev = ""
-    return f"python scripts/fig_three_filaments.py {' '.join(argv)}".strip() + (f"  (git {rev})" if rev else "")
 
 
 def _plot(b, bead: int, title: str, path: str) -> None:
@@ -110,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
     ph = "none" if b.phase_shift is None else ", ".join(f"{p:.4f}" for p in b.phase_shift)
     lines = [
         f"# Three filaments (paper Fig. 7): chi2z [b^(3/2)], COM distances d_ij [b], bundles (COM distance < {b.threshold:g} b)",
-        f"# regenerate: {_provenance(argv)}",
+        f"# regenerate: {provenance(__file__, argv)}",
         f"# period of chi2z over the second half: {per}; phase shifts vs filament 0 [rad]: {ph}",
         ",".join(names),
     ] + [",".join(f"{v:.10g}" for v in row) for row in table]

@@ -19,7 +19,6 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OPENMM
     os.environ[_v] = "1"
 
 import argparse  # noqa: E402
-import subprocess  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 
@@ -27,7 +26,7 @@ import numpy as np  # noqa: E402
 
 from openmm_sedim import collective  # noqa: E402
 from openmm_sedim.errors import ConfigError  # noqa: E402
-from openmm_sedim.fileio import write_text_atomic  # noqa: E402
+from openmm_sedim.fileio import provenance, write_text_atomic  # noqa: E402
 from openmm_sedim.plotting import save_figure  # noqa: E402
 
 
@@ -47,15 +46,6 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="small smoke version (< 60 s)")
     p.add_argument("--out", default="runs/fig_two_filaments", help="output folder (default runs/fig_two_filaments)")
     return p
-
-
-def _provenance(argv: list[str]) -> str:
-    try:
-        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                             cwd=os.path.dirname(os.path.abspath(__file__)), check=False).stdout.strip()
-    except OSError:
-        rev = ""
-    return f"python scripts/fig_two_filaments.py {' '.join(argv)}".strip() + (f"  (git {rev})" if rev else "")
 
 
 def _csv(rows: list[dict], header: list[str]) -> str:
@@ -151,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {err}", file=sys.stderr)
         return 2
     os.makedirs(args.out, exist_ok=True)
-    prov = f"regenerate: {_provenance(argv)}"
+    prov = f"regenerate: {provenance(__file__, argv)}"
     write_text_atomic(os.path.join(args.out, "pair_sweep.csv"), _csv(sweep.rows(), [
         "Co-planar pairs (paper Fig. 6a-b): quasi-stationary dv = v_z(lower) - v_z(upper) (> 0 attraction), "
         "asym = (A_up - A_low)/(L/2); d = mean COM distance of the window",
