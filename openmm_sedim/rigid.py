@@ -99,6 +99,16 @@ def _skew(rho: np.ndarray) -> np.ndarray:
     return S
 
 
+def _checked_inputs(pos, forces, H, bodies):
+    """Validated (pos, F, H, groups) and the unconstrained velocities H·F, (n, 3)."""
+    pos = _positions(pos, "pos")
+    n = len(pos)
+    F = _positions(forces, "forces", n)
+    H = _mobility(H, n)
+    groups = _bodies(bodies, n)
+    return pos, F, H, groups, (H @ F.reshape(-1)).reshape(n, 3)
+
+
 def rigid_body_operator(pos: np.ndarray) -> np.ndarray:
     """The matrix K (3m, 6) with bead velocities K·[U, Ω] = U + Ω × (r_i − c), c the centroid.
 
@@ -204,12 +214,7 @@ def frozen_velocities(pos, forces, H, bodies) -> np.ndarray:
     -------
     ndarray, shape (n, 3), float64 [κ/(γ₀ b²)]
     """
-    pos = _positions(pos, "pos")
-    n = len(pos)
-    F = _positions(forces, "forces", n)
-    H = _mobility(H, n)
-    groups = _bodies(bodies, n)
-    vel = (H @ F.reshape(-1)).reshape(n, 3)
+    pos, F, H, groups, vel = _checked_inputs(pos, forces, H, bodies)
     for idx in groups:
         vel[idx] = rigid_body_fit(pos[idx], vel[idx])[2]
     return vel
@@ -247,12 +252,8 @@ def constrained_rigid_velocities(pos, forces, H, bodies) -> np.ndarray:
     ndarray, shape (n, 3), float64 [κ/(γ₀ b²)]
         Rigid beads: exactly U_k + Ω_k × (r_i − c_k); free beads: H·(F + λ).
     """
-    pos = _positions(pos, "pos")
+    pos, F, H, groups, vel = _checked_inputs(pos, forces, H, bodies)
     n = len(pos)
-    F = _positions(forces, "forces", n)
-    H = _mobility(H, n)
-    groups = _bodies(bodies, n)
-    vel = (H @ F.reshape(-1)).reshape(n, 3)
     if not groups:
         return vel
     rig = np.concatenate(groups)
