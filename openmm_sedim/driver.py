@@ -11,7 +11,7 @@ package are triggered by simulated time instead (attribute ``time_interval``)::
         last_good = capture_state()                           # kept for a blow-up
         h_limit = next time-triggered report time − t
         r, h = integrator.advance(dynamics, r, t, h_limit)   # accepted step
-        r += noise.increment(r, h)                            # if any
+        r += noise.increment(r, h)                            # if any (theta: inside advance)
         t += h; currentStep += 1
         check the state (NaN/Inf, bond strain, overlaps)      # every step
         report step-triggered reporters whose step has come (OpenMM protocol)
@@ -61,8 +61,10 @@ class SedimentationSimulation:
     Parameters
     ----------
     model : Model
-    integrator : ExplicitEuler or RosenbrockW, optional
-        Default: from ``model.config.integrator``.
+    integrator : ExplicitEuler, RosenbrockW or ThetaMaruyama, optional
+        Default: from ``model.config.integrator``.  An integrator with
+        ``stochastic = True`` (ThetaMaruyama) receives the noise source and puts the
+        increment inside its linear solve; otherwise the driver adds it after the step.
     platform : str, optional
         OpenMM platform (default ``model.config.run.platform``).
     threads : int, optional
