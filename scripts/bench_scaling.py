@@ -17,7 +17,11 @@ Writes, under ``--out`` (default ``runs/bench_scaling/``):
 * ``bench_scaling.png``: log-log time against N with O(N²) and O(N) guides;
 * ``summary.txt``: machine, threads, numba compile/cache-load time, and the
   100 × 31-bead product (the engine's target: ≥ 50 steps/s on one core, so
-  the product must stay well under 20 ms).
+  the product must stay well under 20 ms);
+* ``bench_step_scaling.csv`` and the right panel of the PNG: the cost of one
+  whole simulation step (explicit Euler through ``SedimentationSimulation``:
+  OpenMM forces on the CPU platform, the product by each
+  ``hydrodynamics.method``, the state checks) against N.
 
 Run: ``OMP_NUM_THREADS=1 python scripts/bench_scaling.py`` (a few minutes; the
 largest numba product, 31 000 beads, takes ~1–2 s) or ``--quick`` (seconds).
@@ -75,6 +79,8 @@ import numpy as np  # noqa: E402
 
 from openmm_sedim import mobility as dense  # noqa: E402
 from openmm_sedim import mobility_fast as fast  # noqa: E402
+from openmm_sedim.fileio import atomic_path, write_text_atomic  # noqa: E402
+from openmm_sedim.plotting import save_figure  # noqa: E402
 
 BEADS = 31
 FULL_FILAMENTS = (1, 2, 4, 8, 16, 32, 64, 100, 200, 320, 500, 1000)
@@ -103,6 +109,29 @@ def timed(fn, min_repeats: int = 3, budget_s: float = 0.3):
         if times[-1] > 2.0 and len(times) >= 1:  # the large sizes: once is enough
             break
     return result, min(times), float(np.median(times)), len(times)
+
+
+STEP_FILAMENTS = (1, 4, 16, 32, 100)
+QUICK_STEP_FILAMENTS = (1, 4, 16)
+
+
+def step_cost(n_fil: int, method: str, n_steps: int) -> float:
+    """Seconds per explicit-Euler simulation step of n_fil filaments (grid 40 b apart, B = 1000)."""
+    from openmm_sedim import SedimentationSimulation, build_model, config_from_dict
+    from openmm_sedim.integrators import ExplicitEuler
+
+    side = int(np.ceil(np.sqrt(n_fil)))
+    cfg = config_from_dict({
+        "model": {"filaments": n_fil, "field": 1000.0},
+        "hydrodynamics": {"method": method},
+        "initial": {"separation": 0.0, "offset": [[(k % side) * 40.0, (k // side) * 40.0] for k in range(n_fil)]},
+        "run": {"platform": "CPU", "threads": 1, "time": 1.0, "report_interval": 1.0},
+    })
+    sim = SedimentationSimulation(build_model(cfg), integrator=ExplicitEuler(0.004))
+    sim.step(1)
+    t0 = time.perf_counter()
+    sim.step(n_steps)
+    return (time.perf_counter() - t0) / n_steps
 
 
 def main(argv=None) -> int:
@@ -151,10 +180,25 @@ def main(argv=None) -> int:
             print(f"N={n:6d} {path:6s} {t_min * 1e3:10.3f} ms  (median {t_med * 1e3:.3f}, x{reps})"
                   f"  err vs {ref_name} {err:.1e}  dense/this {ratio:.1f}", flush=True)
 
-    with open(args.out / "bench_scaling.csv", "w", newline="") as fh:
+    with atomic_path(str(args.out / "bench_scaling.csv")) as tmp, open(tmp, "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
         w.writerows(rows)
+
+    # whole simulation steps, per mobility path
+    step_rows = []
+    for n_fil in (QUICK_STEP_FILAMENTS if args.quick else STEP_FILAMENTS):
+        n = n_fil * BEADS
+        for method in ("dense", "numba", "fmm"):
+            if (method == "dense" and n > 1000) or (method == "fmm" and (not have_fmm or n < args.fmm_min)):
+                continue
+            sec = step_cost(n_fil, method, n_steps=3 if method == "fmm" else (5 if args.quick else 20))
+            step_rows.append(dict(n_beads=n, method=method, seconds_per_step=sec, steps_per_second=1.0 / sec))
+            print(f"step N={n:6d} {method:6s} {sec * 1e3:10.3f} ms/step  ({1.0 / sec:.1f} steps/s)", flush=True)
+    with atomic_path(str(args.out / "bench_step_scaling.csv")) as tmp, open(tmp, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(step_rows[0]))
+        w.writeheader()
+        w.writerows(step_rows)
 
     # the engine's target case: 100 filaments × 31 beads
     pos = bundle(100, rng)
@@ -169,7 +213,7 @@ def main(argv=None) -> int:
         f"100 x 31 beads ({len(pos)}): numba RPY {t_rpy * 1e3:.2f} ms (median {t_rpy_med * 1e3:.2f}), "
         f"numba Oseen {t_os * 1e3:.2f} ms (median {t_os_med * 1e3:.2f}); target well under 20 ms",
     ]
-    (args.out / "summary.txt").write_text("\n".join(summary) + "\n")
+    write_text_atomic(str(args.out / "summary.txt"), "\n".join(summary) + "\n")
     print("\n".join(summary))
 
     import matplotlib
@@ -177,7 +221,7 @@ def main(argv=None) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 4.5))
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4.5))
     for path, marker in (("dense", "s"), ("numba", "o"), ("fmm", "^")):
         pts = [(r["n_beads"], r["seconds_min"]) for r in rows if r["path"] == path]
         if pts:
@@ -194,9 +238,24 @@ def main(argv=None) -> int:
     ax.set_ylabel("seconds per RPY product (one core)")
     ax.set_title("mobility product H·F: dense vs numba vs FMM")
     ax.legend()
+    for method, marker in (("dense", "s"), ("numba", "o"), ("fmm", "^")):
+        pts = [(r["n_beads"], r["seconds_per_step"]) for r in step_rows if r["method"] == method]
+        if pts:
+            x, y = np.array(pts).T
+            ax2.loglog(x, y, marker + "-", label=f"method = {method}")
+    ns = np.array(sorted({r["n_beads"] for r in step_rows}), dtype=float)
+    nb_rows = [r for r in step_rows if r["method"] == "numba"]
+    a = nb_rows[-1]
+    ax2.loglog(ns, a["seconds_per_step"] * (ns / a["n_beads"]) ** 2, "k--", lw=0.8, label="∝ N²")
+    ax2.loglog(ns, a["seconds_per_step"] * (ns / a["n_beads"]), "k:", lw=0.8, label="∝ N")
+    ax2.axhline(0.02, color="grey", lw=0.5)
+    ax2.set_xlabel("beads N")
+    ax2.set_ylabel("seconds per simulation step (Euler, CPU platform)")
+    ax2.set_title("whole step: forces + H·F + checks")
+    ax2.legend()
     fig.tight_layout()
-    fig.savefig(args.out / "bench_scaling.png", dpi=120)
-    print(f"wrote {args.out}/bench_scaling.csv, bench_scaling.png, summary.txt")
+    save_figure(fig, str(args.out / "bench_scaling.png"))
+    print(f"wrote {args.out}/bench_scaling.csv, bench_step_scaling.csv, bench_scaling.png, summary.txt")
     return 0
 
 
