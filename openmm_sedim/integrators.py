@@ -67,6 +67,14 @@ class _Base:
         """Integrator state for checkpoints."""
         return {"dt": self.dt, "last_dt": self.last_dt, "n_accepted": self.n_accepted, "n_rejected": self.n_rejected}
 
+    def _accept_fixed(self, new: np.ndarray, h: float, t: float, what: str):
+        """Bookkeeping of a fixed-step method's step; non-finite positions stop the run."""
+        if not np.all(np.isfinite(new)):
+            raise BlowUpError("nan", f"positions became non-finite in {what} step of dt = {h:g}; reduce integrator.dt", t)
+        self.n_accepted += 1
+        self.last_dt = h
+        return new, h
+
     def set_state(self, state: dict) -> None:
         self.dt = float(state["dt"])
         self.last_dt = float(state["last_dt"])
@@ -81,12 +89,7 @@ class ExplicitEuler(_Base):
 
     def advance(self, dyn, pos: np.ndarray, t: float, dt_limit: float = math.inf):
         h = min(self.dt, dt_limit)
-        new = pos + h * dyn.velocity(pos)
-        if not np.all(np.isfinite(new)):
-            raise BlowUpError("nan", f"positions became non-finite in an explicit Euler step of dt = {h:g}; reduce integrator.dt", t)
-        self.n_accepted += 1
-        self.last_dt = h
-        return new, h
+        return self._accept_fixed(pos + h * dyn.velocity(pos), h, t, "an explicit Euler")
 
 
 class RosenbrockW(_Base):
@@ -190,12 +193,7 @@ class ThetaMaruyama(RosenbrockW):
         if noise is not None and noise.active:
             rhs = rhs + noise.increment(dyn, pos, h, t)
         lus = self._factor(dyn, pos, h, self.THETA)
-        new = pos + self._solve(dyn, lus, rhs)
-        if not np.all(np.isfinite(new)):
-            raise BlowUpError("nan", f"positions became non-finite in a theta step of dt = {h:g}; reduce integrator.dt", t)
-        self.n_accepted += 1
-        self.last_dt = h
-        return new, h
+        return self._accept_fixed(pos + self._solve(dyn, lus, rhs), h, t, "a theta")
 
 
 def make_integrator(params):
