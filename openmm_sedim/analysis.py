@@ -46,6 +46,10 @@ __all__ = ["RunData", "AnalysisResult", "load_run", "analyze_run", "summary_text
 #: Relative tolerance of the stationarity test of :func:`analyze_run` (see module docstring).
 STATIONARY_RTOL = 0.01
 
+#: Largest relative difference between the helix fit's |ω| and the χ₂,⊥ rotation rate
+#: for the fit to be reported.
+HELIX_OMEGA_RTOL = 0.2
+
 #: Modes written to modes.csv (n = 0 … N_MODES − 1).
 N_MODES = 7
 
@@ -424,9 +428,17 @@ def analyze_run(run_dir, plots: bool = True) -> AnalysisResult:
             omega1[k], omega1_err[k] = w[0], se[0]
             if np.isfinite(omega[k]) and abs(omega[k]) * (t[-1] - t[s0]) >= math.pi and T - s0 >= 6:
                 try:
-                    helix[k] = obs.fit_helix(t[s0:], com[s0:, k])
+                    fit = obs.fit_helix(t[s0:], com[s0:, k])
                 except (ConfigError, np.linalg.LinAlgError, ValueError) as exc:
                     notes.append(f"helix fit of filament {k} failed: {exc}")
+                else:
+                    # the COM circles at the shape's rotation rate: a fit whose ω disagrees
+                    # with the χ₂,⊥ phase has found a wrong minimum (seen for irregular paths)
+                    if abs(abs(fit.omega) - abs(omega[k])) <= HELIX_OMEGA_RTOL * abs(omega[k]):
+                        helix[k] = fit
+                    else:
+                        notes.append(f"helix fit of filament {k} rejected: its omega {fit.omega:.3g} disagrees with "
+                                     f"the chi2perp rotation {omega[k]:.3g} (path not a clean helix)")
 
     period = phase = None
     if F >= 2 and T >= 16:

@@ -279,3 +279,19 @@ def test_transient_then_steady_is_detected(tmp_path):
     assert 30.0 <= t[k] <= 70.0
     m, hw = res.stationary[0]["chi2z"]
     assert abs(m - 2.0) < 0.1
+
+
+def test_helix_fit_disagreeing_with_the_rotation_is_rejected(tmp_path):
+    """A COM path circling at a rate unrelated to the shape's rotation (ω_path = ω/3) is not
+    reported as the filament's helix: the fit's ω must match the χ₂,⊥ rotation within
+    HELIX_OMEGA_RTOL, else a note says why it was dropped."""
+    t = np.arange(160) * 0.5
+    shape_spin = _spun_helix_positions(t, omega=0.3, R=0.0)
+    slow = _spun_helix_positions(t, omega=0.1, R=2.0)
+    com_slow = slow.mean(axis=1) - shape_spin.mean(axis=1)
+    pos = shape_spin + com_slow[:, None, :]
+    _write_h5md(tmp_path / "trajectory.h5", t, pos, 1)
+    res = analysis.analyze_run(tmp_path, plots=False)
+    assert res.omega[0] == pytest.approx(0.3, rel=1e-6)
+    assert res.helix[0] is None
+    assert any("helix fit of filament 0 rejected" in n for n in res.notes)
