@@ -137,3 +137,12 @@ def test_three_filament_preset_forms_a_periodic_bundle():
     assert b.bundled
     assert b.periodic
     assert b.phase_shift is not None and np.all(np.abs(b.phase_shift[1:]) > 0.3)
+
+
+def test_default_yukawa_gives_the_papers_minimal_distance():
+    """The default repulsion (ε = 0.2, λ = 1 b, r_c = 8 b) is documented as giving the paper's
+    minimal effective distance ≈ 5 b for a co-planar pair at B = 195 (measured 5.27 b);
+    tolerance ±0.5 b."""
+    r = collective.contact_distance(195.0)
+    assert r.converged
+    assert 4.5 < r.min_bead_distance < 5.5, r.min_bead_distance
