@@ -141,16 +141,24 @@ class WTransient:
     t_max: float
 
 
+def planar_transient(B: float, T: float = 2000.0, frames: int = 400, beads: int = 31, mobility: str = "rpy",
+                     bond_stiffness: float = 100.0):
+    """Deterministic transient from a straight start: ``(times (frames+1,), positions (frames+1, N, 3))``."""
+    sim = SedimentationSimulation(build_model(single_filament_config(B, beads, mobility, bond_stiffness)))
+    times = np.linspace(0.0, T, frames + 1)
+    P = np.empty((frames + 1, beads, 3))
+    P[0] = sim.positions
+    for k, t in enumerate(times[1:], start=1):  # one run, sampled at the frame times
+        sim.run_until(t)
+        P[k] = sim.positions
+    return times, P
+
+
 def w_transient(B: float, T: float = 2000.0, frames: int = 400, beads: int = 31, mobility: str = "rpy",
                 bond_stiffness: float = 100.0) -> WTransient:
     """χ(t) of the deterministic planar transient from straight, sampled at ``frames`` times."""
-    sim = SedimentationSimulation(build_model(single_filament_config(B, beads, mobility, bond_stiffness)))
-    times = np.linspace(0.0, T, frames + 1)
-    chi = np.empty((frames + 1, 7, 3))
-    chi[0] = mode_amplitudes(sim.positions, beads)[0]
-    for k, t in enumerate(times[1:], start=1):
-        sim.run_until(t)
-        chi[k] = mode_amplitudes(sim.positions, beads)[0]
+    times, P = planar_transient(B, T, frames, beads, mobility, bond_stiffness)
+    chi = mode_amplitudes(P, beads)[:, 0]
     k = int(np.argmax(chi[:, 4, 2]))
     return WTransient(float(B), times, chi, float(chi[k, 4, 2]), float(times[k]))
 

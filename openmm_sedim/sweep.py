@@ -228,13 +228,7 @@ class TransientPoint:
 def transient_point(B: float, T: float = 1500.0, frames: int = 300, beads: int = 31,
                     mobility: str = "rpy") -> TransientPoint:
     """Run the planar transient from straight (no noise, tolerance 1e-6) to T; 3–8 s per B."""
-    sim = SedimentationSimulation(build_model(stability.single_filament_config(B, beads, mobility)))
-    times = np.linspace(0.0, T, frames + 1)
-    P = np.empty((frames + 1, beads, 3))
-    P[0] = sim.positions
-    for k, t in enumerate(times[1:], start=1):  # loop over frames
-        sim.run_until(t)
-        P[k] = sim.positions
+    times, P = stability.planar_transient(B, T, frames, beads, mobility)
     chi = mode_amplitudes(P, beads)[:, 0]  # (T, 7, 3)
     c4 = chi[:, 4, 2]
     w = central_curvature(P, beads)
