@@ -9,16 +9,11 @@ import pytest
 from scipy.integrate import quad
 
 from openmm_sedim import modes
+from helpers import readonly
 from openmm_sedim.errors import ConfigError
 
 N = 31
 L = 30.0
-
-
-def _ro(a):
-    a = np.array(a, dtype=np.float64)
-    a.setflags(write=False)
-    return a
 
 
 def test_free_free_roots_values():
@@ -107,7 +102,7 @@ def test_exact_eigenshape_gives_its_amplitude(n):
     pos = np.zeros((N, 3))
     pos[:, 0] = s
     pos[:, 2] = c * P[n]
-    chi = modes.mode_amplitudes(_ro(pos), N)
+    chi = modes.mode_amplitudes(readonly(pos), N)
     assert chi.shape == (1, 7, 3) and chi.dtype == np.float64
     assert chi[0, n, 2] == pytest.approx(c, rel=1e-4)
     if n % 2 == 1:
@@ -128,8 +123,8 @@ def test_translation_excites_only_chi0():
     s = modes.bead_arclength(N)
     rod = np.stack([s, np.zeros(N), np.zeros(N)], axis=1)
     shift = np.array([1.5, -2.0, 7.0])
-    a = modes.mode_amplitudes(_ro(rod), N)
-    bshift = modes.mode_amplitudes(_ro(rod + shift), N)
+    a = modes.mode_amplitudes(readonly(rod), N)
+    bshift = modes.mode_amplitudes(readonly(rod + shift), N)
     d = bshift - a
     np.testing.assert_allclose(d[0, 0], math.sqrt(L) * shift, rtol=1e-12)
     np.testing.assert_allclose(d[0, 1:], 0.0, atol=1e-12)
@@ -140,7 +135,7 @@ def test_rotation_excites_only_chi1():
     rod = np.stack([s, np.zeros(N), np.zeros(N)], axis=1)
     th = 0.3
     R = np.array([[math.cos(th), 0.0, -math.sin(th)], [0.0, 1.0, 0.0], [math.sin(th), 0.0, math.cos(th)]])
-    chi = modes.mode_amplitudes(_ro(rod @ R.T + 2.0), N)
+    chi = modes.mode_amplitudes(readonly(rod @ R.T + 2.0), N)
     amp = chi[0, 1, 0] ** 2 + chi[0, 1, 2] ** 2
     w = modes.trapezoid_weights(N)
     P = modes.beam_modes(N)
@@ -160,7 +155,7 @@ def test_rotation_excites_only_chi1():
 def test_frames_and_filaments_layout_matches_single():
     rng = np.random.default_rng(1)
     pos = rng.normal(size=(4, 3 * N, 3))
-    chi = modes.mode_amplitudes(_ro(pos), N)
+    chi = modes.mode_amplitudes(readonly(pos), N)
     assert chi.shape == (4, 3, 7, 3)
     for f in range(4):
         for k in range(3):
@@ -172,7 +167,7 @@ def test_slow_twin_agrees():
     """The einsum path equals an obvious loop over beads."""
     rng = np.random.default_rng(2)
     pos = rng.normal(size=(N, 3))
-    chi = modes.mode_amplitudes(_ro(pos), N)[0]
+    chi = modes.mode_amplitudes(readonly(pos), N)[0]
     P = modes.beam_modes(N)
     w = modes.trapezoid_weights(N)
     c = sum(w[i] * pos[i] for i in range(N)) / w.sum()
@@ -197,7 +192,7 @@ def test_chi_perp():
     chi[:, 2, 0] = [1.0, 3.0]
     chi[:, 2, 1] = [2.0, -1.0]
     chi[:, 4, 0] = 5.0
-    np.testing.assert_allclose(modes.chi_perp(_ro(chi)), [1 + 2j, 3 - 1j])
+    np.testing.assert_allclose(modes.chi_perp(readonly(chi)), [1 + 2j, 3 - 1j])
     np.testing.assert_allclose(modes.chi_perp(chi, 4), [5.0, 5.0])
     with pytest.raises(ConfigError):
         modes.chi_perp(chi, 7)

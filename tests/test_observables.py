@@ -9,15 +9,10 @@ import pytest
 
 from openmm_sedim import modes
 from openmm_sedim import observables as obs
+from helpers import readonly
 from openmm_sedim.errors import ConfigError
 
 N = 31
-
-
-def _ro(a):
-    a = np.array(a, dtype=np.float64)
-    a.setflags(write=False)
-    return a
 
 
 def _rod(n=N):
@@ -31,19 +26,19 @@ def test_com_and_fd_velocity():
     rod = _rod()
     pos = rod[None] + t[:, None, None] * v + 0.5 * t[:, None, None] ** 2 * np.array([0, 0, -0.5])
     pos2 = np.concatenate([pos, pos + 10.0], axis=1)
-    com = obs.com_positions(_ro(pos2), N)
+    com = obs.com_positions(readonly(pos2), N)
     assert com.shape == (41, 2, 3)
     np.testing.assert_allclose(com[:, 1] - com[:, 0], 10.0, atol=1e-12)
-    vc = obs.com_velocities_fd(_ro(t), _ro(com))
+    vc = obs.com_velocities_fd(readonly(t), readonly(com))
     exact = v + t[:, None] * np.array([0, 0, -0.5])
     np.testing.assert_allclose(vc[1:-1, 0], exact[1:-1], atol=1e-12)  # central differences exact for quadratics
     np.testing.assert_allclose(vc[[0, -1], 0], exact[[0, -1]], atol=0.05 * 0.5 + 1e-12)
-    vb = obs.com_velocities_from_beads(_ro(np.broadcast_to(exact[:, None, :], (41, 2 * N, 3))), N)
+    vb = obs.com_velocities_from_beads(readonly(np.broadcast_to(exact[:, None, :], (41, 2 * N, 3))), N)
     np.testing.assert_allclose(vb[:, 1], exact, atol=1e-12)
 
 
 def test_horizontal_drift():
-    speed, direction = obs.horizontal_drift(_ro([[3.0, 4.0, -10.0], [0.0, -1.0, 0.0]]))
+    speed, direction = obs.horizontal_drift(readonly([[3.0, 4.0, -10.0], [0.0, -1.0, 0.0]]))
     np.testing.assert_allclose(speed, [5.0, 1.0])
     np.testing.assert_allclose(direction, [math.atan2(4, 3), -math.pi / 2])
 
@@ -53,7 +48,7 @@ def test_helix_fit_recovers_radius_pitch_omega(omega):
     R, vz = 2.5, -4.0
     t = np.linspace(0.0, 20.0, 400)
     path = np.stack([1.0 + R * np.cos(omega * t + 0.4), -2.0 + R * np.sin(omega * t + 0.4), 5.0 + vz * t], axis=1)
-    fit = obs.fit_helix(_ro(t), _ro(path))
+    fit = obs.fit_helix(readonly(t), readonly(path))
     pitch = 2 * math.pi * abs(vz) / abs(omega)
     assert fit.radius == pytest.approx(R, rel=1e-8)
     assert fit.pitch == pytest.approx(pitch, rel=1e-8)
@@ -86,10 +81,10 @@ def test_settling_plane_and_components():
     en = np.array([-math.sin(beta), math.cos(beta), 0.0])
     frame0 = s[:, None] * e
     frame1 = s[:, None] * e + 0.4 * P[2][:, None] * np.array([0, 0, 1.0]) + 0.1 * P[2][:, None] * en
-    chi = modes.mode_amplitudes(_ro(np.stack([frame0, frame1])), N)
-    e_par = obs.settling_plane_axis(_ro(chi[0]))
+    chi = modes.mode_amplitudes(readonly(np.stack([frame0, frame1])), N)
+    e_par = obs.settling_plane_axis(readonly(chi[0]))
     np.testing.assert_allclose(e_par[0], e, atol=1e-12)
-    h, z, out = obs.plane_components(_ro(chi), _ro(e_par))
+    h, z, out = obs.plane_components(readonly(chi), readonly(e_par))
     assert z[1, 0, 2] == pytest.approx(0.4, rel=1e-4)
     assert out[1, 0, 2] == pytest.approx(0.1, rel=1e-4)
     assert abs(h[1, 0, 2]) < 1e-12
@@ -106,9 +101,9 @@ def test_rotation_frequency_of_spun_shape(omega):
     Rz = np.zeros((len(t), 3, 3))
     Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1], Rz[:, 2, 2] = c, -sn, sn, c, 1.0
     pos = np.einsum("tij,bj->tbi", Rz, shape) + np.array([0, 0, -1.0]) * t[:, None, None]
-    chi = modes.mode_amplitudes(_ro(pos), N)
+    chi = modes.mode_amplitudes(readonly(pos), N)
     for n in (1, 2):
-        w, se = obs.rotation_frequency(_ro(t), _ro(chi), n=n)
+        w, se = obs.rotation_frequency(readonly(t), readonly(chi), n=n)
         assert w.shape == (1,)
         assert w[0] == pytest.approx(omega, rel=1e-10)
         assert se[0] < 1e-10
@@ -118,12 +113,12 @@ def test_stationarity_and_block_mean():
     t = np.arange(2000) * 0.1
     rng = np.random.default_rng(3)
     x = 1.0 - np.exp(-t / 5.0) + 0.001 * rng.normal(size=t.size)
-    k = obs.stationary_start(_ro(x), window=50, rtol=0.01)
+    k = obs.stationary_start(readonly(x), window=50, rtol=0.01)
     assert k is not None
     # 1 − e^{−t/5} is within 1 % of 1 (± noise, ± window smoothing) from t ≈ 5 ln 100 ≈ 23.
     assert 15.0 < t[k] < 30.0
     assert obs.stationary_start(t, window=50) is None  # a ramp is never steady
-    m, hw, se = obs.stationary_mean(_ro(x), start=k, n_blocks=10)
+    m, hw, se = obs.stationary_mean(readonly(x), start=k, n_blocks=10)
     assert abs(m - 1.0) < 0.005
     assert 0 < se < 0.01 and hw > se * 0.9
     const = np.full(100, 2.5)
@@ -151,7 +146,7 @@ def test_two_filaments_distance_dv_asymmetry():
         [lower[None] + vl * t[:, None, None] * [0, 0, 1], upper[None] + (20.0 + vu * t[:, None, None]) * np.array([0, 0, 1])],
         axis=1,
     )
-    pos = _ro(pos)
+    pos = readonly(pos)
     com = obs.com_positions(pos, N)
     vcom = obs.com_velocities_fd(t, com)
     d = obs.pairwise_distances(com)[:, 0, 1]
@@ -175,11 +170,11 @@ def test_plane_angle_bent_and_straight():
     Rz = np.array([[math.cos(th), -math.sin(th), 0], [math.sin(th), math.cos(th), 0], [0, 0, 1.0]])
     bent = np.stack([s, np.zeros(N), 0.5 * P[2]], axis=1)
     pos = np.concatenate([bent, bent @ Rz.T + [0, 0, 10.0]])
-    assert obs.plane_angle(_ro(pos), N)[()] == pytest.approx(18.0, abs=1e-9)
+    assert obs.plane_angle(readonly(pos), N)[()] == pytest.approx(18.0, abs=1e-9)
     # Near-straight filaments: the settling-plane fallback still gives the rotation angle.
     straight = np.stack([s, np.zeros(N), 1e-9 * P[2]], axis=1)
     pos = np.concatenate([straight, straight @ Rz.T + [0, 0, 10.0]])
-    assert obs.plane_angle(_ro(pos), N)[()] == pytest.approx(18.0, abs=1e-6)
+    assert obs.plane_angle(readonly(pos), N)[()] == pytest.approx(18.0, abs=1e-6)
     # With frames.
     stack = np.stack([pos, pos])
     assert obs.plane_angle(stack, N).shape == (2,)
@@ -187,7 +182,7 @@ def test_plane_angle_bent_and_straight():
 
 def test_bundles():
     com = np.array([[[0, 0, 0], [1, 0, 0], [2, 0, 0], [10, 0, 0]], [[0, 0, 0], [5, 0, 0], [10, 0, 0], [15, 0, 0]]], float)
-    labels, nb = obs.bundles(_ro(com), threshold=1.5)
+    labels, nb = obs.bundles(readonly(com), threshold=1.5)
     np.testing.assert_array_equal(labels, [[0, 0, 0, 3], [0, 1, 2, 3]])
     np.testing.assert_array_equal(nb, [2, 4])
     with pytest.raises(ConfigError):
@@ -199,18 +194,18 @@ def test_period_and_phase_shifts():
     P = 7.3
     shifts = np.array([0.0, 2 * math.pi / 3, -2 * math.pi / 3])
     x = 0.1 + np.cos(2 * math.pi * t[:, None] / P + shifts)
-    per = obs.period_autocorr(_ro(t), _ro(x))
+    per = obs.period_autocorr(readonly(t), readonly(x))
     np.testing.assert_allclose(per, P, rtol=1e-3)
     coarse = obs.period_autocorr(t, x, refine=False)
     np.testing.assert_allclose(coarse, P, rtol=5e-3)
-    ph = obs.phase_shifts(_ro(t), _ro(x), per.mean())
+    ph = obs.phase_shifts(readonly(t), readonly(x), per.mean())
     np.testing.assert_allclose(ph, shifts, atol=0.02)
     rng = np.random.default_rng(0)
     assert math.isnan(obs.period_autocorr(t, rng.normal(size=1000)))
 
 
 def test_inputs_not_modified_and_errors_name_argument():
-    pos = _ro(np.random.default_rng(1).normal(size=(3, 2 * N, 3)))
+    pos = readonly(np.random.default_rng(1).normal(size=(3, 2 * N, 3)))
     obs.com_positions(pos, N)
     obs.plane_normals(pos, N)
     obs.z_extent(pos, N)

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from openmm_sedim.continuum import fit_power_law
+from helpers import readonly
 from openmm_sedim.errors import ConfigError
 from openmm_sedim.forces import bending_forces, field_forces
 from openmm_sedim.mobility import mobility_matrix
@@ -17,12 +18,6 @@ from openmm_sedim.shapes import imposed_shape, stacked_pair
 
 N = 31
 L = 30.0
-
-
-def _readonly(a):
-    a = np.array(a, dtype=np.float64)
-    a.setflags(write=False)
-    return a
 
 
 def _rigid_operator_by_hand(pos):
@@ -42,7 +37,7 @@ def test_fit_recovers_an_exact_rigid_motion():
     pos = rng.normal(size=(12, 3))
     U, Om = rng.normal(size=3), rng.normal(size=3)
     vel = U + np.cross(Om, pos - pos.mean(axis=0))
-    U_fit, Om_fit, v_fit = rigid_body_fit(_readonly(pos), _readonly(vel))
+    U_fit, Om_fit, v_fit = rigid_body_fit(readonly(pos), readonly(vel))
     np.testing.assert_allclose(U_fit, U, atol=1e-13)
     np.testing.assert_allclose(Om_fit, Om, atol=1e-12)
     np.testing.assert_allclose(v_fit, vel, atol=1e-12)
@@ -115,7 +110,7 @@ def test_rigid_rod_matches_direct_resistance_solve(mobility):
     K = _rigid_operator_by_hand(pos)
     R = K.T @ np.linalg.inv(H) @ K
     W = np.linalg.lstsq(R, K.T @ F.reshape(-1), rcond=1e-12)[0]
-    vel = constrained_rigid_velocities(_readonly(pos), _readonly(F), _readonly(H), [np.arange(N)])
+    vel = constrained_rigid_velocities(readonly(pos), readonly(F), readonly(H), [np.arange(N)])
     np.testing.assert_allclose(vel.reshape(-1), K @ W, rtol=1e-10, atol=1e-14)
     assert np.linalg.norm(W[3:]) < 1e-12 * np.linalg.norm(W[:3])  # a rod under a uniform force does not turn
     # the rod is not free-draining: it settles faster than N beads without interactions
