@@ -10,11 +10,11 @@ Typical use::
     sim.run_until(1000.0)
 """
 
-from .driver import SedimentationSimulation
-from .errors import BlowUpError, ConfigError, SedimError
-from .integrators import ExplicitEuler, RosenbrockW, make_integrator
-from .model import Model, build_model
-from .params import Config, config_from_dict, load_config
+from openmm_sedim.engine.simulation import SedimentationSimulation
+from openmm_sedim.errors import BlowUpError, ConfigError, SedimError
+from openmm_sedim.engine.integrators import ExplicitEuler, RosenbrockW, make_integrator
+from openmm_sedim.model.build import Model, build_model
+from openmm_sedim.config.params import Config, config_from_dict, load_config
 
 __all__ = [
     "BlowUpError",

@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Cost of one RPY mobility product H·F against the number of beads, per path.
 
-Paths (``openmm_sedim.mobility_fast``): ``dense`` (``mobility.apply_mobility``:
+Paths (``openmm_sedim.hydro``): ``dense`` (``mobility.apply_mobility``:
 build the (3N, 3N) matrix, then matvec), ``numba`` (serial pair loop, each pair
 once) and ``fmm`` (``fmm3dpy`` Stokeslet + Laplace dipole far field, exact near
 field, ``eps`` = 1e-6).  Configurations: n_fil straight 31-bead filaments along
@@ -77,10 +77,11 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from openmm_sedim import mobility as dense  # noqa: E402
-from openmm_sedim import mobility_fast as fast  # noqa: E402
-from openmm_sedim.fileio import atomic_path, write_text_atomic  # noqa: E402
-from openmm_sedim.plotting import save_figure  # noqa: E402
+from openmm_sedim.hydro import tensors as dense  # noqa: E402
+from openmm_sedim.hydro import fmm  # noqa: E402
+from openmm_sedim.hydro import numba_kernels as nk
+from openmm_sedim.io.fileio import atomic_path, write_text_atomic  # noqa: E402
+from openmm_sedim.analysis.figure import save_figure  # noqa: E402
 
 BEADS = 31
 FULL_FILAMENTS = (1, 2, 4, 8, 16, 32, 64, 100, 200, 320, 500, 1000)
@@ -118,7 +119,7 @@ QUICK_STEP_FILAMENTS = (1, 4, 16)
 def step_cost(n_fil: int, method: str, n_steps: int) -> float:
     """Seconds per explicit-Euler simulation step of n_fil filaments (grid 40 b apart, B = 1000)."""
     from openmm_sedim import SedimentationSimulation, build_model, config_from_dict
-    from openmm_sedim.integrators import ExplicitEuler
+    from openmm_sedim.engine.integrators import ExplicitEuler
 
     side = int(np.ceil(np.sqrt(n_fil)))
     cfg = config_from_dict({
@@ -140,7 +141,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=Path("runs/bench_scaling"), help="output folder")
     ap.add_argument("--dense-max", type=int, default=2000, help="largest bead count for the dense path")
     ap.add_argument("--fmm-min", type=int, default=400, help="smallest bead count for the FMM path")
-    ap.add_argument("--eps", type=float, default=fast.FMM_EPS, help="FMM precision")
+    ap.add_argument("--eps", type=float, default=fmm.FMM_EPS, help="FMM precision")
     args = ap.parse_args(argv)
 
     try:
@@ -153,9 +154,9 @@ def main(argv=None) -> int:
 
     args.out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(2015)
-    t_compile = fast.warmup()
+    t_compile = nk.warmup()
     if have_fmm:
-        fast.rpy_apply_fmm(bundle(2, rng), np.ones((2 * BEADS, 3)))  # library load, normalisation probe
+        fmm.rpy_apply_fmm(bundle(2, rng), np.ones((2 * BEADS, 3)))  # library load, normalisation probe
 
     rows = []
     sizes = QUICK_FILAMENTS if args.quick else FULL_FILAMENTS
@@ -167,9 +168,9 @@ def main(argv=None) -> int:
         got = {}
         if n <= args.dense_max:
             got["dense"] = timed(lambda: dense.apply_mobility(pos, f, "rpy"), budget_s=budget)
-        got["numba"] = timed(lambda: fast.rpy_apply(pos, f), budget_s=budget)
+        got["numba"] = timed(lambda: nk.rpy_apply(pos, f), budget_s=budget)
         if have_fmm and n >= args.fmm_min:
-            got["fmm"] = timed(lambda: fast.rpy_apply_fmm(pos, f, eps=args.eps), budget_s=budget)
+            got["fmm"] = timed(lambda: fmm.rpy_apply_fmm(pos, f, eps=args.eps), budget_s=budget)
         ref = got["dense"][0] if "dense" in got else got["numba"][0]
         ref_name = "dense" if "dense" in got else "numba"
         for path, (v, t_min, t_med, reps) in got.items():
@@ -203,8 +204,8 @@ def main(argv=None) -> int:
     # the engine's target case: 100 filaments × 31 beads
     pos = bundle(100, rng)
     f = rng.normal(size=pos.shape)
-    _, t_rpy, t_rpy_med, _ = timed(lambda: fast.rpy_apply(pos, f), min_repeats=10, budget_s=budget)
-    _, t_os, t_os_med, _ = timed(lambda: fast.oseen_apply(pos, f), min_repeats=10, budget_s=budget)
+    _, t_rpy, t_rpy_med, _ = timed(lambda: nk.rpy_apply(pos, f), min_repeats=10, budget_s=budget)
+    _, t_os, t_os_med, _ = timed(lambda: nk.oseen_apply(pos, f), min_repeats=10, budget_s=budget)
     summary = [
         f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cpus, python {platform.python_version()}",
         "threads: " + ", ".join(f"{k}={os.environ[k]}" for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")),

@@ -32,11 +32,11 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 from openmm_sedim import SedimentationSimulation, build_model, config_from_dict  # noqa: E402
-from openmm_sedim.integrators import ExplicitEuler  # noqa: E402
-from openmm_sedim.mobility import apply_mobility  # noqa: E402
-from openmm_sedim.mobility_fast import mobility_apply  # noqa: E402
-from openmm_sedim.modes import mode_amplitudes  # noqa: E402
-from openmm_sedim.runner import run_job  # noqa: E402
+from openmm_sedim.engine.integrators import ExplicitEuler  # noqa: E402
+from openmm_sedim.hydro.tensors import apply_mobility  # noqa: E402
+from openmm_sedim.hydro.dispatch import mobility_apply  # noqa: E402
+from openmm_sedim.model.modes import mode_amplitudes  # noqa: E402
+from openmm_sedim.app.runner import run_job  # noqa: E402
 
 
 def make_config(filaments=1, B=1000.0, T=1e4, grid=False, platform="Reference", **integrator):
@@ -109,7 +109,7 @@ def main():
         print(f"{nf} filament(s): step {step * 1e6:.0f} us, forces+mobility {bare * 1e6:.0f} us, ratio {ratio:.2f}")
 
     print("\n== many filaments: 100 x 31 beads on a 10 x 10 grid, CPU platform, one thread")
-    from openmm_sedim.mobility_fast import warmup
+    from openmm_sedim.hydro.numba_kernels import warmup
 
     warmup()
     for name, integ in (("euler dt=0.004", ExplicitEuler(0.004)), ("rosenbrock", None)):
@@ -119,7 +119,7 @@ def main():
               f"{sps * sim.integrator.last_dt:.3g} time units per second")
 
     print("\n== thermal noise: one H^(1/2) xi, RPY")
-    from openmm_sedim.noise import Noise
+    from openmm_sedim.engine.noise import Noise
 
     for nf in ((10,) if args.quick else (10, 30)):
         sim = SedimentationSimulation(build_model(make_config(nf, grid=True)))

@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Fig. 4 of the paper: relative velocity of two identical fixed shapes against their separation.
 
-Wires library calls only (``openmm_sedim.continuum.fixed_shape_table`` /
+Wires library calls only (``openmm_sedim.theory.continuum.fixed_shape_table`` /
 ``fixed_shape_summary``); writes ``fixed_shape.csv`` and ``fixed_shape.png`` to ``--out``
 and prints the fitted exponents (d/L ≥ --fit-from) and the common prefactor δ.
 
@@ -16,10 +16,10 @@ import sys
 
 import numpy as np
 
-from openmm_sedim.continuum import FIXED_SHAPE_COLUMNS, fixed_shape_summary, fixed_shape_table
+from openmm_sedim.theory.continuum import FIXED_SHAPE_COLUMNS, fixed_shape_summary, fixed_shape_table
 from openmm_sedim.errors import ConfigError
-from openmm_sedim.fileio import atomic_path, provenance
-from openmm_sedim.mobility import MOBILITIES
+from openmm_sedim.io.fileio import atomic_path, provenance
+from openmm_sedim.hydro.tensors import MOBILITIES
 
 
 def _parser() -> argparse.ArgumentParser:

@@ -1,9 +1,9 @@
 #!/usr/bin/env python
 """Single-filament results of the paper (Fig. 2 analogue, thresholds B1*, B2*, helix addendum).
 
-Wires library calls only (``openmm_sedim.sweep.sweep``); writes to ``--out``:
+Wires library calls only (``openmm_sedim.experiments.single_filament.sweep``); writes to ``--out``:
 
-* ``single_filament.csv`` — one row per B (columns: ``openmm_sedim.sweep.TABLE_COLUMNS``);
+* ``single_filament.csv`` — one row per B (columns: ``openmm_sedim.experiments.single_filament.TABLE_COLUMNS``);
 * ``thresholds.txt`` — B1*, B2* and the noisy-run ranges, with the command that made them;
 * ``fig2_stationary.png`` — stationary chi_2z, |chi_2perp|, chi_4z vs B (66 % bands),
   transient max chi_4z (crosses), |omega|/omega_2 on a twin axis, lines at B1*, B2*;
@@ -28,9 +28,9 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from openmm_sedim import sweep as sw  # noqa: E402
-from openmm_sedim.fileio import provenance, write_text_atomic  # noqa: E402
-from openmm_sedim.plotting import save_figure  # noqa: E402
+from openmm_sedim.experiments import single_filament as sw  # noqa: E402
+from openmm_sedim.io.fileio import provenance, write_text_atomic  # noqa: E402
+from openmm_sedim.analysis.figure import save_figure  # noqa: E402
 
 DEFAULT_B = [50, 100, 195, 400, 700, 1000, 1500, 2000, 2500, 3000, 4000, 6000, 8000, 10000]
 QUICK_B = [1000, 3000, 6000]

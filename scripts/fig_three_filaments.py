@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Fig. 7 of the paper: three filaments at B ≈ 60 forming a periodic bundle.
 
-Wires library calls only (``openmm_sedim.collective.three_filament_bundle`` on the
+Wires library calls only (``openmm_sedim.experiments.bundles.three_filament_bundle`` on the
 ``three_filaments`` preset, or ``--config``): 3-D path of one bead per filament relative to
 the bundle's centroid, and χ₂,z(t) of the three filaments (inset); prints the period and
 phase shifts of χ₂,z and the pairwise COM distances.  Writes ``three_filaments.csv``
@@ -24,11 +24,12 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from openmm_sedim import collective  # noqa: E402
+from openmm_sedim.experiments import bundles  # noqa: E402
+from openmm_sedim.analysis import pairs as pairobs  # noqa: E402
 from openmm_sedim.errors import ConfigError  # noqa: E402
-from openmm_sedim.fileio import provenance, write_text_atomic  # noqa: E402
-from openmm_sedim.params import load_config, preset_path  # noqa: E402
-from openmm_sedim.plotting import save_figure  # noqa: E402
+from openmm_sedim.io.fileio import provenance, write_text_atomic  # noqa: E402
+from openmm_sedim.config.params import load_config, preset_path  # noqa: E402
+from openmm_sedim.analysis.figure import save_figure  # noqa: E402
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -87,14 +88,14 @@ def main(argv: list[str] | None = None) -> int:
         interval = args.interval if args.interval is not None else cfg.run.report_interval
         if args.quick:
             t_end, interval = min(t_end, 60000.0), min(interval, 200.0)
-        b = collective.three_filament_bundle(cfg, t_end=t_end, interval=interval)
+        b = bundles.three_filament_bundle(cfg, t_end=t_end, interval=interval)
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
     os.makedirs(args.out, exist_ok=True)
-    pairs = collective.obs.pair_indices(b.com.shape[1])
+    pair_list = pairobs.pair_indices(b.com.shape[1])
     F = b.com.shape[1]
-    names = ["time"] + [f"chi2z_{k}" for k in range(F)] + [f"d_{i}{j}" for i, j in pairs] + ["n_bundles"]
+    names = ["time"] + [f"chi2z_{k}" for k in range(F)] + [f"d_{i}{j}" for i, j in pair_list] + ["n_bundles"]
     table = np.column_stack([b.time, b.chi2z, b.distances, b.n_bundles])
     per = ", ".join(f"{p:.6g}" for p in b.period)
     ph = "none" if b.phase_shift is None else ", ".join(f"{p:.4f}" for p in b.phase_shift)

@@ -1,7 +1,7 @@
 #!/usr/bin/env python
 """Fig. 6 of the paper: two flexible filaments — Δ and Δv against d/L, and the rotated pair.
 
-Wires library calls only (``openmm_sedim.collective``): ``pair_sweep`` (one run per B and
+Wires library calls only (``openmm_sedim.experiments``): ``pair_sweep`` (one run per B and
 initial d/L, quasi-stationary Δv and Δ), ``contact_distance`` (the bound pair, i.e. the
 Yukawa's minimal distance) and ``rotated_pair`` (θ(t), rotation rates, Δv(t)).  Writes to
 ``--out``: ``pair_sweep.csv``, ``rotated_pair.csv``, ``contact.csv``, ``two_filaments.png``.
@@ -24,10 +24,10 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from openmm_sedim import collective  # noqa: E402
+from openmm_sedim.experiments import pairs  # noqa: E402
 from openmm_sedim.errors import ConfigError  # noqa: E402
-from openmm_sedim.fileio import provenance, write_text_atomic  # noqa: E402
-from openmm_sedim.plotting import save_figure  # noqa: E402
+from openmm_sedim.io.fileio import provenance, write_text_atomic  # noqa: E402
+from openmm_sedim.analysis.figure import save_figure  # noqa: E402
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -127,15 +127,15 @@ def main(argv: list[str] | None = None) -> int:
         args.rot_time = min(args.rot_time, 20000.0)
     t0 = time.perf_counter()
     try:
-        sweep = collective.pair_sweep(
+        sweep = pairs.pair_sweep(
             args.B, args.d_over_L, fit_from=args.fit_from, t_relax=args.t_relax, t_window=args.t_window,
             progress=lambda p: print(f"  B={p.B:g} d0={p.d0:g}: d={p.d:.4g} dv={p.dv:.4e} asym={p.asym:.4g} "
                                      f"drift={p.drift:.3f} quasi_static={p.quasi_static} ({p.wall:.1f} s)", flush=True))
-        rot = collective.rotated_pair(args.rot_B, args.theta, args.rot_d, t_end=args.rot_time, interval=100.0)
+        rot = pairs.rotated_pair(args.rot_B, args.theta, args.rot_d, t_end=args.rot_time, interval=100.0)
         contacts = []
         if not args.no_contact:
             for B in ([195.0] if args.quick else [60.0, 195.0, 500.0]):
-                contacts.append(collective.contact_distance(B, d0=12.0 if B >= 195 else 9.0,
+                contacts.append(pairs.contact_distance(B, d0=12.0 if B >= 195 else 9.0,
                                                             t_max=60000.0 if args.quick else 300000.0))
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
@@ -146,7 +146,7 @@ def main(argv: list[str] | None = None) -> int:
         "Co-planar pairs (paper Fig. 6a-b): quasi-stationary dv = v_z(lower) - v_z(upper) (> 0 attraction), "
         "asym = (A_up - A_low)/(L/2); d = mean COM distance of the window",
         prov, f"t_relax={args.t_relax:g} t_window={args.t_window:g} fit_from={args.fit_from:g}",
-        "units: " + ", ".join(f"{n} [{u}]" for n, u in collective.PAIR_COLUMNS),
+        "units: " + ", ".join(f"{n} [{u}]" for n, u in pairs.PAIR_COLUMNS),
         "fit per B: " + "; ".join(f"B={B:g}: exponent={p:.4f} chi2z_eff={ce:.4g} chi2z_measured_far={cf:.4g}"
                                   for B, p, ce, cf in zip(sweep.B, sweep.exponent, sweep.chi2z_eff, sweep.chi2z_far)),
     ]))

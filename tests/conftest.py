@@ -9,9 +9,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from openmm_sedim.driver import SedimentationSimulation
-from openmm_sedim.model import build_model
-from openmm_sedim.params import config_from_dict, merge
+from openmm_sedim.engine.simulation import SedimentationSimulation
+from openmm_sedim.model.build import build_model
+from openmm_sedim.config.params import config_from_dict, merge
 
 
 @pytest.fixture

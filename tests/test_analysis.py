@@ -9,7 +9,10 @@ import h5py
 import numpy as np
 import pytest
 
-from openmm_sedim import analysis, modes
+from openmm_sedim.analysis import pipeline
+from openmm_sedim.analysis import summary
+from openmm_sedim.io import rundir
+from openmm_sedim.model import modes
 from openmm_sedim.errors import ConfigError
 
 N = 31
@@ -86,7 +89,7 @@ def _read_csv(path):
 
 def test_load_run_h5(helix_run):
     d, t, pos = helix_run
-    run = analysis.load_run(d)
+    run = rundir.load_run(d)
     assert run.beads_per_filament == N and run.n_filaments == 1
     np.testing.assert_array_equal(run.time, t)
     np.testing.assert_array_equal(run.positions, pos)
@@ -96,18 +99,18 @@ def test_load_run_h5(helix_run):
 
 def test_load_run_errors(tmp_path):
     with pytest.raises(ConfigError) as e:
-        analysis.load_run(tmp_path)
+        rundir.load_run(tmp_path)
     assert e.value.key == "RUN_DIR" and "trajectory.h5" in e.value.message
     with pytest.raises(ConfigError):
-        analysis.load_run(tmp_path / "missing")
+        rundir.load_run(tmp_path / "missing")
     (tmp_path / "trajectory.h5").write_bytes(b"not hdf5")
     with pytest.raises(ConfigError):
-        analysis.load_run(tmp_path)
+        rundir.load_run(tmp_path)
 
 
 def test_analyze_single_helix(helix_run):
     d, t, pos = helix_run
-    res = analysis.analyze_run(d)
+    res = pipeline.analyze_run(d)
     T = len(t)
     # modes.csv: T·F·7 rows, columns as specified, content = mode_amplitudes.
     header, rows = _read_csv(d / "modes.csv")
@@ -150,15 +153,15 @@ def test_analyze_single_helix(helix_run):
     for name in ("amplitudes.png", "snapshots.png", "com_paths.png"):
         assert (d / name).stat().st_size > 1000
     assert not list(d.glob(".*tmp"))
-    text = analysis.summary_text(res)
+    text = summary.summary_text(res)
     assert "chi2z" in text and "helix" in text and "omega" in text
     # Running it twice is fine (names already there are skipped).
-    analysis.analyze_run(d, plots=False)
+    pipeline.analyze_run(d, plots=False)
 
 
 def test_analyze_pair_and_dcd_twin(pair_run, tmp_path_factory):
     d, t, pos = pair_run
-    res = analysis.analyze_run(d)
+    res = pipeline.analyze_run(d)
     header, rows = _read_csv(d / "modes.csv")
     assert rows.shape == (len(t) * 2 * 7, 6)
     header, obsrows = _read_csv(d / "observables.csv")
@@ -172,7 +175,7 @@ def test_analyze_pair_and_dcd_twin(pair_run, tmp_path_factory):
     np.testing.assert_allclose(obsrows[:, header.index("asym_01")], -0.5 * Al / 15.0, atol=1e-12)
     np.testing.assert_allclose(obsrows[:, header.index("theta_01")], 0.0, atol=1e-6)
     assert (d / "dv_vs_d.png").is_file()
-    assert "pair 01" in analysis.summary_text(res)
+    assert "pair 01" in summary.summary_text(res)
     with h5py.File(d / "trajectory.h5", "r") as f:
         assert f["observables/d/value"].shape == (len(t), 1)
         assert "com_position" in f["observables"]
@@ -191,7 +194,7 @@ def test_analyze_pair_and_dcd_twin(pair_run, tmp_path_factory):
     traj.save_dcd(str(d2 / "trajectory.dcd"))
     traj[0].save_pdb(str(d2 / "topology.pdb"))
     (d2 / "config.toml").write_text("[run]\nreport_interval = 0.5\n[model]\nbeads = 31\n")
-    res2 = analysis.analyze_run(d2, plots=False)
+    res2 = pipeline.analyze_run(d2, plots=False)
     assert res2.run.n_filaments == 2 and res2.run.beads_per_filament == N
     np.testing.assert_allclose(res2.run.time, t)
     # float32 storage in Å: |Δr| ≲ 6e-8·|r|, so χ agrees to ~1e-5 of its scale.
@@ -214,23 +217,23 @@ def test_dcd_without_config_uses_frame_index(tmp_path):
     traj = mdtraj.Trajectory(pos.astype(np.float32), top)
     traj.save_dcd(str(tmp_path / "trajectory.dcd"))
     traj[0].save_pdb(str(tmp_path / "topology.pdb"))
-    run = analysis.load_run(tmp_path)
+    run = rundir.load_run(tmp_path)
     np.testing.assert_array_equal(run.time, np.arange(5))
 
 
 def test_analysis_does_not_modify_inputs(helix_run):
     """load_run output is used read-only: analysing twice gives identical arrays."""
     d, t, pos = helix_run
-    run = analysis.load_run(d)
+    run = rundir.load_run(d)
     for a in (run.time, run.positions):
         a.setflags(write=False)
-    from openmm_sedim import observables as obs
+    from openmm_sedim.analysis import filament as filobs
 
     chi = modes.mode_amplitudes(run.positions, N)
-    com = obs.com_positions(run.positions, N)
-    obs.com_velocities_fd(run.time, com)
-    obs.rotation_frequency(run.time, chi)
-    obs.fit_helix(run.time, com[:, 0])
+    com = filobs.com_positions(run.positions, N)
+    filobs.com_velocities_fd(run.time, com)
+    filobs.rotation_frequency(run.time, chi)
+    filobs.fit_helix(run.time, com[:, 0])
     np.testing.assert_array_equal(run.positions, pos)
 
 
@@ -248,7 +251,7 @@ def test_analyze_three_filaments_periodic_bundle(tmp_path):
         pos[:, k * N:(k + 1) * N, 1] = 5.0 * k
         pos[:, k * N:(k + 1) * N, 2] = amp[:, k, None] * P[2] - 0.5 * t[:, None]
     _write_h5md(tmp_path / "trajectory.h5", t, pos, 3)
-    res = analysis.analyze_run(tmp_path, plots=False)
+    res = pipeline.analyze_run(tmp_path, plots=False)
     np.testing.assert_allclose(res.period, period, rtol=2e-3)
     np.testing.assert_allclose(res.phase_shift, shifts, atol=0.02)
     np.testing.assert_array_equal(res.columns["n_bundles"], 1.0)
@@ -258,7 +261,7 @@ def test_analyze_three_filaments_periodic_bundle(tmp_path):
     np.testing.assert_allclose(res.columns["d_02"], np.hypot(10.0, dz), atol=1e-12)
     _, rows = _read_csv(tmp_path / "modes.csv")
     assert rows.shape == (len(t) * 3 * 7, 6)
-    assert "periodic" in analysis.summary_text(res)
+    assert "periodic" in summary.summary_text(res)
 
 
 def test_transient_then_steady_is_detected(tmp_path):
@@ -272,7 +275,7 @@ def test_transient_then_steady_is_detected(tmp_path):
     pos[:, :, 0] = s
     pos[:, :, 2] = a[:, None] * P[2] - t[:, None]
     _write_h5md(tmp_path / "trajectory.h5", t, pos, 1)
-    res = analysis.analyze_run(tmp_path, plots=False)
+    res = pipeline.analyze_run(tmp_path, plots=False)
     k = res.stationary_start[0]
     assert k is not None
     # Running means (window 30) within 5 % of the end value from t ≈ τ ln 20 ≈ 60 minus the window.
@@ -291,7 +294,7 @@ def test_helix_fit_disagreeing_with_the_rotation_is_rejected(tmp_path):
     com_slow = slow.mean(axis=1) - shape_spin.mean(axis=1)
     pos = shape_spin + com_slow[:, None, :]
     _write_h5md(tmp_path / "trajectory.h5", t, pos, 1)
-    res = analysis.analyze_run(tmp_path, plots=False)
+    res = pipeline.analyze_run(tmp_path, plots=False)
     assert res.omega[0] == pytest.approx(0.3, rel=1e-6)
     assert res.helix[0] is None
     assert any("helix fit of filament 0 rejected" in n for n in res.notes)

@@ -10,8 +10,8 @@ import h5py
 import numpy as np
 import pytest
 
-from openmm_sedim import params
-from openmm_sedim.cli import main
+from openmm_sedim.config import params
+from openmm_sedim.app.cli import main
 
 FAST = ["--set", "run.time=1", "--set", "run.report_interval=0.5", "--no-progress", "--no-plot"]
 

@@ -1,4 +1,4 @@
-"""Two and three filaments (openmm_sedim.collective): symmetry, attraction, asymmetry sign, reductions.
+"""Two and three filaments (openmm_sedim.experiments): symmetry, attraction, asymmetry sign, reductions.
 
 Fast tests run by default (< 20 s together); the physical validations of Figs. 6–7 are
 behind ``-m validate``.
@@ -11,10 +11,12 @@ import math
 import numpy as np
 import pytest
 
-from openmm_sedim import collective
-from openmm_sedim import observables as obs
-from openmm_sedim.params import config_from_dict
-from openmm_sedim.shapes import imposed_shape
+from openmm_sedim.experiments import bundles
+from openmm_sedim.experiments import pairs
+from openmm_sedim.experiments import trajectory
+from openmm_sedim.analysis import pairs as pairobs
+from openmm_sedim.config.params import config_from_dict
+from openmm_sedim.model.shapes import imposed_shape
 
 L = 30.0
 
@@ -23,17 +25,17 @@ def test_side_by_side_pair_has_no_relative_vertical_velocity():
     """Same z, 2L apart along y: the π rotation about the vertical mid-axis swaps them, so v_z are equal."""
     cfg = config_from_dict({"model": {"field": 195.0},
                             "filament": [{"center": [0.0, 0.0, 0.0]}, {"center": [0.0, 2 * L, 0.0]}]})
-    tr = collective.simulate(cfg, 500.0, 250.0)
+    tr = trajectory.simulate(cfg, 500.0, 250.0)
     vz = tr.vcom[:, :, 2]
     assert np.all(vz < 0)
     assert np.max(np.abs(vz[:, 0] - vz[:, 1])) < 1e-12 * np.max(np.abs(vz))
     # ... and the same holds for the shapes: no bending asymmetry.
-    assert np.max(np.abs(obs.z_extent(tr.positions, 31)[:, 0] - obs.z_extent(tr.positions, 31)[:, 1])) < 1e-9
+    assert np.max(np.abs(pairobs.z_extent(tr.positions, 31)[:, 0] - pairobs.z_extent(tr.positions, 31)[:, 1])) < 1e-9
 
 
 def test_stacked_pair_attracts_and_upper_bends_more():
     """B = 195, d = L: after 2000 time units the upper filament sinks faster and is more bent (paper, Fig. 5a)."""
-    p = collective.pair_point(195.0, L, t_relax=2000.0, t_window=400.0, frames=4, d_contact=5.0)
+    p = pairs.pair_point(195.0, L, t_relax=2000.0, t_window=400.0, frames=4, d_contact=5.0)
     assert p.dv > 1e-4  # v_z(lower) − v_z(upper) > 0: attraction
     assert p.d < p.d0  # the gap closes
     assert p.asym > 0.02  # Δ > 0: the upper one is more bent
@@ -42,16 +44,16 @@ def test_stacked_pair_attracts_and_upper_bends_more():
 
 
 def test_dv_sign_matches_observables_and_continuum_convention():
-    cfg = collective.pair_config(195.0, L)
-    tr = collective.simulate(cfg, 1000.0, 1000.0)
-    dv_obs = obs.upper_minus_lower_vz(tr.com, tr.vcom)  # < 0: attraction in that convention
+    cfg = pairs.pair_config(195.0, L)
+    tr = trajectory.simulate(cfg, 1000.0, 1000.0)
+    dv_obs = pairobs.upper_minus_lower_vz(tr.com, tr.vcom)  # < 0: attraction in that convention
     assert dv_obs[-1] < 0
-    p = collective.pair_point(195.0, L, t_relax=1000.0, t_window=30.0, frames=4)
+    p = pairs.pair_point(195.0, L, t_relax=1000.0, t_window=30.0, frames=4)
     assert p.dv == pytest.approx(-dv_obs[-1], rel=0.05)
 
 
 def test_rotated_pair_reduction_on_a_short_run():
-    r = collective.rotated_pair(195.0, 18.0, d=L, t_end=600.0, interval=200.0)
+    r = pairs.rotated_pair(195.0, 18.0, d=L, t_end=600.0, interval=200.0)
     assert r.theta[0] == pytest.approx(18.0, abs=1e-6)
     assert r.axis_angle[0, 0] == pytest.approx(0.0, abs=1e-9)
     assert r.axis_angle[0, 1] == pytest.approx(18.0, abs=1e-9)
@@ -62,9 +64,9 @@ def test_rotated_pair_reduction_on_a_short_run():
 
 def test_min_bead_distance_against_brute_force(rng):
     pos = rng.normal(size=(3, 3 * 5, 3)) * 4
-    got = collective.min_bead_distance(pos, 5)
+    got = pairs.min_bead_distance(pos, 5)
     for t in range(3):
-        for p, (i, j) in enumerate(obs.pair_indices(3)):
+        for p, (i, j) in enumerate(pairobs.pair_indices(3)):
             a, b = pos[t, i * 5:(i + 1) * 5], pos[t, j * 5:(j + 1) * 5]
             want = min(np.linalg.norm(x - y) for x in a for y in b)
             assert got[t, p] == pytest.approx(want, rel=1e-12)
@@ -79,8 +81,8 @@ def test_analyze_bundle_recovers_period_and_phase_of_imposed_shapes():
         chi = 3.0 + 1.0 * np.sin(2 * np.pi * tk / P + phases)
         frames.append(np.concatenate([imposed_shape(31, chi[k], 0.0, (0.0, 8.0 * k, -8.0 * k)) for k in range(3)]))
     pos = np.asarray(frames)
-    tr = collective.Trajectory(time=t, positions=pos, velocities=np.zeros_like(pos), beads=31, n_filaments=3, wall_time=0.0)
-    b = collective.analyze_bundle(tr)
+    tr = trajectory.Trajectory(time=t, positions=pos, velocities=np.zeros_like(pos), beads=31, n_filaments=3, wall_time=0.0)
+    b = bundles.analyze_bundle(tr)
     assert b.bundled and np.all(b.n_bundles == 1)
     assert b.periodic
     assert np.allclose(b.period, P, rtol=0.01)
@@ -93,16 +95,16 @@ def test_pair_sweep_rejects_bad_input():
     from openmm_sedim.errors import ConfigError
 
     with pytest.raises(ConfigError):
-        collective.pair_sweep([195.0], [])
+        pairs.pair_sweep([195.0], [])
     with pytest.raises(ConfigError):
-        collective.pair_sweep([195.0], [-1.0])
+        pairs.pair_sweep([195.0], [-1.0])
 
 
 # ----------------------------------------------------------------------------- validations
 @pytest.mark.validate
 def test_flexible_pair_dv_scales_as_inverse_square():
     """Quasi-stationary Δv(d) of flexible pairs at B = 195 for d/L ≥ 4: exponent −2 ± 0.3; Δ > 0 everywhere."""
-    s = collective.pair_sweep([195.0], [4.0, 6.0, 8.0, 12.0], fit_from=3.5)
+    s = pairs.pair_sweep([195.0], [4.0, 6.0, 8.0, 12.0], fit_from=3.5)
     assert np.all(s.quasi_static)
     assert np.all(s.dv > 0) and np.all(s.asym > 0)
     assert s.exponent[0] == pytest.approx(-2.0, abs=0.3)
@@ -112,7 +114,7 @@ def test_flexible_pair_dv_scales_as_inverse_square():
 @pytest.mark.validate
 def test_rotated_pair_spins_back_before_contact():
     """θ₀ = 18° at B = 195, d₀ = L: θ decreases on the approach; the upper filament spins faster."""
-    r = collective.rotated_pair(195.0, 18.0, d=L, t_end=12000.0, interval=100.0)
+    r = pairs.rotated_pair(195.0, 18.0, d=L, t_end=12000.0, interval=100.0)
     assert np.isfinite(r.t_contact)
     assert r.theta_contact < 16.0
     before = r.time < r.t_contact
@@ -124,7 +126,7 @@ def test_rotated_pair_spins_back_before_contact():
 
 @pytest.mark.validate
 def test_three_filament_preset_stays_bundled():
-    b = collective.three_filament_bundle()
+    b = bundles.three_filament_bundle()
     assert b.bundled and b.n_bundles[-1] == 1
     assert np.all(b.distances[-1] < 20.0)
 
@@ -133,7 +135,7 @@ def test_three_filament_preset_stays_bundled():
 @pytest.mark.xfail(strict=False, reason="no periodic three-filament bundle found in our model: the bundling layouts "
                    "tried either become stationary (the preset) or break up after a transient (see the report)")
 def test_three_filament_preset_forms_a_periodic_bundle():
-    b = collective.three_filament_bundle()
+    b = bundles.three_filament_bundle()
     assert b.bundled
     assert b.periodic
     assert b.phase_shift is not None and np.all(np.abs(b.phase_shift[1:]) > 0.3)
@@ -143,6 +145,6 @@ def test_default_yukawa_gives_the_papers_minimal_distance():
     """The default repulsion (ε = 0.2, λ = 1 b, r_c = 8 b) is documented as giving the paper's
     minimal effective distance ≈ 5 b for a co-planar pair at B = 195 (measured 5.27 b);
     tolerance ±0.5 b."""
-    r = collective.contact_distance(195.0)
+    r = pairs.contact_distance(195.0)
     assert r.converged
     assert 4.5 < r.min_bead_distance < 5.5, r.min_bead_distance

@@ -5,17 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from openmm_sedim.continuum import (
-    bending_rates,
-    common_prefactor,
-    delta_v_far_field,
-    delta_v_full,
-    fit_power_law,
-    mode_mobility,
-    shape_amplitudes,
-)
+from openmm_sedim.theory.continuum import bending_rates, common_prefactor, delta_v_far_field, delta_v_full, fit_power_law, mode_mobility, shape_amplitudes
 from openmm_sedim.errors import ConfigError
-from openmm_sedim.rigid import pair_delta_v
+from openmm_sedim.engine.rigid import pair_delta_v
 from openmm_sedim.units import VISCOSITY
 
 N = 31
@@ -110,7 +102,7 @@ def test_errors_name_the_argument():
 
 
 def test_fixed_shape_table_and_summary():
-    from openmm_sedim.continuum import FIXED_SHAPE_COLUMNS, fixed_shape_summary, fixed_shape_table
+    from openmm_sedim.theory.continuum import FIXED_SHAPE_COLUMNS, fixed_shape_summary, fixed_shape_table
 
     table = fixed_shape_table(N, [0.5, 1.0], [5.0, 10.0, 20.0])
     assert set(table) == {n for n, _ in FIXED_SHAPE_COLUMNS}

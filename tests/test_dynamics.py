@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 import reference as ref
-from openmm_sedim.dynamics import bonded_hessian
-from openmm_sedim.rigid import pair_delta_v
+from openmm_sedim.engine.dynamics import bonded_hessian
+from openmm_sedim.engine.rigid import pair_delta_v
 
 
 def _bonded_forces(pos, beads, kb, kappa):
@@ -55,7 +55,7 @@ def test_velocity_paths_agree_with_dense(model_factory, kind, method, rng):
     """hydrodynamics.method = numba / fmm give the dense H·F through the whole Dynamics."""
     if method == "fmm":
         pytest.importorskip("fmm3dpy")
-    from openmm_sedim.driver import SedimentationSimulation
+    from openmm_sedim.engine.simulation import SedimentationSimulation
 
     sections = dict(model=dict(beads=11, filaments=4, field=800.0), initial=dict(separation=5.0))
     pos = None

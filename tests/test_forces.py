@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import reference as ref
-from openmm_sedim.dynamics import make_context
-from openmm_sedim.forces import FORCE_GROUPS
+from openmm_sedim.engine.dynamics import make_context
+from openmm_sedim.model.forces import FORCE_GROUPS
 
 # 1e-6 relative on both platforms, as the issue asks.  Measured: Reference
 # ≤ 1e-15 for every group; CPU ≤ 1e-15 for the bonded and field groups and

@@ -25,10 +25,11 @@ import tomli_w
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from openmm_sedim import cli, params
-from openmm_sedim.driver import SedimentationSimulation
+from openmm_sedim.app import cli
+from openmm_sedim.config import params
+from openmm_sedim.engine.simulation import SedimentationSimulation
 from openmm_sedim.errors import BlowUpError, ConfigError
-from openmm_sedim.model import build_model
+from openmm_sedim.model.build import build_model
 
 FUZZ = settings(max_examples=1000, deadline=None, derandomize=True, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large, HealthCheck.filter_too_much])

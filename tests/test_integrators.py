@@ -9,9 +9,9 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from openmm_sedim.errors import BlowUpError
-from openmm_sedim.integrators import ExplicitEuler, RosenbrockW, make_integrator
-from openmm_sedim.modes import mode_amplitudes
-from openmm_sedim.params import IntegratorParams
+from openmm_sedim.engine.integrators import ExplicitEuler, RosenbrockW, make_integrator
+from openmm_sedim.model.modes import mode_amplitudes
+from openmm_sedim.config.params import IntegratorParams
 
 
 def fixed_rosenbrock(h):

@@ -11,10 +11,11 @@ import openmm.app as app
 import pytest
 
 import reference as ref
-from openmm_sedim import params, units
-from openmm_sedim.integrators import ExplicitEuler
-from openmm_sedim.reporters import DCDTimeReporter
-from openmm_sedim.runner import run_job
+from openmm_sedim.config import params
+from openmm_sedim import units
+from openmm_sedim.engine.integrators import ExplicitEuler
+from openmm_sedim.io.reporters import DCDTimeReporter
+from openmm_sedim.app.runner import run_job
 
 N, NF, T, DT_REP = 9, 2, 2.0, 0.5
 FRAMES = int(T / DT_REP) + 1  # frame 0 at t = 0

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import reference as ref
-from openmm_sedim import mobility as mob
+from openmm_sedim.hydro import tensors as mob
 from openmm_sedim.errors import ConfigError
 
 OSEEN_ASYMPTOTE = 1.0 - 1.5 * math.log(2.0)  # ≈ −0.0397

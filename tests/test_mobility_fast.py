@@ -1,4 +1,4 @@
-"""Fast mobility paths against their dense twins (``openmm_sedim.mobility``).
+"""Fast mobility paths against their dense twins (``openmm_sedim.hydro.tensors``).
 
 * numba pair loop vs dense: 1e-12 relative (L2 over all bead velocities).
 * FMM vs dense: relative L2 error below the requested ``eps`` (1e-6 and 1e-3).
@@ -15,8 +15,11 @@ import numpy as np
 import pytest
 from scipy.linalg import eigh
 
-from openmm_sedim import mobility as dense
-from openmm_sedim import mobility_fast as fast
+from openmm_sedim.hydro import tensors as dense
+from openmm_sedim.hydro import dispatch
+from openmm_sedim.hydro import fmm
+from openmm_sedim.hydro import lanczos
+from openmm_sedim.hydro import numba_kernels as nk
 from openmm_sedim.errors import ConfigError, MobilityError
 
 RTOL = 1e-12
@@ -55,7 +58,7 @@ def cloud(rng, n, box):
 @pytest.fixture(scope="module", autouse=True)
 def _compiled():
     """Compile / load the numba kernels once, outside the timed assertions."""
-    fast.warmup()
+    nk.warmup()
 
 
 @pytest.fixture
@@ -79,7 +82,7 @@ def test_rpy_numba_matches_dense(name, rng):
     pos = CONFIGS[name](rng)
     f = rng.normal(size=pos.shape)
     ref = dense.apply_mobility(pos, f, "rpy")
-    assert rel_err(fast.rpy_apply(pos, f), ref) < RTOL
+    assert rel_err(nk.rpy_apply(pos, f), ref) < RTOL
 
 
 def test_rpy_overlap_cloud_really_overlaps(rng):
@@ -93,7 +96,7 @@ def test_rpy_numba_other_radius_and_viscosity(a, eta, rng):
     pos = cloud(rng, 80, 4.0)
     f = rng.normal(size=pos.shape)
     ref = (dense.rpy_tensor(pos, a=a, eta=eta) @ f.ravel()).reshape(f.shape)
-    assert rel_err(fast.rpy_apply(pos, f, a=a, eta=eta), ref) < RTOL
+    assert rel_err(nk.rpy_apply(pos, f, a=a, eta=eta), ref) < RTOL
 
 
 def test_rpy_numba_coincident_beads_is_the_r_to_0_limit(rng):
@@ -104,7 +107,7 @@ def test_rpy_numba_coincident_beads_is_the_r_to_0_limit(rng):
     pos_t = np.vstack([pos, pos[3] + [1e-12, 0.0, 0.0]])
     f = rng.normal(size=pos_c.shape)
     ref = dense.apply_mobility(pos_t, f, "rpy")
-    assert rel_err(fast.rpy_apply(pos_c, f), ref) < 1e-10
+    assert rel_err(nk.rpy_apply(pos_c, f), ref) < 1e-10
 
 
 @pytest.mark.parametrize("name", ["filaments_3x31", "bundle_4x31", "two_touching", "one_bead"])
@@ -112,14 +115,14 @@ def test_oseen_numba_matches_dense(name, rng):
     pos = CONFIGS[name](rng)
     f = rng.normal(size=pos.shape)
     ref = dense.apply_mobility(pos, f, "oseen")
-    assert rel_err(fast.oseen_apply(pos, f), ref) < RTOL
+    assert rel_err(nk.oseen_apply(pos, f), ref) < RTOL
 
 
 def test_oseen_numba_other_parameters(rng):
     pos = filaments(rng, 2, 20)
     f = rng.normal(size=pos.shape)
     ref = (dense.oseen_tensor(pos, gamma0=2.5, b=0.7) @ f.ravel()).reshape(f.shape)
-    assert rel_err(fast.oseen_apply(pos, f, gamma0=2.5, b=0.7), ref) < RTOL
+    assert rel_err(nk.oseen_apply(pos, f, gamma0=2.5, b=0.7), ref) < RTOL
 
 
 def test_oseen_coincident_beads_raise(rng):
@@ -127,23 +130,23 @@ def test_oseen_coincident_beads_raise(rng):
     pos[7] = pos[2]
     f = rng.normal(size=pos.shape)
     with pytest.raises(ValueError, match="coincides"):
-        fast.oseen_apply(pos, f)
+        nk.oseen_apply(pos, f)
 
 
 def test_parallel_kernels_match_serial(rng):
     pos = cloud(rng, 90, 4.0)
     f = rng.normal(size=pos.shape)
-    assert rel_err(fast.rpy_apply(pos, f, parallel=True), fast.rpy_apply(pos, f)) < RTOL
+    assert rel_err(nk.rpy_apply(pos, f, parallel=True), nk.rpy_apply(pos, f)) < RTOL
     pos = filaments(rng)
     f = rng.normal(size=pos.shape)
-    assert rel_err(fast.oseen_apply(pos, f, parallel=True), fast.oseen_apply(pos, f)) < RTOL
+    assert rel_err(nk.oseen_apply(pos, f, parallel=True), nk.oseen_apply(pos, f)) < RTOL
 
 
 def test_numba_is_linear_and_symmetric(rng):
     # v = H F with H symmetric: u·(H w) = w·(H u)
     pos = cloud(rng, 60, 3.0)
     u, w = rng.normal(size=(2,) + pos.shape)
-    assert np.isclose(np.sum(u * fast.rpy_apply(pos, w)), np.sum(w * fast.rpy_apply(pos, u)), rtol=1e-13)
+    assert np.isclose(np.sum(u * nk.rpy_apply(pos, w)), np.sum(w * nk.rpy_apply(pos, u)), rtol=1e-13)
 
 
 def test_inputs_not_modified_and_readonly_accepted(rng):
@@ -154,9 +157,9 @@ def test_inputs_not_modified_and_readonly_accepted(rng):
     f.setflags(write=False)
     for method in ("dense", "numba", "auto"):
         for kind in ("rpy", "oseen", "free"):
-            fast.mobility_apply(pos, f, kind=kind, method=method)
-    fast.rpy_apply(pos, f)
-    fast.oseen_apply(pos, f)
+            dispatch.mobility_apply(pos, f, kind=kind, method=method)
+    nk.rpy_apply(pos, f)
+    nk.oseen_apply(pos, f)
     np.testing.assert_array_equal(pos, pos0)
     np.testing.assert_array_equal(f, f0)
 
@@ -165,21 +168,21 @@ def test_non_contiguous_and_integer_input(rng):
     pos = np.asfortranarray(filaments(rng, 2, 10))
     f = np.ones(pos.shape, dtype=np.int64)
     ref = dense.apply_mobility(np.ascontiguousarray(pos), f.astype(float), "rpy")
-    assert rel_err(fast.rpy_apply(pos, f), ref) < RTOL
-    assert rel_err(fast.rpy_apply(pos[::1, :], f), ref) < RTOL
+    assert rel_err(nk.rpy_apply(pos, f), ref) < RTOL
+    assert rel_err(nk.rpy_apply(pos[::1, :], f), ref) < RTOL
 
 
 @pytest.mark.parametrize(
     "call,key",
     [
-        (lambda p, f: fast.rpy_apply(p[:, :2], f[:, :2]), "pos"),
-        (lambda p, f: fast.rpy_apply(p, f[:-1]), "forces"),
-        (lambda p, f: fast.rpy_apply(p, f * np.nan), "forces"),
-        (lambda p, f: fast.rpy_apply(p, f, a=-1.0), "a"),
-        (lambda p, f: fast.rpy_apply(p, f, eta=0.0), "eta"),
-        (lambda p, f: fast.oseen_apply(p, f, gamma0="x"), "gamma0"),
-        (lambda p, f: fast.mobility_apply(p, f, kind="stokes"), "hydrodynamics.mobility"),
-        (lambda p, f: fast.mobility_apply(p, f, method="gpu"), "method"),
+        (lambda p, f: nk.rpy_apply(p[:, :2], f[:, :2]), "pos"),
+        (lambda p, f: nk.rpy_apply(p, f[:-1]), "forces"),
+        (lambda p, f: nk.rpy_apply(p, f * np.nan), "forces"),
+        (lambda p, f: nk.rpy_apply(p, f, a=-1.0), "a"),
+        (lambda p, f: nk.rpy_apply(p, f, eta=0.0), "eta"),
+        (lambda p, f: nk.oseen_apply(p, f, gamma0="x"), "gamma0"),
+        (lambda p, f: dispatch.mobility_apply(p, f, kind="stokes"), "hydrodynamics.mobility"),
+        (lambda p, f: dispatch.mobility_apply(p, f, method="gpu"), "method"),
     ],
 )
 def test_errors_name_the_argument(call, key, rng):
@@ -198,31 +201,31 @@ def test_dispatcher_methods_agree(kind, n_fil, rng):
     f = rng.normal(size=pos.shape)
     ref = dense.apply_mobility(pos, f, kind)
     for method in ("auto", "dense", "numba"):
-        assert rel_err(fast.mobility_apply(pos, f, kind=kind, method=method), ref) < RTOL, method
+        assert rel_err(dispatch.mobility_apply(pos, f, kind=kind, method=method), ref) < RTOL, method
 
 
 def test_auto_threshold_choice(monkeypatch, rng):
     calls = []
-    monkeypatch.setattr(fast, "rpy_apply", lambda p, f: calls.append("numba") or dense.apply_mobility(p, f))
-    small = rng.normal(size=(fast.AUTO_NUMBA_MIN_BEADS - 1, 3)) * 5
-    large = rng.normal(size=(fast.AUTO_NUMBA_MIN_BEADS, 3)) * 5
-    fast.mobility_apply(small, small)
+    monkeypatch.setattr(nk, "rpy_apply", lambda p, f: calls.append("numba") or dense.apply_mobility(p, f))
+    small = rng.normal(size=(dispatch.AUTO_NUMBA_MIN_BEADS - 1, 3)) * 5
+    large = rng.normal(size=(dispatch.AUTO_NUMBA_MIN_BEADS, 3)) * 5
+    dispatch.mobility_apply(small, small)
     assert calls == []
-    fast.mobility_apply(large, large)
+    dispatch.mobility_apply(large, large)
     assert calls == ["numba"]
 
 
 def test_fallback_without_numba_warns_and_uses_dense(monkeypatch, rng):
-    monkeypatch.setattr(fast, "HAVE_NUMBA", False)
-    monkeypatch.setattr(fast, "_warned_no_numba", False)
+    monkeypatch.setattr(nk, "HAVE_NUMBA", False)
+    monkeypatch.setattr(nk, "_warned_no_numba", False)
     pos = filaments(rng, 3, 31)
     f = rng.normal(size=pos.shape)
     with pytest.warns(RuntimeWarning, match="numba"):
-        v = fast.rpy_apply(pos, f)
+        v = nk.rpy_apply(pos, f)
     assert rel_err(v, dense.apply_mobility(pos, f)) < RTOL
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # auto must go dense silently
-        assert rel_err(fast.mobility_apply(pos, f, method="auto"), dense.apply_mobility(pos, f)) < RTOL
+        assert rel_err(dispatch.mobility_apply(pos, f, method="auto"), dense.apply_mobility(pos, f)) < RTOL
 
 
 # --------------------------------------------------------------------------- FMM
@@ -239,13 +242,13 @@ def big_bundle():
 def test_fmm_rpy_accuracy_large(eps, big_bundle):
     pytest.importorskip("fmm3dpy")
     pos, f, ref, _ = big_bundle
-    assert rel_err(fast.rpy_apply_fmm(pos, f, eps=eps), ref) < eps
+    assert rel_err(fmm.rpy_apply_fmm(pos, f, eps=eps), ref) < eps
 
 
 def test_fmm_oseen_accuracy_large(big_bundle):
     pytest.importorskip("fmm3dpy")
     pos, f, _, ref = big_bundle
-    assert rel_err(fast.oseen_apply_fmm(pos, f, eps=1e-6), ref) < 1e-6
+    assert rel_err(fmm.oseen_apply_fmm(pos, f, eps=1e-6), ref) < 1e-6
 
 
 @pytest.mark.parametrize("name", ["overlapping_cloud", "filaments_3x31", "two_overlapping", "one_bead"])
@@ -254,8 +257,8 @@ def test_fmm_rpy_small_and_overlapping(name, rng):
     pos = CONFIGS[name](rng)
     f = rng.normal(size=pos.shape)
     ref = dense.apply_mobility(pos, f, "rpy")
-    assert rel_err(fast.rpy_apply_fmm(pos, f, eps=1e-9), ref) < 1e-9
-    assert rel_err(fast.mobility_apply(pos, f, method="fmm", eps=1e-9), ref) < 1e-9
+    assert rel_err(fmm.rpy_apply_fmm(pos, f, eps=1e-9), ref) < 1e-9
+    assert rel_err(dispatch.mobility_apply(pos, f, method="fmm", eps=1e-9), ref) < 1e-9
 
 
 def test_fmm_overlap_cloud_large(rng):
@@ -265,7 +268,7 @@ def test_fmm_overlap_cloud_large(rng):
     pos = cloud(rng, 1000, 10.0)
     f = rng.normal(size=pos.shape)
     ref = dense.apply_mobility(pos, f, "rpy")
-    assert rel_err(fast.rpy_apply_fmm(pos, f, eps=1e-6), ref) < 1e-6
+    assert rel_err(fmm.rpy_apply_fmm(pos, f, eps=1e-6), ref) < 1e-6
 
 
 def test_fmm_coincident_beads(rng):
@@ -273,16 +276,16 @@ def test_fmm_coincident_beads(rng):
     pos = filaments(rng, 1, 10)
     f = rng.normal(size=(11, 3))
     pos_c = np.vstack([pos, pos[3]])
-    assert rel_err(fast.rpy_apply_fmm(pos_c, f, eps=1e-9), fast.rpy_apply(pos_c, f)) < 1e-9
+    assert rel_err(fmm.rpy_apply_fmm(pos_c, f, eps=1e-9), nk.rpy_apply(pos_c, f)) < 1e-9
     with pytest.raises(ValueError, match="coincide"):
-        fast.oseen_apply_fmm(pos_c, f)
+        fmm.oseen_apply_fmm(pos_c, f)
 
 
 def test_fmm_bad_eps(rng):
     pytest.importorskip("fmm3dpy")
     pos = filaments(rng, 1, 5)
     with pytest.raises(ConfigError) as info:
-        fast.rpy_apply_fmm(pos, pos, eps=2.0)
+        fmm.rpy_apply_fmm(pos, pos, eps=2.0)
     assert info.value.key == "eps"
 
 
@@ -299,7 +302,7 @@ def test_fmm_missing_gives_install_hint(monkeypatch, rng):
     monkeypatch.setattr(builtins, "__import__", no_fmm)
     pos = filaments(rng, 1, 5)
     with pytest.raises(ImportError, match=r"pip install fmm3dpy"):
-        fast.rpy_apply_fmm(pos, pos)
+        fmm.rpy_apply_fmm(pos, pos)
 
 
 # --------------------------------------------------------------------------- Lanczos
@@ -319,7 +322,7 @@ def test_lanczos_matches_eigen_sqrt(tol, rpy_3x31, rng):
     pos, H, w, U = rpy_3x31
     sqrtH = (U * np.sqrt(w)) @ U.T
     z = rng.normal(size=pos.shape)
-    y, n_iter, err = fast.lanczos_sqrt_apply(lambda v: (H @ v.ravel()).reshape(v.shape), z, tol=tol)
+    y, n_iter, err = lanczos.lanczos_sqrt_apply(lambda v: (H @ v.ravel()).reshape(v.shape), z, tol=tol)
     exact = (sqrtH @ z.ravel()).reshape(z.shape)
     assert y.shape == z.shape
     assert err < tol
@@ -331,7 +334,7 @@ def test_lanczos_with_matrix_free_product(rpy_3x31, rng):
     pos, H, w, U = rpy_3x31
     z = rng.normal(size=pos.shape)
     z0 = z.copy()
-    y, _, _ = fast.lanczos_sqrt_apply(lambda F: fast.rpy_apply(pos, F), z, tol=1e-8)
+    y, _, _ = lanczos.lanczos_sqrt_apply(lambda F: nk.rpy_apply(pos, F), z, tol=1e-8)
     exact = (((U * np.sqrt(w)) @ U.T) @ z.ravel()).reshape(z.shape)
     assert rel_err(y, exact) < 1e-7
     np.testing.assert_array_equal(z, z0)
@@ -359,7 +362,7 @@ def test_lanczos_same_covariance_as_cholesky(rpy_3x31):
         return len(Y) * np.sum((C - np.eye(d)) ** 2) / (d * (d + 1))
 
     sigma = 2.4 / np.sqrt(d * (d + 1))
-    Y_lz = np.array([fast.lanczos_sqrt_apply(lambda v: H @ v, z, tol=1e-6)[0] for z in Z])
+    Y_lz = np.array([lanczos.lanczos_sqrt_apply(lambda v: H @ v, z, tol=1e-6)[0] for z in Z])
     Y_ch = Z @ np.linalg.cholesky(H).T
     s_lz, s_ch = stat(Y_lz), stat(Y_ch)
     assert abs(s_lz - 1.0) < 5 * sigma, s_lz
@@ -375,43 +378,43 @@ def test_lanczos_same_covariance_as_cholesky(rpy_3x31):
 def test_lanczos_exact_in_small_krylov_space():
     H = np.diag([4.0, 9.0, 9.0, 4.0])
     z = np.array([1.0, 2.0, -1.0, 0.5])
-    y, n_iter, err = fast.lanczos_sqrt_apply(lambda v: H @ v, z, tol=1e-12)
+    y, n_iter, err = lanczos.lanczos_sqrt_apply(lambda v: H @ v, z, tol=1e-12)
     np.testing.assert_allclose(y, np.sqrt(np.diag(H)) * z, rtol=1e-12)
     assert n_iter == 2 and err == 0.0
 
 
 def test_lanczos_zero_vector_and_errors():
-    y, n_iter, err = fast.lanczos_sqrt_apply(lambda v: v, np.zeros((3, 3)))
+    y, n_iter, err = lanczos.lanczos_sqrt_apply(lambda v: v, np.zeros((3, 3)))
     assert np.all(y == 0) and n_iter == 0
     with pytest.raises(ConfigError) as info:
-        fast.lanczos_sqrt_apply(lambda v: v, np.ones(3), tol=0.0)
+        lanczos.lanczos_sqrt_apply(lambda v: v, np.ones(3), tol=0.0)
     assert info.value.key == "tol"
     with pytest.raises(ConfigError) as info:
-        fast.lanczos_sqrt_apply(lambda v: v, np.ones(3), max_iter=0)
+        lanczos.lanczos_sqrt_apply(lambda v: v, np.ones(3), max_iter=0)
     assert info.value.key == "max_iter"
     with pytest.raises(ConfigError) as info:
-        fast.lanczos_sqrt_apply(lambda v: v[:-1], np.ones(3))
+        lanczos.lanczos_sqrt_apply(lambda v: v[:-1], np.ones(3))
     assert info.value.key == "matvec"
 
 
 def test_lanczos_indefinite_raises():
     H = np.diag([1.0, -0.5, 2.0])
     with pytest.raises(MobilityError, match="positive definite"):
-        fast.lanczos_sqrt_apply(lambda v: H @ v, np.ones(3), tol=1e-10)
+        lanczos.lanczos_sqrt_apply(lambda v: H @ v, np.ones(3), tol=1e-10)
 
 
 def test_lanczos_not_converged_warns(rpy_3x31, rng):
     pos, H, w, U = rpy_3x31
     with pytest.warns(RuntimeWarning, match="not converged"):
-        _, n_iter, err = fast.lanczos_sqrt_apply(lambda v: H @ v, rng.normal(size=len(H)), tol=1e-12, max_iter=3)
+        _, n_iter, err = lanczos.lanczos_sqrt_apply(lambda v: H @ v, rng.normal(size=len(H)), tol=1e-12, max_iter=3)
     assert n_iter == 3 and err > 1e-12
 
 
 # ----------------------------------------------------------------------------- dense blocks
 def test_rpy_blocks_equal_dense_batch():
     """The numba dense-block builder equals the (batched) NumPy rpy_tensor, overlaps included."""
-    from openmm_sedim.mobility import rpy_tensor
-    from openmm_sedim.mobility_fast import rpy_blocks
+    from openmm_sedim.hydro.tensors import rpy_tensor
+    from openmm_sedim.hydro.numba_kernels import rpy_blocks
 
     rng = np.random.default_rng(11)
     X = rng.uniform(0, 3.0, size=(4, 17, 3))  # many pairs with r < 2a

@@ -1,4 +1,4 @@
-"""Tests of openmm_sedim.modes against analytic properties of the mode basis."""
+"""Tests of openmm_sedim.model.modes against analytic properties of the mode basis."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from openmm_sedim import modes
+from openmm_sedim.model import modes
 from helpers import readonly
 from openmm_sedim.errors import ConfigError
 

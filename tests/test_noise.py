@@ -13,8 +13,8 @@ import pytest
 
 import reference as ref
 from openmm_sedim.errors import BlowUpError
-from openmm_sedim.integrators import ExplicitEuler
-from openmm_sedim.noise import Noise
+from openmm_sedim.engine.integrators import ExplicitEuler
+from openmm_sedim.engine.noise import Noise
 
 N_SE = 4.0  # every statistical tolerance below is 4 standard errors
 
@@ -179,7 +179,7 @@ def test_rosenbrock_refuses_thermal():
     """The adaptive step would grow past the bond relaxation time; with noise added after
     the step that inflated ⟨δl²⟩ ≈ 8× (RPY) or blew up (free).  Refused at config time."""
     from openmm_sedim.errors import ConfigError
-    from openmm_sedim.params import config_from_dict
+    from openmm_sedim.config.params import config_from_dict
 
     with pytest.raises(ConfigError) as e:
         config_from_dict({"noise": {"kT": 0.01}, "integrator": {"method": "rosenbrock"}})

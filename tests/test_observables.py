@@ -1,4 +1,4 @@
-"""Tests of openmm_sedim.observables on synthetic data with known answers."""
+"""Tests of openmm_sedim.analysis on synthetic data with known answers."""
 
 from __future__ import annotations
 
@@ -7,8 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from openmm_sedim import modes
-from openmm_sedim import observables as obs
+from openmm_sedim.model import modes
+from openmm_sedim.analysis import bundles as bundleobs
+from openmm_sedim.analysis import filament as filobs
+from openmm_sedim.analysis import pairs as pairobs
+from openmm_sedim.analysis import timeseries as ts
 from helpers import readonly
 from openmm_sedim.errors import ConfigError
 
@@ -26,19 +29,19 @@ def test_com_and_fd_velocity():
     rod = _rod()
     pos = rod[None] + t[:, None, None] * v + 0.5 * t[:, None, None] ** 2 * np.array([0, 0, -0.5])
     pos2 = np.concatenate([pos, pos + 10.0], axis=1)
-    com = obs.com_positions(readonly(pos2), N)
+    com = filobs.com_positions(readonly(pos2), N)
     assert com.shape == (41, 2, 3)
     np.testing.assert_allclose(com[:, 1] - com[:, 0], 10.0, atol=1e-12)
-    vc = obs.com_velocities_fd(readonly(t), readonly(com))
+    vc = filobs.com_velocities_fd(readonly(t), readonly(com))
     exact = v + t[:, None] * np.array([0, 0, -0.5])
     np.testing.assert_allclose(vc[1:-1, 0], exact[1:-1], atol=1e-12)  # central differences exact for quadratics
     np.testing.assert_allclose(vc[[0, -1], 0], exact[[0, -1]], atol=0.05 * 0.5 + 1e-12)
-    vb = obs.com_velocities_from_beads(readonly(np.broadcast_to(exact[:, None, :], (41, 2 * N, 3))), N)
+    vb = filobs.com_velocities_from_beads(readonly(np.broadcast_to(exact[:, None, :], (41, 2 * N, 3))), N)
     np.testing.assert_allclose(vb[:, 1], exact, atol=1e-12)
 
 
 def test_horizontal_drift():
-    speed, direction = obs.horizontal_drift(readonly([[3.0, 4.0, -10.0], [0.0, -1.0, 0.0]]))
+    speed, direction = filobs.horizontal_drift(readonly([[3.0, 4.0, -10.0], [0.0, -1.0, 0.0]]))
     np.testing.assert_allclose(speed, [5.0, 1.0])
     np.testing.assert_allclose(direction, [math.atan2(4, 3), -math.pi / 2])
 
@@ -48,7 +51,7 @@ def test_helix_fit_recovers_radius_pitch_omega(omega):
     R, vz = 2.5, -4.0
     t = np.linspace(0.0, 20.0, 400)
     path = np.stack([1.0 + R * np.cos(omega * t + 0.4), -2.0 + R * np.sin(omega * t + 0.4), 5.0 + vz * t], axis=1)
-    fit = obs.fit_helix(readonly(t), readonly(path))
+    fit = filobs.fit_helix(readonly(t), readonly(path))
     pitch = 2 * math.pi * abs(vz) / abs(omega)
     assert fit.radius == pytest.approx(R, rel=1e-8)
     assert fit.pitch == pytest.approx(pitch, rel=1e-8)
@@ -65,7 +68,7 @@ def test_helix_fit_noise_errors_are_honest():
     R, w, vz = 3.0, 0.5, -2.0
     t = np.linspace(0.0, 40.0, 800)
     path = np.stack([R * np.cos(w * t), R * np.sin(w * t), vz * t], axis=1) + rng.normal(scale=0.05, size=(800, 3))
-    fit = obs.fit_helix(t, path)
+    fit = filobs.fit_helix(t, path)
     assert abs(fit.radius - R) < 4 * fit.radius_err
     assert 0.05 / math.sqrt(800) / 3 < fit.radius_err < 0.05 * 3 / math.sqrt(800) * 3
     assert abs(fit.omega - w) < 4 * fit.omega_err
@@ -82,9 +85,9 @@ def test_settling_plane_and_components():
     frame0 = s[:, None] * e
     frame1 = s[:, None] * e + 0.4 * P[2][:, None] * np.array([0, 0, 1.0]) + 0.1 * P[2][:, None] * en
     chi = modes.mode_amplitudes(readonly(np.stack([frame0, frame1])), N)
-    e_par = obs.settling_plane_axis(readonly(chi[0]))
+    e_par = filobs.settling_plane_axis(readonly(chi[0]))
     np.testing.assert_allclose(e_par[0], e, atol=1e-12)
-    h, z, out = obs.plane_components(readonly(chi), readonly(e_par))
+    h, z, out = filobs.plane_components(readonly(chi), readonly(e_par))
     assert z[1, 0, 2] == pytest.approx(0.4, rel=1e-4)
     assert out[1, 0, 2] == pytest.approx(0.1, rel=1e-4)
     assert abs(h[1, 0, 2]) < 1e-12
@@ -103,7 +106,7 @@ def test_rotation_frequency_of_spun_shape(omega):
     pos = np.einsum("tij,bj->tbi", Rz, shape) + np.array([0, 0, -1.0]) * t[:, None, None]
     chi = modes.mode_amplitudes(readonly(pos), N)
     for n in (1, 2):
-        w, se = obs.rotation_frequency(readonly(t), readonly(chi), n=n)
+        w, se = filobs.rotation_frequency(readonly(t), readonly(chi), n=n)
         assert w.shape == (1,)
         assert w[0] == pytest.approx(omega, rel=1e-10)
         assert se[0] < 1e-10
@@ -113,16 +116,16 @@ def test_stationarity_and_block_mean():
     t = np.arange(2000) * 0.1
     rng = np.random.default_rng(3)
     x = 1.0 - np.exp(-t / 5.0) + 0.001 * rng.normal(size=t.size)
-    k = obs.stationary_start(readonly(x), window=50, rtol=0.01)
+    k = ts.stationary_start(readonly(x), window=50, rtol=0.01)
     assert k is not None
     # 1 − e^{−t/5} is within 1 % of 1 (± noise, ± window smoothing) from t ≈ 5 ln 100 ≈ 23.
     assert 15.0 < t[k] < 30.0
-    assert obs.stationary_start(t, window=50) is None  # a ramp is never steady
-    m, hw, se = obs.stationary_mean(readonly(x), start=k, n_blocks=10)
+    assert ts.stationary_start(t, window=50) is None  # a ramp is never steady
+    m, hw, se = ts.stationary_mean(readonly(x), start=k, n_blocks=10)
     assert abs(m - 1.0) < 0.005
     assert 0 < se < 0.01 and hw > se * 0.9
     const = np.full(100, 2.5)
-    m, hw, se = obs.stationary_mean(const)
+    m, hw, se = ts.stationary_mean(const)
     assert m == 2.5 and hw == 0.0
 
 
@@ -130,7 +133,7 @@ def test_stationary_mean_ci_covers_truth():
     """White noise: the 95 % interval covers the true mean in ≈95 % of 200 trials (±4 σ binomial)."""
     rng = np.random.default_rng(7)
     x = rng.normal(size=(1000, 200))
-    m, hw, _ = obs.stationary_mean(x, n_blocks=10, confidence=0.95)
+    m, hw, _ = ts.stationary_mean(x, n_blocks=10, confidence=0.95)
     cover = np.mean(np.abs(m) <= hw)
     assert abs(cover - 0.95) < 4 * math.sqrt(0.95 * 0.05 / 200)
 
@@ -147,20 +150,20 @@ def test_two_filaments_distance_dv_asymmetry():
         axis=1,
     )
     pos = readonly(pos)
-    com = obs.com_positions(pos, N)
-    vcom = obs.com_velocities_fd(t, com)
-    d = obs.pairwise_distances(com)[:, 0, 1]
+    com = filobs.com_positions(pos, N)
+    vcom = filobs.com_velocities_fd(t, com)
+    d = pairobs.pairwise_distances(com)[:, 0, 1]
     np.testing.assert_allclose(d, 20.0 + (vu - vl) * t + (1.0 - 2.0) * P[2].mean(), atol=1e-12)
-    dv = obs.upper_minus_lower_vz(com, vcom, 0, 1)
+    dv = pairobs.upper_minus_lower_vz(com, vcom, 0, 1)
     np.testing.assert_allclose(dv, vu - vl, atol=1e-12)
-    A = obs.z_extent(pos, N)
+    A = pairobs.z_extent(pos, N)
     Al = 2.0 * (P[2].max() - P[2].min())
     np.testing.assert_allclose(A[:, 0], Al, atol=1e-12)
-    delta = obs.bending_asymmetry(pos, N, 0, 1)
+    delta = pairobs.bending_asymmetry(pos, N, 0, 1)
     np.testing.assert_allclose(delta, (0.5 * Al - Al) / 15.0, atol=1e-12)
     # Swapping the filament order keeps Δv and Δ (upper/lower decided by z, not by index).
-    np.testing.assert_allclose(obs.bending_asymmetry(pos, N, 1, 0), delta, atol=1e-12)
-    np.testing.assert_allclose(obs.upper_minus_lower_vz(com, vcom, 1, 0), dv, atol=1e-12)
+    np.testing.assert_allclose(pairobs.bending_asymmetry(pos, N, 1, 0), delta, atol=1e-12)
+    np.testing.assert_allclose(pairobs.upper_minus_lower_vz(com, vcom, 1, 0), dv, atol=1e-12)
 
 
 def test_plane_angle_bent_and_straight():
@@ -170,23 +173,23 @@ def test_plane_angle_bent_and_straight():
     Rz = np.array([[math.cos(th), -math.sin(th), 0], [math.sin(th), math.cos(th), 0], [0, 0, 1.0]])
     bent = np.stack([s, np.zeros(N), 0.5 * P[2]], axis=1)
     pos = np.concatenate([bent, bent @ Rz.T + [0, 0, 10.0]])
-    assert obs.plane_angle(readonly(pos), N)[()] == pytest.approx(18.0, abs=1e-9)
+    assert pairobs.plane_angle(readonly(pos), N)[()] == pytest.approx(18.0, abs=1e-9)
     # Near-straight filaments: the settling-plane fallback still gives the rotation angle.
     straight = np.stack([s, np.zeros(N), 1e-9 * P[2]], axis=1)
     pos = np.concatenate([straight, straight @ Rz.T + [0, 0, 10.0]])
-    assert obs.plane_angle(readonly(pos), N)[()] == pytest.approx(18.0, abs=1e-6)
+    assert pairobs.plane_angle(readonly(pos), N)[()] == pytest.approx(18.0, abs=1e-6)
     # With frames.
     stack = np.stack([pos, pos])
-    assert obs.plane_angle(stack, N).shape == (2,)
+    assert pairobs.plane_angle(stack, N).shape == (2,)
 
 
 def test_bundles():
     com = np.array([[[0, 0, 0], [1, 0, 0], [2, 0, 0], [10, 0, 0]], [[0, 0, 0], [5, 0, 0], [10, 0, 0], [15, 0, 0]]], float)
-    labels, nb = obs.bundles(readonly(com), threshold=1.5)
+    labels, nb = bundleobs.bundles(readonly(com), threshold=1.5)
     np.testing.assert_array_equal(labels, [[0, 0, 0, 3], [0, 1, 2, 3]])
     np.testing.assert_array_equal(nb, [2, 4])
     with pytest.raises(ConfigError):
-        obs.bundles(com, threshold=0.0)
+        bundleobs.bundles(com, threshold=0.0)
 
 
 def test_period_and_phase_shifts():
@@ -194,24 +197,24 @@ def test_period_and_phase_shifts():
     P = 7.3
     shifts = np.array([0.0, 2 * math.pi / 3, -2 * math.pi / 3])
     x = 0.1 + np.cos(2 * math.pi * t[:, None] / P + shifts)
-    per = obs.period_autocorr(readonly(t), readonly(x))
+    per = ts.period_autocorr(readonly(t), readonly(x))
     np.testing.assert_allclose(per, P, rtol=1e-3)
-    coarse = obs.period_autocorr(t, x, refine=False)
+    coarse = ts.period_autocorr(t, x, refine=False)
     np.testing.assert_allclose(coarse, P, rtol=5e-3)
-    ph = obs.phase_shifts(readonly(t), readonly(x), per.mean())
+    ph = ts.phase_shifts(readonly(t), readonly(x), per.mean())
     np.testing.assert_allclose(ph, shifts, atol=0.02)
     rng = np.random.default_rng(0)
-    assert math.isnan(obs.period_autocorr(t, rng.normal(size=1000)))
+    assert math.isnan(ts.period_autocorr(t, rng.normal(size=1000)))
 
 
 def test_inputs_not_modified_and_errors_name_argument():
     pos = readonly(np.random.default_rng(1).normal(size=(3, 2 * N, 3)))
-    obs.com_positions(pos, N)
-    obs.plane_normals(pos, N)
-    obs.z_extent(pos, N)
+    filobs.com_positions(pos, N)
+    pairobs.plane_normals(pos, N)
+    pairobs.z_extent(pos, N)
     with pytest.raises(ConfigError) as e:
-        obs.com_positions(pos, 7)
+        filobs.com_positions(pos, 7)
     assert e.value.key == "beads_per_filament"
     with pytest.raises(ConfigError) as e:
-        obs.com_velocities_fd(np.array([0.0, 0.0, 1.0]), np.zeros((3, 1, 3)))
+        filobs.com_velocities_fd(np.array([0.0, 0.0, 1.0]), np.zeros((3, 1, 3)))
     assert e.value.key == "time"

@@ -7,9 +7,9 @@ import math
 
 import pytest
 
-from openmm_sedim import params
+from openmm_sedim.config import params
 from openmm_sedim.errors import ConfigError
-from openmm_sedim.params import Config, config_from_dict, load_config, parse_override
+from openmm_sedim.config.params import Config, config_from_dict, load_config, parse_override
 
 # (section, key, default) — the documented defaults (shared/CONVENTIONS.md, issue text)
 DEFAULTS = [

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import re
 
-from openmm_sedim.params import preset_names, reference_markdown
+from openmm_sedim.config.params import preset_names, reference_markdown
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

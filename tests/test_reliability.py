@@ -24,10 +24,11 @@ import numpy as np
 import pytest
 import tomli_w
 
-from openmm_sedim import cli, params
-from openmm_sedim.checkpoint import load_checkpoint, save_checkpoint
-from openmm_sedim.h5md import clear_write_flags, open_h5md, read_positions
-from openmm_sedim.runner import resume_job, run_job
+from openmm_sedim.app import cli
+from openmm_sedim.config import params
+from openmm_sedim.io.checkpoint import load_checkpoint, save_checkpoint
+from openmm_sedim.io.h5md import clear_write_flags, open_h5md, read_positions
+from openmm_sedim.app.runner import resume_job, run_job
 
 SMALL = {
     "model": {"beads": 11, "filaments": 2, "field": 1000.0},
@@ -64,7 +65,7 @@ def _h5(path):
 
 def _dcd_frames(path, natoms):
     """Frames of a DCD as float32 (frames, natoms, 3), from the raw bytes (header count)."""
-    from openmm_sedim.reporters import _dcd_layout
+    from openmm_sedim.io.reporters import _dcd_layout
 
     with open(path, "rb") as fh:
         header, count, atoms = _dcd_layout(fh)
@@ -316,7 +317,7 @@ def test_oseen_blows_up_with_exit_3_and_resumes_with_rpy(tmp_path, capsys):
 
 def test_nan_blowup_names_the_filament(tmp_path, capsys, monkeypatch):
     """A force that turns NaN on filament 1 (injected) stops the run naming filament 1."""
-    from openmm_sedim.dynamics import Dynamics
+    from openmm_sedim.engine.dynamics import Dynamics
 
     orig, calls = Dynamics.forces, []
 
@@ -352,8 +353,8 @@ def test_overlap_blowup(tmp_path, capsys):
 
 def test_indefinite_mobility_in_thermal_run(tmp_path, capsys, monkeypatch):
     """The config refuses kT > 0 with Oseen; a mobility that turns indefinite mid-run still stops cleanly."""
-    from openmm_sedim import mobility as mob
-    from openmm_sedim.dynamics import Dynamics
+    from openmm_sedim.hydro import tensors as mob
+    from openmm_sedim.engine.dynamics import Dynamics
 
     monkeypatch.setattr(Dynamics, "mobility_matrix", lambda self, pos: mob.mobility_matrix(pos, "oseen"))
     d = {"model": {"beads": 11, "filaments": 2}, "noise": {"kT": 1e-3}, "integrator": {"method": "theta", "dt": 0.01}, "initial": {"separation": 20.0},
@@ -366,7 +367,7 @@ def test_final_artefacts_are_atomic(tmp_path, monkeypatch):
     """A figure that fails half-way leaves the previous shape.png untouched and no temporary."""
     import matplotlib.figure
 
-    from openmm_sedim.plotting import plot_run_summary
+    from openmm_sedim.analysis.figure import plot_run_summary
 
     a = _reference(tmp_path, _cfg(run={"time": 2.0}), "a")
     t, pos = read_positions(os.path.join(a, "trajectory.h5"))

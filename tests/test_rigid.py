@@ -3,18 +3,13 @@
 import numpy as np
 import pytest
 
-from openmm_sedim.continuum import fit_power_law
+from openmm_sedim.theory.continuum import fit_power_law
 from helpers import readonly
 from openmm_sedim.errors import ConfigError
-from openmm_sedim.forces import bending_forces, field_forces
-from openmm_sedim.mobility import mobility_matrix
-from openmm_sedim.rigid import (
-    constrained_rigid_velocities,
-    frozen_velocities,
-    pair_delta_v,
-    rigid_body_fit,
-)
-from openmm_sedim.shapes import imposed_shape, stacked_pair
+from openmm_sedim.model.kernels import bending_forces, field_forces
+from openmm_sedim.hydro.tensors import mobility_matrix
+from openmm_sedim.engine.rigid import constrained_rigid_velocities, frozen_velocities, pair_delta_v, rigid_body_fit
+from openmm_sedim.model.shapes import imposed_shape, stacked_pair
 
 N = 31
 L = 30.0

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from openmm_sedim.errors import ConfigError
-from openmm_sedim.modes import beam_modes, mode_amplitudes
-from openmm_sedim.shapes import imposed_shape, stacked_pair
+from openmm_sedim.model.modes import beam_modes, mode_amplitudes
+from openmm_sedim.model.shapes import imposed_shape, stacked_pair
 
 N = 31
 

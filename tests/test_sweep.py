@@ -1,4 +1,4 @@
-"""Tests of openmm_sedim.sweep: threshold helpers (fast) and the N = 31 physics (validate)."""
+"""Tests of openmm_sedim.experiments.single_filament: threshold helpers (fast) and the N = 31 physics (validate)."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from openmm_sedim import stability
-from openmm_sedim import sweep as sw
-from openmm_sedim.modes import beam_modes
+from openmm_sedim.experiments import stability
+from openmm_sedim.experiments import single_filament as sw
+from openmm_sedim.model.modes import beam_modes
 
 
 # ----------------------------------------------------------------------------- fast

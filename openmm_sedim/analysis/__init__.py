@@ -1,0 +1,2 @@
+"""Layer 5 — analysis: pure observables of trajectories, the ``analyze`` pipeline, its tables and plots.
+"""

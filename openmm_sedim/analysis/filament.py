@@ -1,0 +1,262 @@
+"""Trajectory observables of sedimenting filaments: pure functions of arrays.
+
+Conventions: lengths in b, times in γ₀b³/κ, velocities in κ/(γ₀b²); the field
+points along −z and the filaments start along x.  Arrays of bead positions are
+laid out filament by filament (bead ``k·N + i`` is bead i of filament k), as in
+:mod:`openmm_sedim.model.modes`.  No function modifies its inputs.
+
+Shapes use ``T`` frames, ``F`` filaments, ``N`` beads per filament, ``M`` modes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import optimize
+
+from openmm_sedim.errors import ConfigError
+from openmm_sedim.analysis.arrays import _as_array, _split_filaments, _time
+from openmm_sedim.analysis.timeseries import _linfit
+
+
+# ----------------------------------------------------------------------------- centre of mass
+def com_positions(positions, beads_per_filament: int) -> np.ndarray:
+    """Centre of mass of each filament (all beads equal), shape (..., F, 3) float64 [b].
+
+    ``positions``: (..., n_beads, 3) [b], e.g. (T, n_beads, 3).
+    """
+    return _split_filaments(positions, beads_per_filament).mean(axis=-2)
+
+
+def com_velocities_fd(time, com) -> np.ndarray:
+    """COM velocity by finite differences in time, shape (T, F, 3) float64 [κ/(γ₀b²)].
+
+    Second-order central differences inside, first-order one-sided at the ends
+    (:func:`numpy.gradient`, non-uniform spacing allowed).  ``time``: (T,), T ≥ 2;
+    ``com``: (T, F, 3).
+    """
+    com = _as_array(com, "com", ndim=(3,), last=3)
+    t = _time(time, com.shape[0])
+    if len(t) < 2:
+        raise ConfigError(key="time", message="finite differences need at least 2 frames")
+    return np.gradient(com, t, axis=0, edge_order=1)
+
+
+def com_velocities_from_beads(velocities, beads_per_filament: int) -> np.ndarray:
+    """COM velocity from stored bead velocities, shape (..., F, 3) [κ/(γ₀b²)]."""
+    return _split_filaments(velocities, beads_per_filament, "velocities").mean(axis=-2)
+
+
+def horizontal_drift(vcom):
+    """Sideways (horizontal) drift of each filament.
+
+    Parameters
+    ----------
+    vcom : array_like, shape (..., F, 3) [κ/(γ₀b²)]
+
+    Returns
+    -------
+    speed : ndarray (..., F)
+        |v_xy|, the horizontal COM speed.
+    direction : ndarray (..., F)
+        atan2(v_y, v_x) [rad] in (−π, π] (0 along +x).
+    """
+    v = _as_array(vcom, "vcom", last=3)
+    return np.hypot(v[..., 0], v[..., 1]), np.arctan2(v[..., 1], v[..., 0])
+
+
+# ----------------------------------------------------------------------------- helix
+@dataclass(frozen=True)
+class HelixFit:
+    """Least-squares helix x = x_c + R cos(ωt + φ), y = y_c + R sin(ωt + φ), z = z₀ + v_z t.
+
+    Attributes (σ = one standard error from the fit covariance, s²·(JᵀJ)⁻¹ with
+    s² the residual variance; propagated linearly for derived quantities)
+    ----------
+    radius, radius_err : float [b]
+    pitch, pitch_err : float [b]
+        Vertical distance per turn, 2π|v_z|/|ω|.
+    omega, omega_err : float [1/time]
+        Signed angular frequency of the horizontal motion (> 0 counter-clockwise seen from +z).
+    alpha, alpha_err : float [rad]
+        Helix angle as read from the paper (α ≈ 4π/9 "defined by the ratio of pitch
+        and radius"): α = atan(pitch / (2πR)), the angle between the path and the
+        horizontal plane (π/2 for a straight vertical fall).  The complementary angle
+        to the z axis is ``alpha_axis = π/2 − α = atan(2πR / pitch)``.
+    vz, vz_err : float [κ/(γ₀b²)]
+        Vertical COM velocity.
+    centre : tuple (x_c, y_c) [b]
+    turns : float
+        Number of turns covered by the fitted data, |ω|Δt/2π (fits below ~0.5 turns are poor).
+    rms_residual : float [b]
+        RMS horizontal residual.
+    """
+
+    radius: float
+    radius_err: float
+    pitch: float
+    pitch_err: float
+    omega: float
+    omega_err: float
+    alpha: float
+    alpha_err: float
+    vz: float
+    vz_err: float
+    centre: tuple[float, float]
+    turns: float
+    rms_residual: float
+
+    @property
+    def alpha_axis(self) -> float:
+        """Angle between the path and the z axis, atan(2πR/pitch) [rad]."""
+        return 0.5 * math.pi - self.alpha
+
+
+def fit_helix(time, path) -> HelixFit:
+    """Fit a helix with vertical axis to a COM path.
+
+    Parameters
+    ----------
+    time : array_like (T,) [γ₀b³/κ], T ≥ 6, strictly increasing.
+    path : array_like (T, 3) [b]
+
+    Method: an algebraic (Kåsa) circle fit of the xy points and a linear fit of the
+    unwrapped polar angle give the starting point of a nonlinear least-squares fit
+    (:func:`scipy.optimize.least_squares`) of the 5 horizontal parameters; v_z is a
+    separate linear fit of z(t).  Errors from the fit covariance (see :class:`HelixFit`).
+    """
+    p = _as_array(path, "path", ndim=(2,), last=3)
+    t = _time(time, p.shape[0])
+    if len(t) < 6:
+        raise ConfigError(key="path", message=f"a helix fit needs at least 6 points, got {len(t)}")
+    x, y, z = p[:, 0], p[:, 1], p[:, 2]
+    # Kåsa circle fit: x² + y² = 2 a x + 2 b y + c.
+    A = np.column_stack([2 * x, 2 * y, np.ones_like(x)])
+    (a, b, c), *_ = np.linalg.lstsq(A, x * x + y * y, rcond=None)
+    R0 = math.sqrt(max(c + a * a + b * b, 0.0))
+    ang = np.unwrap(np.arctan2(y - b, x - a))
+    w0, ph0, _ = _linfit(t, ang)
+    t0 = t[0]
+
+    def resid(q):
+        xc, yc, R, w, ph = q
+        th = w * (t - t0) + ph
+        return np.concatenate([xc + R * np.cos(th) - x, yc + R * np.sin(th) - y])
+
+    q0 = np.array([a, b, R0, float(w0), float(ph0 + w0 * t0)])
+    sol = optimize.least_squares(resid, q0, method="lm", xtol=1e-14, ftol=1e-14, gtol=1e-14)
+    xc, yc, R, w, ph = sol.x
+    if R < 0:
+        R = -R
+    m, k = 2 * len(t), 5
+    s2 = float(np.sum(sol.fun**2)) / (m - k)
+    J = sol.jac
+    try:
+        cov = np.linalg.inv(J.T @ J) * s2
+        err = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    except np.linalg.LinAlgError:
+        err = np.full(5, np.nan)
+    sR, sw = float(err[2]), float(err[3])
+    vz, _, svz = _linfit(t, z)
+    vz, svz = float(vz), float(svz)
+    aw = abs(w)
+    pitch = 2 * math.pi * abs(vz) / aw if aw > 0 else math.inf
+    spitch = pitch * math.hypot(svz / vz if vz else 0.0, sw / aw if aw else 0.0)
+    ratio = abs(vz) / (aw * R) if aw * R > 0 else math.inf  # = pitch/(2πR)
+    alpha = math.atan(ratio)
+    rel = math.sqrt((svz / vz if vz else 0.0) ** 2 + (sw / aw if aw else 0.0) ** 2 + (sR / R if R else 0.0) ** 2)
+    salpha = ratio / (1 + ratio * ratio) * rel if math.isfinite(ratio) else 0.0
+    return HelixFit(
+        radius=float(R), radius_err=sR, pitch=float(pitch), pitch_err=float(spitch),
+        omega=float(w), omega_err=sw, alpha=float(alpha), alpha_err=float(salpha),
+        vz=vz, vz_err=svz, centre=(float(xc), float(yc)),
+        turns=float(aw * (t[-1] - t[0]) / (2 * math.pi)),
+        rms_residual=float(math.sqrt(np.mean(sol.fun**2) * 2)),
+    )
+
+
+# ----------------------------------------------------------------------------- settling plane
+def settling_plane_axis(chi0) -> np.ndarray:
+    """Horizontal unit vector e_∥ of each filament's settling plane, shape (F, 3).
+
+    The settling plane is spanned by the field (z) and the initial filament axis,
+    taken as the direction of χ₁ in frame 0 projected on xy.  ``chi0``: (F, M, 3),
+    the mode amplitudes of frame 0 (M ≥ 2).  A filament whose χ₁ has no horizontal
+    part (vertical start) gets e_∥ = e_x.  The sign is fixed so that e_∥ points along
+    the initial χ₁ (i.e. from the first to the last bead).
+    """
+    c = _as_array(chi0, "chi0", ndim=(3,), last=3)
+    if c.shape[1] < 2:
+        raise ConfigError(key="chi0", message="needs at least modes 0 and 1")
+    h = c[:, 1, :].copy()
+    h[:, 2] = 0.0
+    norm = np.linalg.norm(h, axis=1)
+    scale = np.max(np.abs(c[:, 1, :]), axis=1)
+    bad = norm <= 1e-12 * np.maximum(scale, 1e-300)
+    e = np.where(bad[:, None], np.array([1.0, 0.0, 0.0]), h / np.where(bad, 1.0, norm)[:, None])
+    return e
+
+
+def plane_components(chi, e_par):
+    """Split mode amplitudes into settling-plane and out-of-plane parts.
+
+    Parameters
+    ----------
+    chi : array_like (..., F, M, 3) [b^(3/2)]
+    e_par : array_like (F, 3)
+        Horizontal in-plane unit vectors from :func:`settling_plane_axis`.
+
+    Returns
+    -------
+    in_plane_h : ndarray (..., F, M)
+        χₙ · e_∥, the horizontal component in the settling plane.
+    in_plane_z : ndarray (..., F, M)
+        χₙ,z (also in the plane).
+    out_of_plane : ndarray (..., F, M)
+        χₙ · e_⊥ with e_⊥ = e_z × e_∥, normal to the settling plane.
+    """
+    c = _as_array(chi, "chi", last=3)
+    e = _as_array(e_par, "e_par", ndim=(2,), last=3)
+    if c.ndim < 3 or c.shape[-3] != e.shape[0]:
+        raise ConfigError(key="e_par", message=f"needs one vector per filament ({c.shape[-3:-2]}), got {e.shape}")
+    e_perp = np.cross(np.array([0.0, 0.0, 1.0]), e)
+    return (
+        np.einsum("...fmc,fc->...fm", c, e),
+        c[..., 2].copy(),
+        np.einsum("...fmc,fc->...fm", c, e_perp),
+    )
+
+
+# ----------------------------------------------------------------------------- rotation
+def rotation_frequency(time, chi, n: int = 2, start: int = 0):
+    """Rotation frequency ω about z from the unwrapped phase of χ_{n,⊥} = χ_{n,x} + iχ_{n,y}.
+
+    Parameters
+    ----------
+    time : (T,) [γ₀b³/κ]
+    chi : (T, F, M, 3) mode amplitudes.
+    n : int
+        Mode (2 for χ_{2,⊥}, 1 for the axis direction χ₁).
+    start : int
+        First frame used (e.g. the stationary start).
+
+    Returns
+    -------
+    omega : ndarray (F,) [1/time]
+        Slope of a least-squares line through the unwrapped phase (> 0 counter-clockwise).
+    omega_err : ndarray (F,)
+        Standard error of the slope (residual based; NaN with < 3 frames).
+
+    The phase is meaningless where |χ_{n,⊥}| is at noise level; then ω is noise.
+    """
+    c = _as_array(chi, "chi", ndim=(4,), last=3)
+    t = _time(time, c.shape[0])
+    if not 0 <= n < c.shape[2]:
+        raise ConfigError(key="n", message=f"mode index must be in [0, {c.shape[2]}), got {n!r}")
+    if not 0 <= start <= len(t) - 2:
+        raise ConfigError(key="start", message=f"need at least 2 frames after start, got start={start} of {len(t)}")
+    phase = np.unwrap(np.arctan2(c[start:, :, n, 1], c[start:, :, n, 0]), axis=0)
+    k, _, se = _linfit(t[start:], phase)
+    return k, se

@@ -1,0 +1,262 @@
+"""``openmm-sedim analyze RUN_DIR``: load a run, compute observables, write tables and plots.
+
+Reads ``RUN_DIR/trajectory.h5`` (H5MD, see ARCHITECTURE.md) if present, else
+``RUN_DIR/trajectory.dcd`` + ``RUN_DIR/topology.pdb`` (one chain per filament).
+Writes, each atomically (temporary name in RUN_DIR, then :func:`os.replace`):
+
+* ``modes.csv`` — columns ``time, filament, mode, x, y, z``: χₙ (n = 0…6) per frame
+  and filament [b^(3/2)];
+* ``observables.csv`` — one row per frame, one column per scalar observable
+  (``<name>_<filament>`` or ``<name>_<i><j>`` for pairs; see :data:`COLUMN_DOC`);
+* ``/observables/<name>/{step,time,value}`` in the H5MD file for the names not
+  already there (the engine's ``com_position``/``com_velocity`` are kept); each
+  group is first written under a temporary name and then moved into place;
+* PNG plots (:mod:`openmm_sedim.analysis.plots`).
+
+Method choices (also in :func:`summary_text`): stationarity by running means
+(:func:`observables.stationary_start`) of χ_{2,z}, |χ_{2,⊥}| and χ_{4,z} over
+windows of max(5, T/10) frames, every running mean within 1 % of the final one plus
+1 % of the largest of the three amplitudes (:data:`STATIONARY_RTOL`; 5 % + 5 % called the
+default run's still-growing U stationary at t = 450 of 3000, mean χ₂,z 21.32 vs 21.41); stationary means with 66 % block-averaging intervals (10 blocks,
+Student t); ω from the unwrapped phase of χ_{2,⊥} over the stationary part.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from openmm_sedim.analysis import plots as aplots
+from openmm_sedim.analysis import bundles as bundleobs
+from openmm_sedim.analysis import filament as filobs
+from openmm_sedim.analysis import pairs as pairobs
+from openmm_sedim.analysis import timeseries as ts
+from openmm_sedim.errors import ConfigError
+from openmm_sedim.model.modes import mode_amplitudes
+from openmm_sedim.analysis.writers import COLUMN_DOC, N_MODES, _write_columns_csv, _write_h5_observables, _write_modes_csv
+from openmm_sedim.io.rundir import RunData, _run_dir, load_run
+
+#: Relative tolerance of the stationarity test of :func:`analyze_run` (see module docstring).
+STATIONARY_RTOL = 0.01
+
+#: Largest relative difference between the helix fit's |ω| and the χ₂,⊥ rotation rate
+#: for the fit to be reported.
+HELIX_OMEGA_RTOL = 0.2
+
+
+@dataclass(frozen=True)
+class AnalysisResult:
+    """Everything :func:`analyze_run` computed.
+
+    Attributes
+    ----------
+    run : RunData
+    chi : ndarray (T, F, 7, 3) mode amplitudes [b^(3/2)]
+    com, vcom : ndarray (T, F, 3) [b], [κ/(γ₀b²)]
+    columns : dict name -> ndarray (T,), the observables.csv columns (in order)
+    stationary_start : list (F) of int or None, first stationary frame per filament
+    stationary : list (F) of dict name -> (mean, half_width), 66 % intervals, for
+        chi2z, chi2perp_abs, chi4z, drift_speed, vcom_z; computed over the stationary
+        part, or over the second half of the run when none was found
+    omega, omega_err : ndarray (F,) rotation frequency from χ_{2,⊥} [1/time]
+    omega1, omega1_err : ndarray (F,) the same from χ₁
+    helix : list (F) of observables.HelixFit or None (fitted when ≥ 0.5 turns)
+    period : ndarray (F,) or None, period of χ_{2,z} (≥ 2 filaments, uniform frames)
+    phase_shift : ndarray (F,) or None [rad], relative to filament 0
+    files : tuple of Path, files written
+    notes : tuple of str
+        Remarks for the user (undefined ω, failed fits, H5MD groups added or not).
+    """
+
+    run: RunData
+    chi: np.ndarray
+    com: np.ndarray
+    vcom: np.ndarray | None
+    columns: dict
+    stationary_start: list
+    stationary: list
+    omega: np.ndarray
+    omega_err: np.ndarray
+    omega1: np.ndarray
+    omega1_err: np.ndarray
+    helix: list
+    period: np.ndarray | None = None
+    phase_shift: np.ndarray | None = None
+    files: tuple = ()
+    notes: tuple = field(default_factory=tuple)
+
+
+# ----------------------------------------------------------------------------- analysis
+def _stationary_summary(series: dict, start: int | None, T: int) -> dict:
+    s0 = start if start is not None else T // 2
+    out = {}
+    for name, x in series.items():
+        m, hw, _ = ts.stationary_mean(x, start=s0, n_blocks=10, confidence=0.66)
+        out[name] = (float(m), float(hw))
+    return out
+
+
+def analyze_run(run_dir, plots: bool = True) -> AnalysisResult:
+    """Analyse a run directory and write modes.csv, observables.csv, H5MD observables, plots.
+
+    Parameters
+    ----------
+    run_dir : path-like
+    plots : bool
+        Write the PNG figures (amplitudes.png, snapshots.png, com_paths.png and, for
+        two or more filaments, dv_vs_d.png).
+
+    Returns
+    -------
+    AnalysisResult
+    """
+    d = _run_dir(run_dir)
+    run = load_run(d)
+    N, F = run.beads_per_filament, run.n_filaments
+    t, pos = run.time, run.positions
+    T = len(t)
+    notes: list[str] = []
+    L = (N - 1) * 1.0
+
+    chi = mode_amplitudes(pos, N, N_MODES)
+    com = filobs.com_positions(pos, N)
+    if run.velocities is not None:
+        vcom = filobs.com_velocities_from_beads(run.velocities, N)
+    elif T >= 2:
+        vcom = filobs.com_velocities_fd(t, com)
+    else:
+        vcom = np.full_like(com, np.nan)
+        notes.append("one frame only: no velocities")
+    speed, direction = filobs.horizontal_drift(vcom)
+    e_par = filobs.settling_plane_axis(chi[0])
+    h_in, _, out = filobs.plane_components(chi, e_par)
+    chi2perp_abs = np.hypot(chi[:, :, 2, 0], chi[:, :, 2, 1])
+    zext = pairobs.z_extent(pos, N)
+
+    cols: dict[str, np.ndarray] = {"time": t}
+    per_fil = {
+        "com_x": com[..., 0], "com_y": com[..., 1], "com_z": com[..., 2],
+        "vcom_x": vcom[..., 0], "vcom_y": vcom[..., 1], "vcom_z": vcom[..., 2],
+        "drift_speed": speed, "drift_dir": direction,
+        "chi1z": chi[:, :, 1, 2], "chi2z": chi[:, :, 2, 2], "chi2perp_abs": chi2perp_abs,
+        "chi2_in": h_in[:, :, 2], "chi2_out": out[:, :, 2], "chi4z": chi[:, :, 4, 2], "zext": zext,
+    }
+    for k in range(F):
+        for name, arr in per_fil.items():
+            cols[f"{name}_{k}"] = arr[:, k]
+
+    pairs = pairobs.pair_indices(F)
+    pair_vals: dict[str, np.ndarray] = {}
+    if F >= 2:
+        dist = pairobs.pairwise_distances(com)
+        pair_vals["d"] = dist[:, pairs[:, 0], pairs[:, 1]]
+        pair_vals["dv"] = np.stack([pairobs.upper_minus_lower_vz(com, vcom, i, j) for i, j in pairs], axis=1)
+        pair_vals["asym"] = np.stack([pairobs.bending_asymmetry(pos, N, i, j) for i, j in pairs], axis=1)
+        pair_vals["theta"] = np.stack([pairobs.plane_angle(pos, N, i, j) for i, j in pairs], axis=1)
+        for p, (i, j) in enumerate(pairs):
+            for name, arr in pair_vals.items():
+                cols[f"{name}_{i}{j}" if F <= 10 else f"{name}_{i}_{j}"] = arr[:, p]
+    n_bundles = None
+    if F >= 3:
+        _, n_bundles = bundleobs.bundles(com, threshold=L)
+        cols["n_bundles"] = n_bundles.astype(np.float64)
+
+    # Stationarity and stationary values per filament.
+    window = max(5, T // 10)
+    starts, stat = [], []
+    for k in range(F):
+        amps = np.stack([chi[:, k, 2, 2], chi2perp_abs[:, k], chi[:, k, 4, 2]], axis=1)
+        scale = float(np.max(np.abs(amps))) if amps.size else 0.0
+        s = ts.stationary_start(amps, window=window, rtol=STATIONARY_RTOL, atol=STATIONARY_RTOL * scale + 1e-12) if T >= 2 * window else None
+        starts.append(s)
+        stat.append(_stationary_summary(
+            {"chi2z": chi[:, k, 2, 2], "chi2perp_abs": chi2perp_abs[:, k], "chi4z": chi[:, k, 4, 2],
+             "drift_speed": speed[:, k], "vcom_z": vcom[:, k, 2]}, s, T))
+
+    omega = np.full(F, np.nan)
+    omega_err = np.full(F, np.nan)
+    omega1 = np.full(F, np.nan)
+    omega1_err = np.full(F, np.nan)
+    helix: list = [None] * F
+    for k in range(F):
+        s0 = starts[k] if starts[k] is not None else T // 2
+        if T - s0 >= 3:
+            w, se = filobs.rotation_frequency(t, chi[:, k:k + 1], n=2, start=s0)
+            omega[k], omega_err[k] = w[0], se[0]
+            # A phase of a χ_{2,⊥} at round-off level is meaningless (planar shape).
+            if np.median(chi2perp_abs[s0:, k]) <= 1e-8 * max(float(np.max(np.abs(chi[:, k, 1:]))), 1e-300):
+                omega[k] = omega_err[k] = np.nan
+                notes.append(f"filament {k}: chi2perp is at round-off level, omega undefined (planar shape)")
+            w, se = filobs.rotation_frequency(t, chi[:, k:k + 1], n=1, start=s0)
+            omega1[k], omega1_err[k] = w[0], se[0]
+            if np.isfinite(omega[k]) and abs(omega[k]) * (t[-1] - t[s0]) >= math.pi and T - s0 >= 6:
+                try:
+                    fit = filobs.fit_helix(t[s0:], com[s0:, k])
+                except (ConfigError, np.linalg.LinAlgError, ValueError) as exc:
+                    notes.append(f"helix fit of filament {k} failed: {exc}")
+                else:
+                    # the COM circles at the shape's rotation rate: a fit whose ω disagrees
+                    # with the χ₂,⊥ phase has found a wrong minimum (seen for irregular paths)
+                    if abs(abs(fit.omega) - abs(omega[k])) <= HELIX_OMEGA_RTOL * abs(omega[k]):
+                        helix[k] = fit
+                    else:
+                        notes.append(f"helix fit of filament {k} rejected: its omega {fit.omega:.3g} disagrees with "
+                                     f"the chi2perp rotation {omega[k]:.3g} (path not a clean helix)")
+
+    period = phase = None
+    if F >= 2 and T >= 16:
+        dt = np.diff(t)
+        if np.max(np.abs(dt - dt.mean())) <= 1e-6 * dt.mean():
+            half = T // 2
+            per = ts.period_autocorr(t[half:], chi[half:, :, 2, 2])
+            if np.all(np.isfinite(per)):
+                period = per
+                try:
+                    phase = ts.phase_shifts(t[half:], chi[half:, :, 2, 2], float(np.mean(per)))
+                except ConfigError as exc:
+                    notes.append(f"phase shifts: {exc}")
+
+    files: list[Path] = []
+    files.append(_write_modes_csv(d / "modes.csv", t, chi))
+    files.append(_write_columns_csv(d / "observables.csv", cols))
+
+    if plots:
+        files.append(aplots.plot_amplitudes(t, chi, d / "amplitudes.png"))
+        files.append(aplots.plot_snapshots(t, pos, N, d / "snapshots.png"))
+        files.append(aplots.plot_com_projections(com, d / "com_paths.png"))
+        if F >= 2:
+            files.append(aplots.plot_dv_vs_d(pair_vals["d"][:, 0], pair_vals["dv"][:, 0], d / "dv_vs_d.png"))
+
+    if run.source.suffix == ".h5":
+        groups = {
+            "com_position": (com, "b", {}),
+            "com_velocity": (vcom, "kappa/(gamma0*b^2)", {}),
+            "mode_amplitudes": (chi, "b^(3/2)", {"modes": np.arange(N_MODES), "definition": "chi_n = sum_i w_i r_i phi_n(s_i), CONVENTIONS.md"}),
+        }
+        for name, arr in per_fil.items():
+            if name.startswith("com_") or name.startswith("vcom_"):
+                continue
+            groups[name] = (arr, COLUMN_DOC[name][1], {"description": COLUMN_DOC[name][0], "axis1": "filament"})
+        for name, arr in pair_vals.items():
+            groups[name] = (arr, COLUMN_DOC[name][1], {"description": COLUMN_DOC[name][0], "pairs": pairs})
+        if n_bundles is not None:
+            groups["n_bundles"] = (n_bundles, "1", {"description": COLUMN_DOC["n_bundles"][0]})
+        step = run.step if run.step is not None else np.arange(T)
+        try:
+            added = _write_h5_observables(run.source, step, t, groups)
+            if added:
+                notes.append(f"added /observables/{{{','.join(added)}}} to {run.source.name}")
+        except OSError as exc:
+            msg = f"could not add observables to {run.source}: {exc}"
+            warnings.warn(msg, stacklevel=2)
+            notes.append(msg)
+
+    return AnalysisResult(
+        run=run, chi=chi, com=com, vcom=vcom, columns=cols, stationary_start=starts, stationary=stat,
+        omega=omega, omega_err=omega_err, omega1=omega1, omega1_err=omega1_err, helix=helix,
+        period=period, phase_shift=phase, files=tuple(files), notes=tuple(notes),
+    )

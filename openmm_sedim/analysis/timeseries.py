@@ -1,0 +1,215 @@
+"""Time-series reductions: stationarity detection, block-averaged means, periods and phase shifts.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy import stats
+
+from openmm_sedim.errors import ConfigError
+from openmm_sedim.analysis.arrays import _as_array, _time
+
+
+def _linfit(t: np.ndarray, y: np.ndarray):
+    """Least-squares y = a + k t along axis 0 for y of shape (T, ...); returns k, a, stderr(k)."""
+    T = len(t)
+    tm = t.mean()
+    dt = t - tm
+    sxx = np.dot(dt, dt)
+    ym = y.mean(axis=0)
+    k = np.tensordot(dt, y - ym, axes=(0, 0)) / sxx
+    a = ym - k * tm
+    res = y - (a + k * t.reshape((T,) + (1,) * (y.ndim - 1)))
+    if T > 2:
+        s2 = np.sum(res * res, axis=0) / (T - 2)
+        se = np.sqrt(s2 / sxx)
+    else:
+        se = np.full(np.shape(k), np.nan)
+    return k, a, se
+
+
+# ----------------------------------------------------------------------------- stationarity
+def stationary_start(series, window: int, rtol: float = 0.02, atol: float = 1e-6, min_windows: int = 2):
+    """First frame from which a signal is steady, or None.
+
+    The series is steady from frame k when every running mean over ``window``
+    frames starting at k' ≥ k lies within ``atol + rtol·|m_end|`` of m_end, the mean
+    of the last window, and at least ``min_windows·window`` frames remain.
+
+    Parameters
+    ----------
+    series : array_like (T,) or (T, K)
+        K signals are tested together (the latest start of them is returned).
+    window : int ≥ 1, frames.
+
+    Returns
+    -------
+    int or None
+    """
+    x = _as_array(series, "series", ndim=(1, 2))
+    if x.ndim == 1:
+        x = x[:, None]
+    T = x.shape[0]
+    if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or window < 1:
+        raise ConfigError(key="window", message=f"must be an integer >= 1, got {window!r}")
+    if T < min_windows * window:
+        return None
+    cs = np.concatenate([np.zeros((1, x.shape[1])), np.cumsum(x, axis=0)])
+    run = (cs[window:] - cs[:-window]) / window  # (T - window + 1, K)
+    m_end = run[-1]
+    ok = np.all(np.abs(run - m_end) <= atol + rtol * np.abs(m_end), axis=1)
+    # First k such that ok[k:] all True.
+    bad = np.flatnonzero(~ok)
+    k = 0 if len(bad) == 0 else int(bad[-1]) + 1
+    if T - k < min_windows * window:
+        return None
+    return k
+
+
+def stationary_mean(series, start: int = 0, n_blocks: int = 10, confidence: float = 0.66):
+    """Mean of a stationary segment with a block-averaging confidence interval.
+
+    The frames ``series[start:]`` are cut into ``n_blocks`` equal consecutive blocks
+    (a remainder at the start is dropped); the standard error is the standard
+    deviation of the block means / √n_blocks, and the half-width of the interval is
+    that error times the Student-t quantile for n_blocks − 1 degrees of freedom at
+    the two-sided ``confidence`` (default 0.66, the paper's 66 % interval).
+
+    Parameters
+    ----------
+    series : (T,) or (T, K)
+
+    Returns
+    -------
+    mean, half_width, stderr : float or ndarray (K,)
+    """
+    x = _as_array(series, "series", ndim=(1, 2))
+    seg = x[start:]
+    if not 2 <= n_blocks:
+        raise ConfigError(key="n_blocks", message=f"must be >= 2, got {n_blocks!r}")
+    if not 0.0 < confidence < 1.0:
+        raise ConfigError(key="confidence", message=f"must be in (0, 1), got {confidence!r}")
+    nb = n_blocks if len(seg) >= n_blocks else len(seg)
+    if nb < 2:
+        m = seg.mean(axis=0) if len(seg) else np.full(x.shape[1:], np.nan)
+        nan = np.full(np.shape(m), np.nan)
+        return m, nan, nan
+    size = len(seg) // nb
+    seg = seg[len(seg) - nb * size:]
+    blocks = seg.reshape((nb, size) + seg.shape[1:]).mean(axis=1)
+    mean = seg.mean(axis=0)
+    se = blocks.std(axis=0, ddof=1) / math.sqrt(nb)
+    q = stats.t.ppf(0.5 + 0.5 * confidence, nb - 1)
+    return mean, q * se, se
+
+
+def period_autocorr(time, series, min_corr: float = 0.3, refine: bool = True):
+    """Period of each signal from its autocorrelation (FFT), NaN if not periodic.
+
+    Parameters
+    ----------
+    time : (T,), uniformly spaced (relative deviation < 1e-6).
+    series : (T,) or (T, K)
+    min_corr : float
+        The maximum of the first positive lobe of the normalised autocorrelation
+        after its first zero crossing must exceed this value to count as a period.
+
+    refine : bool
+        Refine the autocorrelation estimate P₀ by the maximum of a floating-mean
+        Lomb–Scargle periodogram (variance explained by a least-squares sinusoid)
+        on a fine frequency grid in [0.8, 1.25]/P₀ (the autocorrelation alone is
+        biased by a few 0.1 % for records of a few periods).
+
+    Returns
+    -------
+    period : float or ndarray (K,) [time]
+        Lag of that maximum, refined by a parabola through the three points around
+        it, then (``refine``) by the periodogram maximum.
+    """
+    x = _as_array(series, "series", ndim=(1, 2))
+    one = x.ndim == 1
+    if one:
+        x = x[:, None]
+    t = _time(time, x.shape[0])
+    T = len(t)
+    if T < 8:
+        raise ConfigError(key="series", message=f"need at least 8 frames, got {T}")
+    dt = np.diff(t)
+    if np.max(np.abs(dt - dt.mean())) > 1e-6 * dt.mean():
+        raise ConfigError(key="time", message="period detection needs uniformly spaced frames")
+    h = dt.mean()
+    y = x - x.mean(axis=0)
+    nfft = 1 << int(math.ceil(math.log2(2 * T)))
+    fy = np.fft.rfft(y, n=nfft, axis=0)
+    ac = np.fft.irfft(fy * np.conj(fy), n=nfft, axis=0)[:T]
+    ac = ac / (T - np.arange(T))[:, None]  # unbiased
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ac = ac / ac[0]
+    out = np.full(x.shape[1], np.nan)
+    usable = T * 3 // 4  # avoid the noisy tail of the unbiased estimate
+    for k in range(x.shape[1]):  # loop over signals (filaments), not frames
+        a = ac[:usable, k]
+        if not np.isfinite(a[0]):
+            continue
+        neg = np.flatnonzero(a < 0)
+        if len(neg) == 0:
+            continue
+        # The first positive lobe after the first zero crossing holds the period.
+        pos = np.flatnonzero(a[neg[0]:] > 0)
+        if len(pos) == 0:
+            continue
+        p0 = neg[0] + pos[0]
+        after = np.flatnonzero(a[p0:] < 0)
+        p1 = p0 + after[0] if len(after) else usable
+        m = p0 + int(np.argmax(a[p0:p1]))
+        if a[m] < min_corr or m >= usable - 1 or m <= 0:
+            continue
+        y0, y1, y2 = a[m - 1], a[m], a[m + 1]
+        den = y0 - 2 * y1 + y2
+        shift = 0.5 * (y0 - y2) / den if den != 0 else 0.0
+        p_ac = (m + shift) * h
+        if refine:
+            # Maximise the variance explained by a least-squares sinusoid c + a cos 2πft + b sin 2πft
+            # (a floating-mean Lomb–Scargle periodogram) on a fine grid of f around 1/p_ac.
+            f = np.linspace(0.8, 1.25, 901) / p_ac
+            arg = 2 * np.pi * np.outer(f, t - t[0])
+            C, S = np.cos(arg), np.sin(arg)
+            C -= C.mean(axis=1, keepdims=True)
+            S -= S.mean(axis=1, keepdims=True)
+            cc, ss, cs = np.sum(C * C, 1), np.sum(S * S, 1), np.sum(C * S, 1)
+            cy, sy = C @ y[:, k], S @ y[:, k]
+            pw = (ss * cy * cy - 2 * cs * cy * sy + cc * sy * sy) / (cc * ss - cs * cs)
+            j = int(np.argmax(pw))
+            if 0 < j < len(f) - 1:
+                y0, y1, y2 = pw[j - 1], pw[j], pw[j + 1]
+                den = y0 - 2 * y1 + y2
+                fj = f[j] + (0.5 * (y0 - y2) / den if den != 0 else 0.0) * (f[1] - f[0])
+                p_ac = 1.0 / fj
+        out[k] = p_ac
+    return float(out[0]) if one else out
+
+
+def phase_shifts(time, series, period: float) -> np.ndarray:
+    """Phase of each signal's fundamental relative to signal 0, shape (K,) [rad] in (−π, π].
+
+    φ_k = arg Σ_t (x_k(t) − x̄_k) e^{−2πi t/period} over the largest whole number of
+    periods at the end of the data; returns φ_k − φ₀ wrapped.  Positive = signal k
+    leads signal 0.  ``series``: (T, K).
+    """
+    x = _as_array(series, "series", ndim=(2,))
+    t = _time(time, x.shape[0])
+    P = float(period)
+    if not (np.isfinite(P) and P > 0):
+        raise ConfigError(key="period", message=f"must be finite and > 0, got {period!r}")
+    span = t[-1] - t[0]
+    n_per = math.floor(span / P)
+    if n_per < 1:
+        raise ConfigError(key="period", message=f"data span {span:g} is shorter than one period {P:g}")
+    sel = t >= t[-1] - n_per * P
+    ts, xs = t[sel], x[sel]
+    xs = xs - xs.mean(axis=0)
+    c = np.exp(-2j * np.pi * ts / P) @ xs
+    ph = np.angle(c)
+    return np.angle(np.exp(1j * (ph - ph[0])))

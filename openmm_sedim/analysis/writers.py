@@ -1,0 +1,92 @@
+"""Atomic writers of the analysis tables: ``modes.csv``, ``observables.csv``, ``/observables`` in H5MD.
+"""
+
+from __future__ import annotations
+from pathlib import Path
+
+import numpy as np
+from openmm_sedim.io.fileio import atomic_path
+
+#: Modes written to modes.csv (n = 0 … N_MODES − 1).
+N_MODES = 7
+
+#: Meaning and unit of the observables.csv column stems.
+COLUMN_DOC = {
+    "time": ("time", "gamma0*b^3/kappa"),
+    "com_x": ("COM position x", "b"), "com_y": ("COM position y", "b"), "com_z": ("COM position z", "b"),
+    "vcom_x": ("COM velocity x", "kappa/(gamma0*b^2)"), "vcom_y": ("COM velocity y", "kappa/(gamma0*b^2)"),
+    "vcom_z": ("COM velocity z", "kappa/(gamma0*b^2)"),
+    "drift_speed": ("horizontal COM speed |v_xy|", "kappa/(gamma0*b^2)"),
+    "drift_dir": ("direction atan2(v_y, v_x) of the horizontal COM velocity", "rad"),
+    "chi1z": ("chi_{1,z}", "b^(3/2)"), "chi2z": ("chi_{2,z}", "b^(3/2)"),
+    "chi2perp_abs": ("|chi_{2,perp}| = |chi_{2,x} + i chi_{2,y}|", "b^(3/2)"),
+    "chi2_in": ("chi_2 along the horizontal in-plane axis of the settling plane", "b^(3/2)"),
+    "chi2_out": ("chi_2 normal to the settling plane", "b^(3/2)"),
+    "chi4z": ("chi_{4,z}", "b^(3/2)"),
+    "zext": ("z extent A = max z - min z", "b"),
+    "d": ("COM distance", "b"),
+    "dv": ("v_upper,z - v_lower,z (upper = larger COM z)", "kappa/(gamma0*b^2)"),
+    "asym": ("bending asymmetry (A_upper - A_lower)/(L/2)", "1"),
+    "theta": ("angle between principal planes", "deg"),
+    "n_bundles": ("number of bundles (COMs closer than L, connected components)", "1"),
+}
+
+
+# ----------------------------------------------------------------------------- writing
+def _atomic_text(path: Path, write) -> Path:
+    """Write a text file through :func:`openmm_sedim.io.fileio.atomic_path`; ``write(fh)`` fills it."""
+    with atomic_path(str(path)) as tmp:
+        with open(tmp, "w", newline="") as fh:
+            write(fh)
+    return path
+
+
+def _write_modes_csv(path: Path, time: np.ndarray, chi: np.ndarray) -> Path:
+    T, F, M, _ = chi.shape
+    tt = np.repeat(time, F * M)
+    ff = np.tile(np.repeat(np.arange(F), M), T)
+    mm = np.tile(np.arange(M), T * F)
+    xyz = chi.reshape(T * F * M, 3)
+    table = np.column_stack([tt, ff, mm, xyz])
+
+    def write(fh):
+        np.savetxt(fh, table, delimiter=",", header="time,filament,mode,x,y,z", comments="",
+                   fmt=["%.17g", "%d", "%d", "%.17g", "%.17g", "%.17g"])
+
+    return _atomic_text(path, write)
+
+
+def _write_columns_csv(path: Path, columns: dict) -> Path:
+    names = list(columns)
+    table = np.column_stack([np.asarray(columns[k], dtype=np.float64) for k in names])
+
+    def write(fh):
+        np.savetxt(fh, table, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
+
+    return _atomic_text(path, write)
+
+
+def _write_h5_observables(path: Path, step, time, groups: dict) -> list[str]:
+    """Add /observables/<name> groups not already present; returns the names written."""
+    import h5py
+
+    written = []
+    with h5py.File(path, "r+") as f:
+        og = f.require_group("observables")
+        for stale in [k for k in og if k.startswith(".tmp_")]:
+            del og[stale]
+        for name, (value, unit, attrs) in groups.items():
+            if name in og:
+                continue
+            tmp = f".tmp_{name}"
+            g = og.create_group(tmp)
+            g.create_dataset("step", data=np.asarray(step, dtype=np.int64))
+            ds = g.create_dataset("time", data=np.asarray(time, dtype=np.float64))
+            ds.attrs["unit"] = "gamma0*b^3/kappa"
+            v = g.create_dataset("value", data=np.asarray(value))
+            v.attrs["unit"] = unit
+            for k, a in attrs.items():
+                v.attrs[k] = a
+            og.move(tmp, name)
+            written.append(name)
+    return written

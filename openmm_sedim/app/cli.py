@@ -1,0 +1,150 @@
+"""Command line: ``openmm-sedim run | analyze | presets``.
+
+Only wiring: every piece of work is a library call.  Exit codes: 0 success,
+1 an I/O error of the system (disk full, ...), 2 bad input (the message names
+the key or argument and what is allowed), 3 the run blew up (cause, time and
+filament named; the last good state is in the run's checkpoint.npz),
+128 + signal number when SIGINT (130) or SIGTERM (143) stopped a run (state saved).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+import warnings
+
+from openmm_sedim.errors import BlowUpError, ConfigError
+
+EXIT_OK, EXIT_IO, EXIT_USAGE, EXIT_BLOWUP = 0, 1, 2, 3
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # argparse's own errors: exit 2 with usage, no traceback
+        self.print_usage(sys.stderr)
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="openmm-sedim", description="Sedimenting semiflexible filaments with hydrodynamic interactions (OpenMM).")
+    sub = p.add_subparsers(dest="command", parser_class=_Parser)
+    r = sub.add_parser("run", help="run a simulation (built-in default: one filament at B = 1000)")
+    r.add_argument("config", nargs="?", help="TOML configuration (default: the built-in default preset)")
+    r.add_argument("--preset", help="use a built-in configuration instead of a file (see `openmm-sedim presets`)")
+    r.add_argument("--out", help="run directory (default: runs/<config name>)")
+    r.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", help="override one configuration key (repeatable)")
+    r.add_argument("--force", action="store_true", help="overwrite a run already in --out")
+    r.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its checkpoint.npz "
+                   "(with DIR/config.toml; --set may change settings, e.g. a smaller dt after a blow-up)")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.add_argument("--no-plot", action="store_true", help="skip shape.png")
+    a = sub.add_parser("analyze", help="mode amplitudes and observables of a run directory")
+    a.add_argument("run_dir", help="directory with trajectory.h5, or trajectory.dcd + topology.pdb")
+    a.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    sub.add_parser("presets", help="list the built-in configurations")
+    return p
+
+
+def _load(args):
+    from openmm_sedim.config import params
+
+    overrides = _overrides(args)
+    if args.config and args.preset:
+        raise ConfigError("--preset", "give either a CONFIG file or --preset, not both")
+    name = args.preset or "default"
+    path = args.config or params.preset_path(name)
+    if args.config:
+        name = os.path.splitext(os.path.basename(args.config))[0]
+    return params.load_config(path, overrides), name
+
+
+def _overrides(args) -> dict:
+    from openmm_sedim.config import params
+
+    overrides = {}
+    for text in args.set:
+        overrides = params.merge(overrides, params.parse_override(text))
+    return overrides
+
+
+def cmd_run(args) -> int:
+    from openmm_sedim.app.runner import final_chi2z, resume_job, run_job
+
+    if args.resume is not None:
+        for flag, given in (("CONFIG", args.config), ("--preset", args.preset), ("--force", args.force)):
+            if given:
+                raise ConfigError(flag, "cannot be combined with --resume (a resumed run uses DIR/config.toml; change settings with --set)")
+        if args.out and os.path.abspath(args.out) != os.path.abspath(args.resume):
+            raise ConfigError("--out", "cannot differ from --resume DIR (a run continues in its own directory)")
+        overrides = _overrides(args)
+    else:
+        config, name = _load(args)
+        out = args.out or os.path.join("runs", name)
+    with warnings.catch_warnings():
+        warnings.simplefilter("always")
+        warnings.showwarning = lambda msg, cat, *a, **k: print(f"warning: {msg}", file=sys.stderr)
+        if args.resume is not None:
+            result = resume_job(args.resume, overrides, progress=not args.no_progress, plot=not args.no_plot)
+        else:
+            result = run_job(config, out, progress=not args.no_progress, force=args.force, plot=not args.no_plot)
+    chi = ", ".join(f"{c:.4g}" for c in final_chi2z(result))
+    print(f"{result.out_dir}: t = {result.sim_time:g}, {result.steps} steps, {result.frames} frames, "
+          f"final chi2z = [{chi}], {result.wall_time:.2f} s")
+    return EXIT_OK
+
+
+def cmd_analyze(args) -> int:
+    from openmm_sedim.analysis.pipeline import analyze_run
+    from openmm_sedim.analysis.summary import summary_text
+
+    result = analyze_run(args.run_dir, plots=not args.no_plots)
+    print(summary_text(result))
+    return EXIT_OK
+
+
+def cmd_presets(args) -> int:
+    from openmm_sedim.config import params
+
+    for n in params.preset_names():
+        with open(params.preset_path(n)) as fh:
+            first = fh.readline().lstrip("# ").strip()
+        print(f"{n:24s} {first}")
+    return EXIT_OK
+
+
+def main(argv=None) -> int:
+    from openmm_sedim.engine.simulation import StopRequested
+
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse: --help (0) or a usage error (2, message printed)
+        return exc.code if isinstance(exc.code, int) else EXIT_USAGE
+    if args.command is None:
+        parser.print_help(sys.stderr)
+        return EXIT_USAGE
+    handler = {"run": cmd_run, "analyze": cmd_analyze, "presets": cmd_presets}[args.command]
+    try:
+        return handler(args)
+    except ConfigError as exc:
+        print(f"openmm-sedim: error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except BlowUpError as exc:
+        print(f"openmm-sedim: run stopped: {exc}", file=sys.stderr)
+        if getattr(exc, "saved", None):
+            print(f"openmm-sedim: {exc.saved}", file=sys.stderr)
+        return EXIT_BLOWUP
+    except StopRequested as exc:
+        print(f"openmm-sedim: {exc}; the state is saved, continue with --resume", file=sys.stderr)
+        return 128 + int(getattr(signal.Signals, exc.signame, signal.SIGTERM))
+    except KeyboardInterrupt:
+        print("openmm-sedim: interrupted", file=sys.stderr)
+        return 130
+    except OSError as exc:
+        print(f"openmm-sedim: I/O error: {exc}", file=sys.stderr)
+        return EXIT_IO
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,381 @@
+"""Frozen, validated run parameters loaded from TOML.
+
+A configuration is a TOML file with the sections below; every key is optional and
+falls back to the documented default.  Unknown sections or keys, wrong types, NaN,
+infinities and out-of-range values raise :class:`~openmm_sedim.errors.ConfigError`
+naming the dotted key and the allowed range.
+
+Dimensions are in the reduced units of :mod:`openmm_sedim.units`
+(b = κ = γ₀ = 1; time γ₀b³/κ).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+try:  # Python ≥ 3.11
+    import tomllib
+except ModuleNotFoundError:  # pragma: no cover
+    import tomli as tomllib
+
+import tomli_w
+
+from openmm_sedim.errors import ConfigError
+
+INF = math.inf
+
+
+def _p(default, doc, lo=None, hi=None, choices=None, lo_open=False, kind=None):
+    """A parameter: default, doc string [with dimension], allowed range or choices."""
+    return field(
+        default=default,
+        metadata={
+            "doc": doc, "lo": lo, "hi": hi, "choices": choices, "lo_open": lo_open, "kind": kind,
+            "integer": isinstance(default, int) and not isinstance(default, bool),
+        },
+    )
+
+
+@dataclass(frozen=True)
+class ModelParams:
+    """``[model]``: the filaments and their interactions."""
+
+    beads: int = _p(31, "beads per filament N (L = (N−1) b; the paper's L = 30 b is N = 31)", 3, 10000)
+    filaments: int = _p(1, "number of filaments", 1, 10000)
+    field: float = _p(1000.0, "field strength B = N f L²/κ [dimensionless]", 0.0, 1e8)
+    bond_stiffness: float = _p(100.0, "bond stiffness k_b [κ/b³]", 0.0, 1e8, lo_open=True)
+    bending: float = _p(1.0, "bending rigidity κ [κ]; 1 in reduced units", 0.0, 1e8)
+    yukawa_strength: float = _p(0.2, "Yukawa prefactor ε between beads of different filaments [κ]; 0.2 gives the paper's minimal distance ≈ 5 b at B = 195", 0.0, 1e8)
+    yukawa_screening: float = _p(1.0, "Yukawa screening length λ [b]", 0.0, 1e4, lo_open=True)
+    yukawa_cutoff: float = _p(8.0, "Yukawa cutoff r_c [b] (force-shifted to zero there)", 0.0, 1e4, lo_open=True)
+
+
+@dataclass(frozen=True)
+class HydroParams:
+    """``[hydrodynamics]``: the mobility tensor."""
+
+    mobility: str = _p("rpy", "mobility tensor", choices=("rpy", "oseen", "free"))
+    method: str = _p("auto", "mobility product: dense matrix, matrix-free numba, or FMM", choices=("auto", "dense", "numba", "fmm"))
+
+
+@dataclass(frozen=True)
+class NoiseParams:
+    """``[noise]``: weak symmetry-breaking noise and/or thermal noise."""
+
+    amplitude: float = _p(0.0, "diffusion constant D of the weak isotropic noise, dr += √(2D dt) ξ [b²κ/(γ₀b³)]", 0.0, 1e4)
+    kT: float = _p(0.0, "thermal energy k_BT for fluctuation–dissipation noise √(2kT dt) H^{1/2} ξ [κ/b]", 0.0, 1e4)
+    seed: int = _p(1, "random seed (same seed, same trajectory)", 0, 2**63 - 1)
+
+
+@dataclass(frozen=True)
+class IntegratorParams:
+    """``[integrator]``: time stepping."""
+
+    method: str = _p("rosenbrock", "rosenbrock: adaptive linearly implicit (Rosenbrock-W, order 2); euler: fixed-step explicit; theta: fixed-step linearly implicit Crank–Nicolson–Maruyama, needed for thermal noise (exact equipartition of the bonded modes at any dt)", choices=("rosenbrock", "euler", "theta"))
+    dt: float = _p(0.01, "time step of euler; initial step of rosenbrock [γ₀b³/κ]", 0.0, 1e6, lo_open=True)
+    tolerance: float = _p(1e-4, "rosenbrock: local error tolerance per bead coordinate [b]", 0.0, 1.0, lo_open=True)
+    dt_min: float = _p(1e-7, "rosenbrock: smallest step before the run is stopped [γ₀b³/κ]", 0.0, 1e6, lo_open=True)
+    dt_max: float = _p(100.0, "rosenbrock: largest step [γ₀b³/κ]", 0.0, 1e6, lo_open=True)
+
+
+@dataclass(frozen=True)
+class RunParams:
+    """``[run]``: duration, output and platform."""
+
+    time: float = _p(3000.0, "simulated time [γ₀b³/κ]", 0.0, 1e9, lo_open=True)
+    report_interval: float = _p(30.0, "time between output frames [γ₀b³/κ]", 0.0, 1e9, lo_open=True)
+    platform: str = _p("Reference", "OpenMM platform for the forces (Reference is double precision)", choices=("Reference", "CPU", "CUDA", "OpenCL"))
+    threads: int = _p(1, "OpenMM CPU threads (0 = OpenMM's default)", 0, 1024)
+    checkpoint_interval: int = _p(1000, "steps between checkpoints (0 = none)", 0, 10**9)
+    max_bond_strain: float = _p(0.5, "stop the run when a bond strain |l−b|/b exceeds this", 0.0, 1e3, lo_open=True)
+    min_distance: float = _p(0.5, "stop the run when beads of different filaments come closer than this [b]", 0.0, 1e3)
+
+
+@dataclass(frozen=True)
+class InitialParams:
+    """``[initial]``: the starting configuration."""
+
+    layout: str = _p("straight", "straight: filaments along x stacked along z; file: positions from a .npy", choices=("straight", "file"))
+    separation: float = _p(60.0, "vertical distance d between consecutive filaments [b]; filament k sits at z = −k d", 0.0, 1e8)
+    rotation: tuple = _p((), "rotation of each filament about z [degrees]: a list (one per filament) or one number θ (filament k turned by kθ)", kind="floatlist")
+    offset: tuple = _p((), "horizontal offset [x, y] of each filament [b]: a list of pairs, one per filament", kind="pairlist")
+    positions: str = _p("", "layout = \"file\": path to a .npy of shape (filaments·N, 3), filament by filament [b]")
+
+
+@dataclass(frozen=True)
+class FilamentSpec:
+    """``[[filament]]``: one table per filament (optional; overrides [initial] placement)."""
+
+    shape: str = _p("flexible", "flexible: bead-spring dynamics; frozen: imposed shape moved rigidly by the fit of H·F (field + bending); rigid: constrained rigid multibead body", choices=("flexible", "frozen", "rigid"))
+    chi2z: float = _p(0.0, "imposed amplitude χ₂,z of the initial / fixed shape [b^{3/2}]", -1e4, 1e4)
+    chi4z: float = _p(0.0, "imposed amplitude χ₄,z [b^{3/2}]", -1e4, 1e4)
+    center: tuple = _p((0.0, 0.0, 0.0), "bead centroid [x, y, z] [b]", kind="vec3")
+    rotation: float = _p(0.0, "rotation about z [degrees]", -1e6, 1e6)
+
+
+SECTIONS = {
+    "model": ModelParams,
+    "hydrodynamics": HydroParams,
+    "noise": NoiseParams,
+    "integrator": IntegratorParams,
+    "run": RunParams,
+    "initial": InitialParams,
+}
+
+
+@dataclass(frozen=True)
+class Config:
+    """The resolved configuration of one run."""
+
+    model: ModelParams = field(default_factory=ModelParams)
+    hydrodynamics: HydroParams = field(default_factory=HydroParams)
+    noise: NoiseParams = field(default_factory=NoiseParams)
+    integrator: IntegratorParams = field(default_factory=IntegratorParams)
+    run: RunParams = field(default_factory=RunParams)
+    initial: InitialParams = field(default_factory=InitialParams)
+    filament: tuple = ()
+
+    # ------------------------------------------------------------------ helpers
+    def to_dict(self) -> dict:
+        """Plain nested dict (TOML-serialisable) of every resolved value."""
+        out = {}
+        for name in SECTIONS:
+            sec = getattr(self, name)
+            out[name] = {f.name: _plain(getattr(sec, f.name)) for f in fields(sec)}
+        if self.filament:
+            out["filament"] = [{f.name: _plain(getattr(s, f.name)) for f in fields(s)} for s in self.filament]
+        return out
+
+    def to_toml(self) -> str:
+        """The resolved configuration as TOML text (written into every output)."""
+        return tomli_w.dumps(self.to_dict())
+
+    def replace(self, section: str, **changes) -> "Config":
+        """A copy with keys of one section changed (validated)."""
+        d = self.to_dict()
+        d.setdefault(section, {}).update(changes)
+        return config_from_dict(d)
+
+    @property
+    def filament_kinds(self) -> tuple:
+        """Shape kind of every filament (``"flexible"`` unless [[filament]] says otherwise)."""
+        if self.filament:
+            return tuple(s.shape for s in self.filament)
+        return ("flexible",) * self.model.filaments
+
+
+def _plain(v):
+    if isinstance(v, tuple):
+        return [_plain(x) for x in v]
+    return v
+
+
+def _range_text(meta) -> str:
+    lo, hi = meta["lo"], meta["hi"]
+    if meta["choices"]:
+        return "one of " + ", ".join(repr(c) for c in meta["choices"])
+    left = "(" if meta["lo_open"] else "["
+    if meta.get("integer"):
+        return f"an integer in {left}{lo}, {hi}]"
+    return f"a number in {left}{lo:g}, {hi:g}]"
+
+
+def _check_number(key: str, value: Any, meta: dict, integer: bool):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        want = "an integer" if integer else "a number"
+        raise ConfigError(key, f"must be {want}, got {value!r} ({type(value).__name__}); allowed: {_range_text(meta)}")
+    if integer and not isinstance(value, int):
+        if float(value).is_integer():
+            value = int(value)
+        else:
+            raise ConfigError(key, f"must be an integer, got {value!r}; allowed: {_range_text(meta)}")
+    try:
+        finite = math.isfinite(value)
+    except OverflowError:  # an integer beyond float range (TOML allows them)
+        finite = False
+    if not finite:
+        raise ConfigError(key, f"must be finite, got {value!r}; allowed: {_range_text(meta)}")
+    lo, hi = meta["lo"], meta["hi"]
+    bad = (lo is not None and (value < lo or (meta["lo_open"] and value == lo))) or (hi is not None and value > hi)
+    if bad:
+        raise ConfigError(key, f"{value!r} is out of range; allowed: {_range_text(meta)}")
+    return value if integer else float(value)
+
+
+def _check_vector(key, value, length=None):
+    if not isinstance(value, (list, tuple)):
+        raise ConfigError(key, f"must be a list of numbers, got {value!r}")
+    out = []
+    for i, x in enumerate(value):
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+            raise ConfigError(f"{key}[{i}]", f"must be a finite number, got {x!r}")
+        out.append(float(x))
+    if length is not None and len(out) != length:
+        raise ConfigError(key, f"must have {length} entries, got {len(out)}")
+    return tuple(out)
+
+
+def _check_value(key: str, value: Any, f: dataclasses.Field):
+    meta = f.metadata
+    kind = meta.get("kind")
+    if kind == "vec3":
+        return _check_vector(key, value, 3)
+    if kind == "floatlist":
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return (_check_vector(key, [value])[0],)  # scalar θ stored as 1-tuple
+        return _check_vector(key, value)
+    if kind == "pairlist":
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(key, f"must be a list of [x, y] pairs, got {value!r}")
+        return tuple(_check_vector(f"{key}[{i}]", p, 2) for i, p in enumerate(value))
+    if f.type in ("int", int):
+        return _check_number(key, value, meta, integer=True)
+    if f.type in ("float", float):
+        return _check_number(key, value, meta, integer=False)
+    if f.type in ("str", str):
+        if not isinstance(value, str):
+            raise ConfigError(key, f"must be a string, got {value!r}; allowed: {_range_text(meta) if meta['choices'] else 'a string'}")
+        if meta["choices"] and value not in meta["choices"]:
+            raise ConfigError(key, f"{value!r} is not allowed; allowed: {_range_text(meta)}")
+        return value
+    raise TypeError(f"unhandled parameter type for {key}")  # programming error
+
+
+def _build_section(cls, name: str, table: Any):
+    if not isinstance(table, dict):
+        raise ConfigError(name, f"must be a table (a [{name}] section), got {table!r}")
+    known = {f.name: f for f in fields(cls)}
+    for k in table:
+        if k not in known:
+            raise ConfigError(f"{name}.{k}", f"unknown key; allowed keys in [{name.split('[')[0]}]: {', '.join(known)}")
+    values = {k: _check_value(f"{name}.{k}", v, known[k]) for k, v in table.items()}
+    return cls(**values)
+
+
+def config_from_dict(d: dict) -> Config:
+    """Validate a nested dict (as parsed from TOML) into a :class:`Config`."""
+    if not isinstance(d, dict):
+        raise ConfigError("config", "must be a TOML table")
+    for k in d:
+        if k not in SECTIONS and k != "filament":
+            raise ConfigError(k, f"unknown section; allowed: {', '.join(list(SECTIONS) + ['filament'])}")
+    secs = {name: _build_section(cls, name, d.get(name, {})) for name, cls in SECTIONS.items()}
+    specs = d.get("filament", [])
+    if not isinstance(specs, list):
+        raise ConfigError("filament", "must be an array of tables ([[filament]])")
+    filament = tuple(_build_section(FilamentSpec, f"filament[{i}]", s) for i, s in enumerate(specs))
+    model = secs["model"]
+    if filament:
+        if "filaments" in d.get("model", {}) and model.filaments != len(filament):
+            raise ConfigError("model.filaments", f"is {model.filaments} but {len(filament)} [[filament]] tables are given; drop the key or make them agree")
+        model = dataclasses.replace(model, filaments=len(filament))
+        secs["model"] = model
+        if secs["initial"].layout == "file":
+            raise ConfigError("initial.layout", "\"file\" cannot be combined with [[filament]] tables (they place the filaments)")
+    ini = secs["initial"]
+    n = model.filaments
+    if len(ini.rotation) not in (0, 1, n):
+        raise ConfigError("initial.rotation", f"needs one number or {n} numbers (one per filament), got {len(ini.rotation)}")
+    if len(ini.offset) not in (0, n):
+        raise ConfigError("initial.offset", f"needs {n} [x, y] pairs (one per filament), got {len(ini.offset)}")
+    if ini.layout == "file" and not ini.positions:
+        raise ConfigError("initial.positions", "layout = \"file\" needs a path to a .npy file")
+    run, integ = secs["run"], secs["integrator"]
+    if run.report_interval > run.time:
+        raise ConfigError("run.report_interval", f"{run.report_interval:g} exceeds run.time = {run.time:g}")
+    if integ.dt_min > integ.dt_max:
+        raise ConfigError("integrator.dt_min", f"{integ.dt_min:g} exceeds integrator.dt_max = {integ.dt_max:g}")
+    if secs["noise"].kT > 0 and integ.method == "rosenbrock":
+        raise ConfigError("integrator.method", "thermal noise (noise.kT > 0) needs method = \"theta\" (or \"euler\" with a small dt): "
+                          "the adaptive step grows past the bond relaxation time and breaks equipartition")
+    if secs["noise"].kT > 0 and secs["hydrodynamics"].mobility == "oseen":
+        raise ConfigError("noise.kT", "thermal noise needs a positive-definite mobility; the paper's Oseen tensor is not (use mobility = \"rpy\" or \"free\")")
+    if n > 1 and model.yukawa_cutoff <= 0:
+        raise ConfigError("model.yukawa_cutoff", "must be > 0")
+    return Config(filament=filament, **secs)
+
+
+def load_config(path: str | os.PathLike, overrides: dict | None = None) -> Config:
+    """Read and validate a TOML configuration file.
+
+    ``overrides`` is a nested dict merged over the file (used by ``--set``).
+    A relative ``initial.positions`` is resolved against the file's directory.
+    """
+    path = os.fspath(path)
+    try:
+        with open(path, "rb") as fh:
+            d = tomllib.load(fh)
+    except FileNotFoundError:
+        raise ConfigError("CONFIG", f"file not found: {path}") from None
+    except IsADirectoryError:
+        raise ConfigError("CONFIG", f"is a directory, not a TOML file: {path}") from None
+    except PermissionError:
+        raise ConfigError("CONFIG", f"cannot read {path}: permission denied") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ConfigError("CONFIG", f"{path} is not valid TOML: {exc}") from None
+    pos = d.get("initial", {}).get("positions") if isinstance(d.get("initial"), dict) else None
+    if isinstance(pos, str) and pos and not os.path.isabs(pos):
+        d["initial"]["positions"] = os.path.join(os.path.dirname(os.path.abspath(path)), pos)
+    return config_from_dict(merge(d, overrides or {}))
+
+
+def merge(base: dict, over: dict) -> dict:
+    """Nested dict merge (``over`` wins), returning a new dict."""
+    out = dict(base)
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = merge(out[k], v)
+        else:
+            out[k] = v
+    return out
+
+
+def parse_override(text: str) -> dict:
+    """``"model.field=1500"`` → ``{"model": {"field": 1500}}`` (value parsed as TOML)."""
+    if "=" not in text:
+        raise ConfigError("--set", f"expected SECTION.KEY=VALUE, got {text!r}")
+    key, raw = text.split("=", 1)
+    parts = key.strip().split(".")
+    if len(parts) != 2 or not all(parts):
+        raise ConfigError("--set", f"expected SECTION.KEY=VALUE, got {text!r}")
+    try:
+        value = tomllib.loads(f"v = {raw.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()  # bare word: a string
+    return {parts[0]: {parts[1]: value}}
+
+
+PRESET_DIR = os.path.join(os.path.dirname(__file__), "presets")
+
+
+def preset_names() -> list:
+    """Names of the built-in configurations (``openmm-sedim run --preset NAME``)."""
+    return sorted(f[:-5] for f in os.listdir(PRESET_DIR) if f.endswith(".toml"))
+
+
+def preset_path(name: str) -> str:
+    """Path of a built-in configuration."""
+    path = os.path.join(PRESET_DIR, f"{name}.toml")
+    if not os.path.isfile(path):
+        raise ConfigError("--preset", f"unknown preset {name!r}; allowed: {', '.join(preset_names())}")
+    return path
+
+
+def reference_markdown() -> str:
+    """The configuration reference (a Markdown table per section), generated from the metadata."""
+    lines = []
+    for name, cls in list(SECTIONS.items()) + [("[filament]", FilamentSpec)]:
+        lines.append(f"### `[{name}]`\n")
+        lines.append("| key | default | allowed | meaning |")
+        lines.append("|---|---|---|---|")
+        for f in fields(cls):
+            m = f.metadata
+            d = f.default
+            allowed = _range_text(m) if (m["choices"] or m["lo"] is not None) else ("list" if m.get("kind") else "string")
+            lines.append(f"| `{f.name}` | `{_plain(d)!r}` | {allowed} | {m['doc']} |")
+        lines.append("")
+    return "\n".join(lines)

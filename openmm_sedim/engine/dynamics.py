@@ -1,0 +1,201 @@
+"""The overdamped equation of motion dr/dt = H(r)·F(r), evaluated with OpenMM forces.
+
+:class:`Dynamics` is what the integrators see: ``velocity(pos)`` returns H·F,
+``stiffness(pos)`` the Hessians of the bonded energy of every flexible filament
+(the Jacobian ∂F/∂r that the linearly implicit integrator uses).  Filaments with
+``shape = "frozen"`` feel the field plus the bending force of their imposed
+shape (NumPy, double precision; no bond term) and move rigidly with the
+least-squares fit of their bead velocities; ``shape = "rigid"`` filaments are
+constrained rigid bodies coupled to everything through H.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import openmm
+
+from openmm_sedim.model import kernels
+from openmm_sedim.hydro import tensors as mob
+from openmm_sedim.errors import ConfigError
+
+
+def make_context(system: openmm.System, platform: str = "Reference", threads: int = 1) -> openmm.Context:
+    """An OpenMM Context used only to evaluate forces (its integrator is never stepped).
+
+    ``threads`` sets the CPU platform's ``Threads`` property (0 leaves OpenMM's
+    default, which honours ``OPENMM_CPU_THREADS``).
+    """
+    try:
+        plat = openmm.Platform.getPlatformByName(platform)
+    except Exception:
+        names = [openmm.Platform.getPlatform(i).getName() for i in range(openmm.Platform.getNumPlatforms())]
+        raise ConfigError("run.platform", f"OpenMM platform {platform!r} is not available here; available: {', '.join(names)}") from None
+    props = {}
+    if platform == "CPU" and threads > 0:
+        props["Threads"] = str(threads)
+    if platform in ("CUDA", "OpenCL"):
+        props["Precision"] = "double" if platform == "CUDA" else "mixed"
+    return openmm.Context(system, openmm.VerletIntegrator(1.0), plat, props)
+
+
+def bonded_hessian(pos: np.ndarray, beads: int, k_bond: float, kappa: float, K_bend: np.ndarray | None = None) -> np.ndarray:
+    """Hessian ∂²U/∂r² of bonds + bending per filament.
+
+    ``pos`` holds whole filaments, shape (m·N, 3); returns (m, 3N, 3N) — or (3N, 3N)
+    when ``pos`` is a single filament of shape (N, 3).  ``K_bend`` is the constant
+    bending Hessian kron(K, I₃), (3N, 3N) (computed if not given).
+    """
+    N = beads
+    pos = np.asarray(pos, dtype=np.float64)
+    m = len(pos) // N
+    if K_bend is None:
+        K_bend = np.kron(kernels.bending_matrix(N, kappa), np.eye(3))
+    K = np.repeat(K_bend[None], m, axis=0)
+    blocks = kernels.bond_hessian_blocks(pos, N, k_bond).reshape(m, N - 1, 3, 3)
+    K5 = K.reshape(m, N, 3, N, 3)
+    i = np.arange(N - 1)
+    K5[:, i, :, i, :] += blocks.transpose(1, 0, 2, 3)
+    K5[:, i + 1, :, i + 1, :] += blocks.transpose(1, 0, 2, 3)
+    K5[:, i, :, i + 1, :] -= blocks.transpose(1, 0, 2, 3)
+    K5[:, i + 1, :, i, :] -= blocks.transpose(1, 0, 2, 3)
+    return K[0] if pos.ndim == 2 and m == 1 and len(pos) == N else K
+
+
+class Dynamics:
+    """Right-hand side of the equation of motion for one model.
+
+    Parameters
+    ----------
+    model : Model
+    context : openmm.Context
+        Force evaluator built on ``model.system``.
+    mobility : {"rpy", "oseen", "free"}
+    method : {"auto", "dense", "numba", "fmm"}
+        How the product H·F is computed (dense matrix or the matrix-free paths of
+        :mod:`openmm_sedim.hydro`).
+    """
+
+    def __init__(self, model, context: openmm.Context, mobility: str = "rpy", method: str = "auto"):
+        if mobility not in mob.MOBILITIES:
+            raise ConfigError("hydrodynamics.mobility", f"unknown mobility {mobility!r}; allowed: {', '.join(mob.MOBILITIES)}")
+        self.model = model
+        self.context = context
+        self.mobility = mobility
+        self.method = method
+        cfg = model.config.model
+        self.k_bond = cfg.bond_stiffness
+        self.kappa = cfg.bending
+        self.B = cfg.field
+        self.K_bend = np.kron(kernels.bending_matrix(model.beads, self.kappa), np.eye(3))
+        self._H_cache = (None, None)  # (copy of the positions, dense H at them)
+        sl = model.filament_slices()
+        self.flexible = [k for k, kind in enumerate(model.kinds) if kind == "flexible"]
+        self.frozen = [np.arange(sl[k].start, sl[k].stop) for k, kind in enumerate(model.kinds) if kind == "frozen"]
+        self.rigid = [np.arange(sl[k].start, sl[k].stop) for k, kind in enumerate(model.kinds) if kind == "rigid"]
+        self.n_force_evals = 0
+        self._dense = self._use_dense()
+        noise = model.config.noise
+        #: Variance per unit time of the random displacement of one coordinate
+        #: (2D + 2k_BT/γ₀); the adaptive integrator does not resolve deterministic
+        #: errors smaller than the random kick of the same step.
+        self.noise_variance_rate = 2.0 * (noise.amplitude + noise.kT)
+
+    def noise_rms(self, dt: float) -> float:
+        """RMS random displacement of one coordinate in a step dt [b]."""
+        return (self.noise_variance_rate * dt) ** 0.5
+
+    # ------------------------------------------------------------------ pieces
+    def _use_dense(self) -> bool:
+        """Dense H for the product?  Frozen/rigid bodies need the matrix; a single
+        filament reuses the H that the implicit integrator's Jacobian needs anyway;
+        otherwise ``"auto"`` leaves the choice to :func:`mobility_fast.mobility_apply`
+        (matrix-free numba from 64 beads, about 8× faster than dense at 100 beads)."""
+        if self.method == "dense" or self.frozen or self.rigid:
+            return True
+        if self.method == "auto":
+            return self.model.n_filaments == 1
+        return False
+
+    def set_field(self, B: float) -> None:
+        """Change the field strength B in the live context."""
+        self.B = float(B)
+        self.context.setParameter("B", self.B)
+
+    def forces(self, pos: np.ndarray) -> np.ndarray:
+        """Total conservative force on every bead, (n, 3) float64 [κ/b²]."""
+        self.context.setPositions(pos)
+        self.n_force_evals += 1
+        F = np.array(self.context.getState(getForces=True).getForces(asNumpy=True)._value, dtype=np.float64)
+        if self.frozen:
+            N = self.model.beads
+            fs = self.model.field_scale
+            for idx in self.frozen:
+                p = pos[idx]
+                F[idx] = kernels.bending_forces(p, N, self.kappa) + kernels.field_forces(N, self.B, fs)
+        return F
+
+    def mobility_matrix(self, pos: np.ndarray) -> np.ndarray:
+        """Dense mobility (3n, 3n) at ``pos`` (the last one is cached, keyed by the positions' values)."""
+        cached_pos, H = self._H_cache
+        if cached_pos is None or not np.array_equal(cached_pos, pos):
+            H = mob.mobility_matrix(pos, self.mobility)
+            self._H_cache = (np.array(pos, dtype=np.float64), H)
+        return H
+
+    def apply_mobility(self, pos: np.ndarray, F: np.ndarray) -> np.ndarray:
+        """H(pos)·F for forces (n, 3)."""
+        if self.mobility == "free":
+            return F.copy()
+        if self._dense:
+            return (self.mobility_matrix(pos) @ F.reshape(-1)).reshape(F.shape)
+        from openmm_sedim.hydro.dispatch import mobility_apply
+
+        return mobility_apply(pos, F, kind=self.mobility, method=self.method)
+
+    def velocity(self, pos: np.ndarray) -> np.ndarray:
+        """Bead velocities dr/dt, (n, 3) float64 [b/(γ₀b³/κ)]."""
+        F = self.forces(pos)
+        if not (self.frozen or self.rigid):
+            return self.apply_mobility(pos, F)
+        from openmm_sedim.engine import rigid
+
+        H = self.mobility_matrix(pos)
+        if self.rigid:
+            v = rigid.constrained_rigid_velocities(pos, F, H, self.rigid)
+        else:
+            v = (H @ F.reshape(-1)).reshape(F.shape)
+        if self.frozen:
+            for idx in self.frozen:
+                v[idx] = rigid.rigid_body_fit(pos[idx], v[idx])[2]
+        return v
+
+    def filament_mobility(self, pos: np.ndarray, k: int) -> np.ndarray:
+        """Self-mobility block H_kk (3N, 3N) of filament k."""
+        if self.model.n_filaments == 1:
+            return self.mobility_matrix(pos)
+        s = self.model.filament_slices()[k]
+        return mob.mobility_matrix(pos[s], self.mobility)
+
+    def stiffness(self, pos: np.ndarray, k: int) -> np.ndarray:
+        """Hessian of the bonded energy of filament k, (3N, 3N)."""
+        s = self.model.filament_slices()[k]
+        return bonded_hessian(pos[s], self.model.beads, self.k_bond, self.kappa, self.K_bend)
+
+    def flexible_blocks(self, pos: np.ndarray):
+        """Self-mobility blocks H_kk and bonded Hessians K_k of all flexible filaments.
+
+        Returns two arrays of shape (n_flexible, 3N, 3N), computed batched (no loop
+        over filaments).
+        """
+        N = self.model.beads
+        x = np.asarray(pos, dtype=np.float64).reshape(self.model.n_filaments, N, 3)[self.flexible]
+        if self.model.n_filaments == 1:
+            H = self.mobility_matrix(pos)[None]
+        elif self.mobility == "rpy" and self.method != "dense":
+            from openmm_sedim.hydro.numba_kernels import rpy_blocks
+
+            H = rpy_blocks(x)
+        else:
+            H = mob.mobility_matrix(x, self.mobility)
+        K = bonded_hessian(x.reshape(-1, 3), N, self.k_bond, self.kappa, self.K_bend)
+        return H, K

@@ -1,0 +1,173 @@
+"""Instabilities of a single sedimenting filament: the thresholds B₁* and B₂*.
+
+* **B₁* — out-of-plane instability of the planar shape.**  The stationary planar
+  shape (V/U in the xz plane, reached deterministically from a straight start) is
+  mirror symmetric under y → −y, so the Jacobian J = ∂(H·F)/∂r of the bead
+  velocities splits into an in-plane (x, z) block and an out-of-plane (y) block.
+  The y block has two exact zero modes (translation along y, rotation about the
+  field axis z); its other eigenvalues decide the stability against out-of-plane
+  perturbations.  σ(B) = max Re λ of that block; B₁* is where σ crosses zero.
+  J is computed by central finite differences of the full H(r)·F(r) (including
+  ∂H/∂r), so this is an exact linear stability analysis of the bead model.
+* **B₂* — transient W shape.**  From a straight start, planar and deterministic, the
+  shape passes through a W (centre above its neighbours) before settling into the U
+  when B > B₂*.  :func:`w_transient` records χ(t) along that transient.  χ₄,z alone
+  is *not* an order parameter: the first velocity profile of a straight chain
+  already has a φ₄ component, so max χ₄,z > 0 at every B > 0.  B₂* is the zero
+  crossing of the signed W indicator, the largest centre curvature −z''(0)·L along
+  the transient (:func:`openmm_sedim.experiments.single_filament.transient_point`,
+  :func:`openmm_sedim.experiments.single_filament.central_curvature`).
+
+All functions build their own single-filament model from a few arguments, so
+sweeps are cheap (seconds per B).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from openmm_sedim.engine.simulation import SedimentationSimulation
+from openmm_sedim.model.build import build_model
+from openmm_sedim.model.modes import mode_amplitudes
+from openmm_sedim.config.params import config_from_dict
+
+
+def single_filament_config(B: float, beads: int = 31, mobility: str = "rpy", bond_stiffness: float = 100.0,
+                           tolerance: float = 1e-6, noise: float = 0.0, seed: int = 1, time: float = 1e4):
+    """Config of one straight filament along x in a field B (deterministic unless ``noise`` > 0)."""
+    return config_from_dict({
+        "model": {"beads": beads, "field": float(B), "bond_stiffness": bond_stiffness},
+        "hydrodynamics": {"mobility": mobility},
+        "noise": {"amplitude": noise, "seed": seed},
+        "integrator": {"tolerance": tolerance},
+        "run": {"time": time, "report_interval": time},
+    })
+
+
+def relax_planar(B: float, beads: int = 31, mobility: str = "rpy", bond_stiffness: float = 100.0,
+                 rtol: float = 1e-7, chunk: float = 1000.0, t_max: float = 1e5):
+    """Stationary planar shape from a straight start (no noise).
+
+    Runs in chunks until the bead velocities are a rigid translation to ``rtol``
+    (max |v_i − v̄| / |v̄|).  Returns ``(positions (N, 3), simulation)``.
+    """
+    sim = SedimentationSimulation(build_model(single_filament_config(B, beads, mobility, bond_stiffness, tolerance=1e-7)))
+    while sim.time < t_max:
+        sim.run(chunk)
+        v = sim.velocities()
+        vbar = v.mean(axis=0)
+        if np.abs(v - vbar).max() <= rtol * max(np.linalg.norm(vbar), 1e-300):
+            break
+    return sim.positions.copy(), sim
+
+
+def velocity_jacobian(dynamics, pos: np.ndarray, component: int, eps: float = 1e-6) -> np.ndarray:
+    """∂v_{i,c}/∂r_{j,c} for one Cartesian component c, shape (n, n), by central differences."""
+    pos = np.asarray(pos, dtype=np.float64)
+    n = len(pos)
+    J = np.empty((n, n))
+    for j in range(n):
+        p = pos.copy()
+        p[j, component] += eps
+        vp = dynamics.velocity(p)[:, component]
+        p[j, component] -= 2 * eps
+        vm = dynamics.velocity(p)[:, component]
+        J[:, j] = (vp - vm) / (2 * eps)
+    return J
+
+
+@dataclass(frozen=True)
+class OutOfPlaneSpectrum:
+    """Out-of-plane stability of the stationary planar shape at one B.
+
+    Attributes
+    ----------
+    B : float
+    eigenvalues : ndarray complex (N − 2,), sorted by decreasing real part [1/time]
+    sigma : float
+        Largest real part (> 0: unstable) [1/time].
+    zero_mode_residual : float
+        ‖J q‖ for the two symmetry zero modes q (a check of the numerics).
+    chi2z : float
+        χ₂,z of the planar shape.
+    """
+
+    B: float
+    eigenvalues: np.ndarray
+    sigma: float
+    zero_mode_residual: float
+    chi2z: float
+
+
+def out_of_plane_spectrum(B: float, beads: int = 31, mobility: str = "rpy", bond_stiffness: float = 100.0,
+                          eps: float = 1e-6) -> OutOfPlaneSpectrum:
+    """Eigenvalues of the out-of-plane block of the Jacobian at the planar stationary shape."""
+    pos, sim = relax_planar(B, beads, mobility, bond_stiffness)
+    if np.abs(pos[:, 1]).max() > 1e-9:
+        raise RuntimeError("relax_planar left the xz plane; the stationary shape is not planar")
+    J = velocity_jacobian(sim.dynamics, pos, component=1, eps=eps)
+    x = pos[:, 0] - pos[:, 0].mean()
+    Q, _ = np.linalg.qr(np.stack([np.ones(len(pos)), x], axis=1))  # translation y, rotation about z
+    resid = float(np.linalg.norm(J @ Q) / np.linalg.norm(J))
+    full, _ = np.linalg.qr(np.concatenate([Q, np.eye(len(pos))], axis=1))
+    Qp = full[:, 2:len(pos)]
+    lam = np.linalg.eigvals(Qp.T @ J @ Qp)
+    lam = lam[np.argsort(-lam.real)]
+    chi2z = float(mode_amplitudes(pos, beads)[0, 2, 2])
+    return OutOfPlaneSpectrum(float(B), lam, float(lam[0].real), resid, chi2z)
+
+
+@dataclass(frozen=True)
+class WTransient:
+    """The planar transient from a straight start at one B.
+
+    Attributes
+    ----------
+    B : float
+    time : ndarray (frames,)
+    chi : ndarray (frames, 7, 3) mode amplitudes
+    chi4z_max : float
+        Largest χ₄,z along the transient (> 0 at every B: not a W criterion by itself).
+    t_max : float
+        When it occurs.
+    """
+
+    B: float
+    time: np.ndarray
+    chi: np.ndarray
+    chi4z_max: float
+    t_max: float
+
+
+def planar_transient(B: float, T: float = 2000.0, frames: int = 400, beads: int = 31, mobility: str = "rpy",
+                     bond_stiffness: float = 100.0):
+    """Deterministic transient from a straight start: ``(times (frames+1,), positions (frames+1, N, 3))``."""
+    sim = SedimentationSimulation(build_model(single_filament_config(B, beads, mobility, bond_stiffness)))
+    times = np.linspace(0.0, T, frames + 1)
+    P = np.empty((frames + 1, beads, 3))
+    P[0] = sim.positions
+    for k, t in enumerate(times[1:], start=1):  # one run, sampled at the frame times
+        sim.run_until(t)
+        P[k] = sim.positions
+    return times, P
+
+
+def w_transient(B: float, T: float = 2000.0, frames: int = 400, beads: int = 31, mobility: str = "rpy",
+                bond_stiffness: float = 100.0) -> WTransient:
+    """χ(t) of the deterministic planar transient from straight, sampled at ``frames`` times."""
+    times, P = planar_transient(B, T, frames, beads, mobility, bond_stiffness)
+    chi = mode_amplitudes(P, beads)[:, 0]
+    k = int(np.argmax(chi[:, 4, 2]))
+    return WTransient(float(B), times, chi, float(chi[k, 4, 2]), float(times[k]))
+
+
+def zero_crossing(x, y) -> float:
+    """First x where y changes sign from < 0 to ≥ 0 (linear interpolation), or NaN."""
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    for i in range(len(x) - 1):
+        if y[i] < 0 <= y[i + 1]:
+            return float(x[i] - y[i] * (x[i + 1] - x[i]) / (y[i + 1] - y[i]))
+    return float("nan")

@@ -1,0 +1,131 @@
+"""Mobility tensors: the paper's Oseen form, Rotne–Prager–Yamakawa, free draining.
+
+All functions are pure and vectorised over pairs (no Python loop).  Positions are
+an array of shape ``(n, 3)`` in units of b; the returned mobility is the dense
+``(3n, 3n)`` matrix H in units of 1/γ₀, ordered bead by bead (x, y, z of bead 0,
+then bead 1, ...), so that the bead velocities are ``(H @ F.ravel()).reshape(n, 3)``.
+
+Conventions (``shared/CONVENTIONS.md``):
+
+* Oseen, the paper's eq. 6:
+  H_ij = δ_ij I/γ₀ + (1 − δ_ij) (3b / 8γ₀ r_ij)(I + r̂r̂).
+  With the bead diameter equal to b this is *not* positive definite for a straight
+  chain of ≥ 7 beads (smallest eigenvalue → 1 − (3/2) ln 2 ≈ −0.040).
+* RPY (default), bead radius a = b/2 so that the self term is I/γ₀:
+  r ≥ 2a: (1/8πηr)[(1 + 2a²/3r²) I + (1 − 2a²/r²) r̂r̂],
+  r < 2a: (1/6πηa)[(1 − 9r/32a) I + (3r/32a) r̂r̂].
+* Free draining: H = I/γ₀.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from openmm_sedim.errors import ConfigError
+from openmm_sedim.units import BEAD_RADIUS, BOND_LENGTH, GAMMA0, VISCOSITY
+
+#: Names accepted by :func:`mobility_matrix`.
+MOBILITIES = ("rpy", "oseen", "free")
+
+
+def _pairs(pos: np.ndarray):
+    """Pair separations r_ij = r_i − r_j, distances and unit vectors (diagonal r̂ = 0).
+
+    ``pos`` is (n, 3) or a batch (..., n, 3).
+    """
+    pos = np.asarray(pos, dtype=np.float64)
+    rij = pos[..., :, None, :] - pos[..., None, :, :]
+    r = np.sqrt(np.einsum("...ijk,...ijk->...ij", rij, rij))
+    n = pos.shape[-2]
+    r_safe = r + np.eye(n)  # avoid 0/0 on the diagonal
+    rhat = rij / r_safe[..., None]
+    return r, r_safe, rhat
+
+
+def _assemble(a_coef: np.ndarray, b_coef: np.ndarray, rhat: np.ndarray) -> np.ndarray:
+    """Blocks a_ij I + b_ij r̂r̂ laid out as a (..., 3n, 3n) matrix (built in place, no transpose copy)."""
+    n = a_coef.shape[-1]
+    rt = np.swapaxes(rhat, -1, -2)  # rt[..., i, α, j] = r̂_ij,α
+    out = (b_coef[..., :, None, :, None] * rt[..., :, :, :, None]) * rhat[..., :, None, :, :]  # (..., n, 3, n, 3)
+    for k in range(3):
+        out[..., :, k, :, k] += a_coef
+    return out.reshape(out.shape[:-4] + (3 * n, 3 * n))
+
+
+def oseen_tensor(pos: np.ndarray, gamma0: float = GAMMA0, b: float = BOND_LENGTH) -> np.ndarray:
+    """The paper's Oseen mobility (eq. 6), shape (3n, 3n) [1/γ₀] (or (..., 3n, 3n) for a batch).
+
+    Coincident beads of different index (r = 0) are not allowed.
+    """
+    r, r_safe, rhat = _pairs(pos)
+    n = r.shape[-1]
+    off = ~np.eye(n, dtype=bool)
+    if np.any(r[..., off] == 0.0):
+        raise ValueError("oseen_tensor: two beads coincide (r = 0); the Oseen tensor diverges there")
+    c = np.where(off, 3.0 * b / (8.0 * gamma0 * r_safe), 0.0)
+    a_coef = c + np.eye(n) / gamma0
+    return _assemble(a_coef, c, rhat)
+
+
+def rpy_tensor(pos: np.ndarray, a: float = BEAD_RADIUS, eta: float = VISCOSITY) -> np.ndarray:
+    """Rotne–Prager–Yamakawa mobility with the overlap correction, shape (3n, 3n).
+
+    ``pos`` may be a batch (..., n, 3) of independent bead sets (→ (..., 3n, 3n)),
+    e.g. the self-mobility blocks of all filaments at once.
+
+    Positive definite for every configuration.  With the defaults a = b/2 and
+    η = γ₀/(3πb) the self term is I/γ₀ and the far field equals the Oseen tensor.
+    """
+    r, r_safe, rhat = _pairs(pos)
+    far = r >= 2.0 * a
+    inv_r2 = 1.0 / (r_safe * r_safe)
+    c_far = 1.0 / (8.0 * np.pi * eta * r_safe)
+    a_far = c_far * (1.0 + 2.0 * a * a / 3.0 * inv_r2)
+    b_far = c_far * (1.0 - 2.0 * a * a * inv_r2)
+    c_near = 1.0 / (6.0 * np.pi * eta * a)
+    a_near = c_near * (1.0 - 9.0 * r / (32.0 * a))
+    b_near = c_near * (3.0 * r / (32.0 * a))
+    a_coef = np.where(far, a_far, a_near)
+    b_coef = np.where(far, b_far, b_near)
+    return _assemble(a_coef, b_coef, rhat)
+
+
+def free_draining_tensor(pos: np.ndarray, gamma0: float = GAMMA0) -> np.ndarray:
+    """Free-draining mobility H = I/γ₀, shape (3n, 3n) (or (..., 3n, 3n) for a batch)."""
+    pos = np.asarray(pos)
+    n = pos.shape[-2]
+    return np.broadcast_to(np.eye(3 * n) / gamma0, pos.shape[:-2] + (3 * n, 3 * n)).copy()
+
+
+def mobility_matrix(pos: np.ndarray, kind: str = "rpy") -> np.ndarray:
+    """Dense mobility of the named kind (``"rpy"``, ``"oseen"`` or ``"free"``)."""
+    if kind == "rpy":
+        return rpy_tensor(pos)
+    if kind == "oseen":
+        return oseen_tensor(pos)
+    if kind == "free":
+        return free_draining_tensor(pos)
+    raise ConfigError("hydrodynamics.mobility", f"unknown mobility {kind!r}; allowed: {', '.join(MOBILITIES)}")
+
+
+def apply_mobility(pos: np.ndarray, forces: np.ndarray, kind: str = "rpy") -> np.ndarray:
+    """Bead velocities H·F for forces of shape (n, 3); dense reference path."""
+    forces = np.asarray(forces, dtype=np.float64)
+    if kind == "free":
+        return forces / GAMMA0
+    H = mobility_matrix(pos, kind)
+    return (H @ forces.reshape(-1)).reshape(forces.shape)
+
+
+def min_eigenvalue(H: np.ndarray) -> float:
+    """Smallest eigenvalue of a symmetric mobility matrix."""
+    return float(np.linalg.eigvalsh(H)[0])
+
+
+def is_positive_definite(H: np.ndarray) -> bool:
+    """True if the symmetric matrix H admits a Cholesky factorisation."""
+    try:
+        np.linalg.cholesky(H)
+    except np.linalg.LinAlgError:
+        return False
+    return True

@@ -1,0 +1,113 @@
+"""Checkpoints: the complete state of a run, written atomically, for resume and post-mortems.
+
+A checkpoint is one ``.npz`` file (NumPy, no pickle) in the run directory::
+
+    checkpoint.npz
+        positions        (n_beads, 3) float64 [b]     exact, not rounded
+        meta             JSON text: format, reason ("periodic", "end", "interrupt",
+                         "blowup"), time, step, integrator name and state (trial
+                         dt, last dt, counters), RNG bit-generator state (PCG64),
+                         field B, next report time / step of every reporter,
+                         frames written to every output, blow-up details
+        config_toml      the resolved configuration of the run (TOML text)
+        bad_positions    (blow-ups detected on the state only) the first bad state
+
+It is written to a temporary name, fsync'ed and renamed over the old one, so
+the previous checkpoint stays valid until the new one is complete.  Floats go
+through JSON as ``repr`` (exact round trip), so a resumed run continues bit for
+bit.  On a blow-up the checkpoint holds the *last good* state (the step before
+the one that failed), flagged ``reason = "blowup"``.
+
+:class:`Checkpointer` writes one every ``interval`` steps from the driver's
+post-step hook; it only reads the state, so the trajectory is identical with and
+without checkpoints.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+
+from openmm_sedim.io.fileio import atomic_path
+
+CHECKPOINT_NAME = "checkpoint.npz"
+FORMAT = "openmm_sedim-checkpoint-1"
+REASONS = ("periodic", "end", "interrupt", "blowup")
+
+
+class CheckpointError(ValueError):
+    """A checkpoint file is missing, unreadable or does not fit the run."""
+
+
+def save_checkpoint(path: str, state: dict, config_toml: str, reason: str = "periodic",
+                    blowup: dict | None = None, bad_positions=None) -> None:
+    """Write ``state`` (from ``SedimentationSimulation.capture_state()``) to ``path`` atomically."""
+    if reason not in REASONS:
+        raise ValueError(f"reason must be one of {REASONS}, got {reason!r}")
+    meta = {k: v for k, v in state.items() if k != "positions"}
+    meta.update(format=FORMAT, reason=reason, blowup=blowup)
+    arrays = {
+        "positions": np.asarray(state["positions"], dtype=np.float64),
+        "meta": np.array(json.dumps(meta)),
+        "config_toml": np.array(config_toml),
+    }
+    if bad_positions is not None:
+        arrays["bad_positions"] = np.asarray(bad_positions, dtype=np.float64)
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)
+            fh.flush()
+            os.fsync(fh.fileno())
+
+
+def load_checkpoint(path: str) -> dict:
+    """Read a checkpoint: the state dict of ``capture_state()`` plus ``reason``,
+    ``blowup``, ``config_toml`` and (if any) ``bad_positions``.
+
+    Raises :class:`CheckpointError` naming the file when it is missing or unreadable.
+    """
+    if not os.path.isfile(path):
+        raise CheckpointError(f"no checkpoint {path}")
+    try:
+        with np.load(path, allow_pickle=False) as d:
+            meta = json.loads(str(d["meta"]))
+            state = dict(meta)
+            state["positions"] = np.array(d["positions"], dtype=np.float64)
+            state["config_toml"] = str(d["config_toml"])
+            if "bad_positions" in d:
+                state["bad_positions"] = np.array(d["bad_positions"])
+    except (OSError, ValueError, KeyError, EOFError) as exc:
+        raise CheckpointError(f"cannot read checkpoint {path}: {exc}") from None
+    if state.get("format") != FORMAT:
+        raise CheckpointError(f"{path} is not an openmm_sedim checkpoint (format {state.get('format')!r})")
+    return state
+
+
+class Checkpointer:
+    """Post-step hook of the driver: a checkpoint every ``interval`` steps.
+
+    Parameters
+    ----------
+    path : str
+        Checkpoint file (usually ``<run dir>/checkpoint.npz``).
+    interval : int
+        Steps between checkpoints; 0 writes none periodically (``save`` still works).
+    config_toml : str
+        Resolved configuration stored in every checkpoint.
+    """
+
+    def __init__(self, path: str, interval: int, config_toml: str):
+        self.path = path
+        self.interval = int(interval)
+        self.config_toml = config_toml
+        self.n_written = 0
+
+    def after_step(self, simulation) -> None:
+        if self.interval > 0 and simulation.currentStep % self.interval == 0:
+            self.save(simulation.capture_state(), "periodic")
+
+    def save(self, state: dict, reason: str, blowup: dict | None = None, bad_positions=None) -> None:
+        save_checkpoint(self.path, state, self.config_toml, reason, blowup, bad_positions)
+        self.n_written += 1

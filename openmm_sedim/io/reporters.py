@@ -1,0 +1,152 @@
+"""Time-triggered reporters (attribute ``time_interval``) and the progress bar.
+
+They follow OpenMM's ``report(simulation, state)`` protocol, but are called by
+:class:`~openmm_sedim.engine.simulation.SedimentationSimulation` at t = 0, Δ, 2Δ, …
+(``time_interval`` = Δ) and read the driver's float64 ``positions`` directly.
+Stock step-triggered OpenMM reporters attach to the same list.
+
+Each file reporter has a ``name`` (its file name) and counts ``n_frames``; a
+checkpoint stores both, and ``resume_frames=n`` reopens the file keeping only its
+first n frames, so after a resume every frame is in the file exactly once.
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+
+import numpy as np
+import openmm.app as app
+import openmm.unit as u
+
+from openmm_sedim.io.h5md import H5MDWriter
+
+
+class H5MDReporter:
+    """Writes positions, H·F velocities and centre-of-mass observables to H5MD."""
+
+    def __init__(self, path: str, time_interval: float, simulation, parameters: dict, resume_frames: int | None = None):
+        m = simulation.model
+        self.name = os.path.basename(path)
+        self.time_interval = float(time_interval)
+        if resume_frames is None:
+            self.writer = H5MDWriter(path, m.n_beads, m.n_filaments, m.filament_index, parameters)
+        else:
+            self.writer = H5MDWriter.reopen(path, resume_frames, parameters)
+
+    @property
+    def n_frames(self) -> int:
+        return self.writer.n_frames
+
+    def report(self, simulation, state) -> None:
+        self.writer.append(
+            simulation.currentStep,
+            simulation.time,
+            simulation.positions,
+            simulation.velocities(),
+            simulation.com_positions(),
+            simulation.com_velocities(),
+        )
+
+    def close(self) -> None:
+        self.writer.close()
+
+
+def _dcd_layout(fh):
+    """(header bytes, frame count in the header, atoms) of a CHARMM DCD written by OpenMM."""
+    fh.seek(0)
+    magic = fh.read(8)
+    if len(magic) < 8 or magic[4:8] != b"CORD" or struct.unpack("<i", magic[:4])[0] != 84:
+        raise ValueError("not a DCD file (bad header)")
+    count = struct.unpack("<i", fh.read(4))[0]
+    fh.seek(92)
+    comments = struct.unpack("<i", fh.read(4))[0]
+    fh.seek(104 + comments)
+    atoms = struct.unpack("<i", fh.read(4))[0]
+    return 112 + comments, count, atoms
+
+
+class DCDTimeReporter:
+    """DCD frames every ``time_interval`` (header time step = the interval).
+
+    The header is OpenMM's (``app.DCDFile``).  A frame is written with one
+    ``write`` call and only then counted in the header, so a kill at any moment
+    leaves a header that counts only complete frames.
+    """
+
+    def __init__(self, path: str, time_interval: float, topology: app.Topology, resume_frames: int | None = None):
+        self.name = os.path.basename(path)
+        self.time_interval = float(time_interval)
+        self._natoms = topology.getNumAtoms()
+        if topology.getPeriodicBoxVectors() is not None:  # pragma: no cover - models are never periodic
+            raise ValueError("DCDTimeReporter writes non-periodic frames only")
+        if resume_frames is None:
+            self._out = open(path, "w+b")
+            app.DCDFile(self._out, topology, self.time_interval * u.picoseconds, 0, 1)
+            self._out.flush()
+            self.n_frames = 0
+        else:
+            self._out = open(path, "r+b")
+            header, count, atoms = _dcd_layout(self._out)
+            if atoms != self._natoms:
+                self._out.close()
+                raise ValueError(f"{path} holds {atoms} atoms, the model has {self._natoms}")
+            have = min(count, (os.fstat(self._out.fileno()).st_size - header) // self._frame_bytes)
+            if have < resume_frames:
+                self._out.close()
+                raise ValueError(f"{path} holds {have} complete frames, fewer than the checkpoint's {resume_frames}")
+            self._out.truncate(header + resume_frames * self._frame_bytes)
+            self.n_frames = resume_frames
+            self._write_count()
+        self._header = _dcd_layout(self._out)[0]
+
+    @property
+    def _frame_bytes(self) -> int:
+        return 3 * (4 * self._natoms + 8)
+
+    def _write_count(self) -> None:
+        n = self.n_frames
+        self._out.seek(8)
+        self._out.write(struct.pack("<i", n))
+        self._out.seek(20)
+        self._out.write(struct.pack("<i", max(n - 1, 0)))  # last step (firstStep 0, interval 1)
+        self._out.flush()
+
+    def report(self, simulation, state) -> None:
+        pos = np.asarray(simulation.positions, dtype=np.float64)
+        if not np.all(np.isfinite(pos)):
+            raise ValueError("DCDTimeReporter: positions are NaN or infinite")
+        mark = struct.pack("<i", 4 * self._natoms)
+        frame = b"".join(mark + (10.0 * pos[:, i]).astype("<f4").tobytes() + mark for i in range(3))  # Å
+        self._out.seek(self._header + self.n_frames * self._frame_bytes)
+        self._out.write(frame)
+        self._out.flush()
+        self.n_frames += 1
+        self._write_count()
+
+    def close(self) -> None:
+        if not self._out.closed:
+            self._out.close()
+
+
+class ProgressBar:
+    """tqdm bar over simulated time with ETA (to stderr)."""
+
+    def __init__(self, t_start: float, t_end: float, enabled: bool = True):
+        from tqdm import tqdm
+
+        self._t = t_start
+        self._bar = tqdm(
+            total=t_end, initial=t_start, unit="τ", unit_scale=False, disable=not enabled,
+            bar_format="{l_bar}{bar}| t={n:.4g}/{total:.4g} [{elapsed}<{remaining}{postfix}]",
+            dynamic_ncols=True, mininterval=0.5,
+        )
+
+    def __call__(self, time: float, dt: float | None = None) -> None:
+        self._bar.update(time - self._t)
+        self._t = time
+        if dt is not None:
+            self._bar.set_postfix_str(f"dt={dt:.3g}", refresh=False)
+
+    def close(self) -> None:
+        self._bar.close()

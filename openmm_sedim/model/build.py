@@ -1,0 +1,100 @@
+"""The model: an OpenMM System, its Topology and the initial positions, built once.
+
+Nothing mutates the System afterwards; the field strength B is a global
+parameter of the context (``SedimentationSimulation.set_field``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import openmm
+import openmm.app as app
+
+from openmm_sedim.model import forces
+from openmm_sedim.model.initial import initial_positions
+from openmm_sedim.units import contour_length
+
+
+@dataclass(frozen=True)
+class Model:
+    """A built model.
+
+    Attributes
+    ----------
+    system : openmm.System
+    topology : openmm.app.Topology
+        One chain (and one residue ``FIL``) per filament, bonds between neighbours.
+    positions : ndarray (n_beads, 3) float64 [b]
+    beads : int
+        Beads per filament N.
+    n_filaments : int
+    filament_index : ndarray (n_beads,) int32
+    kinds : tuple of str
+        ``"flexible"``, ``"frozen"`` or ``"rigid"`` per filament.
+    config : Config
+    """
+
+    system: openmm.System
+    topology: app.Topology
+    positions: np.ndarray
+    beads: int
+    n_filaments: int
+    filament_index: np.ndarray
+    kinds: tuple
+    config: object
+
+    @property
+    def n_beads(self) -> int:
+        return self.beads * self.n_filaments
+
+    @property
+    def field_scale(self) -> float:
+        """κ/(N L²): per-bead force per unit B."""
+        L = contour_length(self.beads)
+        return self.config.model.bending / (self.beads * L * L)
+
+    def filament_slices(self):
+        """``slice`` of bead indices of each filament."""
+        N = self.beads
+        return [slice(k * N, (k + 1) * N) for k in range(self.n_filaments)]
+
+
+def build_topology(n_filaments: int, beads: int) -> app.Topology:
+    """Topology with one chain per filament; atoms ``B0``… (carbon, for viewers) bonded in order."""
+    top = app.Topology()
+    carbon = app.element.carbon
+    for _ in range(n_filaments):
+        chain = top.addChain()
+        res = top.addResidue("FIL", chain)
+        atoms = [top.addAtom(f"B{i}" if i < 1000 else "B", carbon, res) for i in range(beads)]
+        for a, b in zip(atoms[:-1], atoms[1:]):
+            top.addBond(a, b)
+    return top
+
+
+def build_model(config) -> Model:
+    """Build the System (one force group per term), Topology and initial positions."""
+    m = config.model
+    N, nf = m.beads, m.filaments
+    pos = initial_positions(config)
+    system = openmm.System()
+    for _ in range(N * nf):
+        system.addParticle(1.0)
+    system.addForce(forces.make_bond_force(nf, N, m.bond_stiffness))
+    system.addForce(forces.make_bending_force(nf, N, m.bending))
+    L = contour_length(N)
+    system.addForce(forces.make_field_force(N * nf, m.field, m.bending / (N * L * L)))
+    if nf > 1 and m.yukawa_strength > 0:
+        system.addForce(forces.make_yukawa_force(nf, N, m.yukawa_strength, m.yukawa_screening, m.yukawa_cutoff))
+    return Model(
+        system=system,
+        topology=build_topology(nf, N),
+        positions=pos,
+        beads=N,
+        n_filaments=nf,
+        filament_index=np.repeat(np.arange(nf, dtype=np.int32), N),
+        kinds=config.filament_kinds,
+        config=config,
+    )

@@ -1,0 +1,93 @@
+"""Forces of the bead-spring filament model.
+
+Two faces of the same physics:
+
+* OpenMM builders (``make_*_force``) return ``Custom*Force`` objects, each in its
+  own force group (:data:`FORCE_GROUPS`), used by the engine;
+* pure NumPy kernels (``*_forces``) used where double precision matters (the
+  frozen-shape experiments) and as the in-library reference.
+
+Energies (reduced units, κ = b = 1 by default):
+
+* bonds   U_b = (k_b/2) Σ (|R_i| − b)²,             R_i = r_{i+1} − r_i
+* bending U   = (κ/2b³) Σ |R_{i+1} − R_i|²           (paper eq. 2, three-body)
+              = (κ/2b³) Σ (2|r₁₂|² + 2|r₂₃|² − |r₁₃|²)
+* field   U_G = f Σ z_i,  f = Bκ/(N L²)              (force −f ẑ on every bead)
+* Yukawa  U_Y = ε [y(r) − y(r_c) − (r − r_c) y'(r_c)],  y(r) = e^{−r/λ}/r,
+  for beads of *different* filaments and r < r_c (force-shifted: energy and force
+  are continuous at the cutoff).
+"""
+
+from __future__ import annotations
+import openmm
+
+#: Force group of each term; the engine reads them together, tests one by one.
+FORCE_GROUPS = {"bond": 0, "bending": 1, "field": 2, "yukawa": 3}
+
+
+# --------------------------------------------------------------------------- OpenMM
+def make_bond_force(n_filaments: int, beads: int, k_bond: float, b: float = 1.0) -> openmm.CustomBondForce:
+    """Harmonic bonds between consecutive beads of every filament."""
+    f = openmm.CustomBondForce("0.5*k_bond*(r-b0)^2")
+    f.addGlobalParameter("k_bond", k_bond)
+    f.addGlobalParameter("b0", b)
+    for m in range(n_filaments):
+        o = m * beads
+        for i in range(beads - 1):
+            f.addBond(o + i, o + i + 1, [])
+    f.setForceGroup(FORCE_GROUPS["bond"])
+    return f
+
+
+def make_bending_force(n_filaments: int, beads: int, kappa: float, b: float = 1.0) -> openmm.CustomCompoundBondForce:
+    """Three-body bending (κ/2b³)|r₁ − 2r₂ + r₃|², written with distances only."""
+    f = openmm.CustomCompoundBondForce(
+        3, "0.5*k_bend*(2*distance(p1,p2)^2 + 2*distance(p2,p3)^2 - distance(p1,p3)^2)"
+    )
+    f.addGlobalParameter("k_bend", kappa / b**3)
+    for m in range(n_filaments):
+        o = m * beads
+        for i in range(beads - 2):
+            f.addBond([o + i, o + i + 1, o + i + 2], [])
+    f.setForceGroup(FORCE_GROUPS["bending"])
+    return f
+
+
+def make_field_force(n_particles: int, B: float, field_scale: float) -> openmm.CustomExternalForce:
+    """Uniform force −B·field_scale ẑ on every bead; ``B`` is a live global parameter.
+
+    ``field_scale`` = κ/(N L²) converts the field strength B to the per-bead force.
+    """
+    f = openmm.CustomExternalForce("B*field_scale*z")
+    f.addGlobalParameter("B", B)
+    f.addGlobalParameter("field_scale", field_scale)
+    for i in range(n_particles):
+        f.addParticle(i, [])
+    f.setForceGroup(FORCE_GROUPS["field"])
+    return f
+
+
+def make_yukawa_force(
+    n_filaments: int, beads: int, strength: float, screening: float, cutoff: float
+) -> openmm.CustomNonbondedForce:
+    """Force-shifted Yukawa repulsion between beads of different filaments only."""
+    y = "exp(-r/lam)/r"
+    yc = "exp(-rc/lam)/rc"
+    dyc = "(-exp(-rc/lam)*(1/(lam*rc) + 1/rc^2))"
+    expr = f"eps*({y} - {yc} - (r-rc)*{dyc})"
+    f = openmm.CustomNonbondedForce(expr)
+    f.addGlobalParameter("eps", strength)
+    f.addGlobalParameter("lam", screening)
+    f.addGlobalParameter("rc", cutoff)
+    f.setNonbondedMethod(openmm.CustomNonbondedForce.CutoffNonPeriodic)
+    f.setCutoffDistance(cutoff)
+    f.setUseLongRangeCorrection(False)
+    for _ in range(n_filaments * beads):
+        f.addParticle([])
+    for m in range(n_filaments):
+        o = m * beads
+        for i in range(beads):
+            for j in range(i + 1, beads):
+                f.addExclusion(o + i, o + j)
+    f.setForceGroup(FORCE_GROUPS["yukawa"])
+    return f
