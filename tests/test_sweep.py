@@ -9,6 +9,8 @@ import pytest
 
 from openmm_sedim.experiments import stability
 from openmm_sedim.experiments import single_filament as sw
+from openmm_sedim.engine.simulation import SedimentationSimulation
+from openmm_sedim.model.build import build_model
 from openmm_sedim.model.modes import beam_modes
 
 
@@ -80,13 +82,23 @@ def test_thresholds_combination():
     assert math.isnan(th.B2_w) and math.isnan(th.out_of_plane_bracket[0])
 
 
-def test_out_of_plane_eigenvalues_matches_stability_on_a_short_chain():
-    """The twin of stability.out_of_plane_spectrum's projection, on the same relaxed state."""
-    pos, sim = stability.relax_planar(50.0, beads=5, rtol=1e-7)
-    lam, resid = sw.out_of_plane_eigenvalues(sim.dynamics, pos)
-    ref = stability.out_of_plane_spectrum(50.0, beads=5)
-    np.testing.assert_allclose(np.sort(lam.real), np.sort(ref.eigenvalues.real), rtol=1e-6, atol=1e-12)
-    assert resid < 1e-6
+def test_out_of_plane_eigenvalues_of_a_free_draining_straight_chain():
+    """Free draining (v = F/γ₀), straight chain: the field moves every bead alike, so the straight
+    chain is stationary and the y block of the Jacobian is −(κ/b³) DᵀD, D the (N − 2) × N second
+    difference (the bending energy is quadratic, the bonds add nothing at rest length to first
+    order in y).  Its N − 2 non-zero eigenvalues are the out-of-plane spectrum (independent
+    NumPy reference; finite differences of H·F are exact to ~1e-9 here)."""
+    N = 9
+    sim = SedimentationSimulation(build_model(stability.single_filament_config(500.0, N, "free")))
+    lam, resid = stability.out_of_plane_eigenvalues(sim.dynamics, sim.positions)
+    D = np.zeros((N - 2, N))
+    for i in range(N - 2):
+        D[i, i:i + 3] = (1.0, -2.0, 1.0)
+    want = np.sort(np.linalg.eigvalsh(-D.T @ D))[:N - 2]  # drop the two zeros (constant, linear)
+    assert lam.shape == (N - 2,)
+    np.testing.assert_allclose(lam.real, want[::-1], rtol=1e-7, atol=1e-9)
+    np.testing.assert_allclose(lam.imag, 0.0, atol=1e-9)
+    assert resid < 1e-9
 
 
 # ----------------------------------------------------------------------------- validate (N = 31, slow)

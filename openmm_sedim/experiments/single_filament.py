@@ -57,7 +57,6 @@ __all__ = [
     "StabilityPoint",
     "stability_point",
     "quick_stability_point",
-    "out_of_plane_eigenvalues",
     "central_curvature",
     "TransientPoint",
     "transient_point",
@@ -134,35 +133,6 @@ def stability_point(B: float, beads: int = 31, mobility: str = "rpy") -> Stabili
                           s.chi2z, s.zero_mode_residual, "relaxed")
 
 
-def out_of_plane_eigenvalues(dynamics, pos: np.ndarray, eps: float = 1e-6):
-    """Eigenvalues of the out-of-plane (y) Jacobian block at a planar shape, zero modes removed.
-
-    The same projection as :func:`openmm_sedim.experiments.stability.out_of_plane_spectrum`
-    (translation along y and rotation about z projected out), for a given state
-    instead of a freshly relaxed one; ``tests/test_sweep.py`` holds the two equal.
-
-    Parameters
-    ----------
-    dynamics : the simulation's ``Dynamics`` (``velocity(pos)``)
-    pos : (N, 3) planar positions (y ≈ 0) [b]
-
-    Returns
-    -------
-    eigenvalues : ndarray complex (N − 2,), by decreasing real part [1/time]
-    residual : float, ‖J q‖/‖J‖ of the two zero modes
-    """
-    pos = np.asarray(pos, dtype=np.float64)
-    n = len(pos)
-    J = stability.velocity_jacobian(dynamics, pos, component=1, eps=eps)
-    x = pos[:, 0] - pos[:, 0].mean()
-    Q, _ = np.linalg.qr(np.stack([np.ones(n), x], axis=1))
-    resid = float(np.linalg.norm(J @ Q) / np.linalg.norm(J))
-    full, _ = np.linalg.qr(np.concatenate([Q, np.eye(n)], axis=1))
-    Qp = full[:, 2:n]
-    lam = np.linalg.eigvals(Qp.T @ J @ Qp)
-    return lam[np.argsort(-lam.real)], resid
-
-
 def quick_stability_point(B: float, T: float = 600.0, beads: int = 31, mobility: str = "rpy") -> StabilityPoint:
     """Approximate σ(B) at the planar state reached at t = T from straight (tolerance 1e-6).
 
@@ -172,7 +142,7 @@ def quick_stability_point(B: float, T: float = 600.0, beads: int = 31, mobility:
     """
     sim = SedimentationSimulation(build_model(stability.single_filament_config(B, beads, mobility)))
     sim.run_until(T)
-    lam, resid = out_of_plane_eigenvalues(sim.dynamics, sim.positions)
+    lam, resid = stability.out_of_plane_eigenvalues(sim.dynamics, sim.positions)
     chi2z = float(mode_amplitudes(sim.positions, beads)[0, 2, 2])
     return StabilityPoint(float(B), float(lam[0].real), float(lam[0].imag), float(lam[1].real),
                           chi2z, resid, "transient-end")
@@ -471,7 +441,7 @@ def out_of_plane_growth(B: float, amplitude: float = 1e-4, t_fit: tuple = (400.0
     agrees with σ to 0.5 %.  ~20–40 s at N = 31.
     """
     pos, sim = stability.relax_planar(B, beads, mobility)
-    lam, _ = out_of_plane_eigenvalues(sim.dynamics, pos)
+    lam, _ = stability.out_of_plane_eigenvalues(sim.dynamics, pos)
     phi2 = beam_modes(beads, 3)[2]
     state = sim.capture_state()
     p = pos.copy()

@@ -101,20 +101,45 @@ class OutOfPlaneSpectrum:
     chi2z: float
 
 
+def out_of_plane_eigenvalues(dynamics, pos: np.ndarray, eps: float = 1e-6):
+    """Eigenvalues of the out-of-plane (y) Jacobian block at a planar shape, zero modes removed.
+
+    The two symmetry zero modes (translation along y, rotation about z) are
+    projected out; what remains decides the stability against out-of-plane
+    perturbations.  The one implementation of that spectrum: used for a freshly
+    relaxed state (:func:`out_of_plane_spectrum`) and for any given planar state
+    (:func:`openmm_sedim.experiments.single_filament.quick_stability_point`).
+
+    Parameters
+    ----------
+    dynamics : the simulation's ``Dynamics`` (``velocity(pos)``)
+    pos : (N, 3) planar positions (y ≈ 0) [b]
+    eps : float, finite-difference step [b]
+
+    Returns
+    -------
+    eigenvalues : ndarray complex (N − 2,), by decreasing real part [1/time]
+    residual : float, ‖J q‖/‖J‖ of the two zero modes (a check of the numerics)
+    """
+    pos = np.asarray(pos, dtype=np.float64)
+    n = len(pos)
+    J = velocity_jacobian(dynamics, pos, component=1, eps=eps)
+    x = pos[:, 0] - pos[:, 0].mean()
+    Q, _ = np.linalg.qr(np.stack([np.ones(n), x], axis=1))  # translation y, rotation about z
+    resid = float(np.linalg.norm(J @ Q) / np.linalg.norm(J))
+    full, _ = np.linalg.qr(np.concatenate([Q, np.eye(n)], axis=1))
+    Qp = full[:, 2:n]
+    lam = np.linalg.eigvals(Qp.T @ J @ Qp)
+    return lam[np.argsort(-lam.real)], resid
+
+
 def out_of_plane_spectrum(B: float, beads: int = 31, mobility: str = "rpy", bond_stiffness: float = 100.0,
                           eps: float = 1e-6) -> OutOfPlaneSpectrum:
     """Eigenvalues of the out-of-plane block of the Jacobian at the planar stationary shape."""
     pos, sim = relax_planar(B, beads, mobility, bond_stiffness)
     if np.abs(pos[:, 1]).max() > 1e-9:
         raise RuntimeError("relax_planar left the xz plane; the stationary shape is not planar")
-    J = velocity_jacobian(sim.dynamics, pos, component=1, eps=eps)
-    x = pos[:, 0] - pos[:, 0].mean()
-    Q, _ = np.linalg.qr(np.stack([np.ones(len(pos)), x], axis=1))  # translation y, rotation about z
-    resid = float(np.linalg.norm(J @ Q) / np.linalg.norm(J))
-    full, _ = np.linalg.qr(np.concatenate([Q, np.eye(len(pos))], axis=1))
-    Qp = full[:, 2:len(pos)]
-    lam = np.linalg.eigvals(Qp.T @ J @ Qp)
-    lam = lam[np.argsort(-lam.real)]
+    lam, resid = out_of_plane_eigenvalues(sim.dynamics, pos, eps=eps)
     chi2z = float(mode_amplitudes(pos, beads)[0, 2, 2])
     return OutOfPlaneSpectrum(float(B), lam, float(lam[0].real), resid, chi2z)
 
