@@ -44,6 +44,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=1, help="base seed; each B gets sweep.seed_for(B, seed) (default 1)")
     p.add_argument("--t-max", type=float, default=None, help="longest noisy run (default 40000; --quick 3000)")
     p.add_argument("--refine", type=int, default=None, help="bisection steps for B2* (default 4; --quick 0)")
+    p.add_argument("--helix-seeds", type=int, default=None,
+                   help="seeds per rotating B for the helix fit, combined with their spread (default 4; --quick 1)")
     p.add_argument("--out", default="runs/fig_single_filament", help="output folder (default runs/fig_single_filament)")
     p.add_argument("--quick", action="store_true",
                    help="3 B values, short runs, sigma at the end of a short transient (smoke test, < 60 s)")
@@ -136,7 +138,9 @@ def _fig_thresholds(res, th, path):
 def _fig_helix(res, th, w2, path):
     import matplotlib.pyplot as plt
 
-    hs = [(r.B, r.helix) for r in res.noisy if r.helix is not None]
+    runs = dict(res.helix_runs)
+    hs = [(r.B, sw.seed_helix(runs.get(r.B, (r,)))[0]) for r in res.noisy]
+    hs = [(b, h) for b, h in hs if h is not None]
     fig, axs = plt.subplots(1, 3, figsize=(11, 3.6))
     if hs:
         B = np.array([b for b, _ in hs])
@@ -180,6 +184,21 @@ def _thresholds_text(res, th, prov) -> str:
     ]) + "\n"
 
 
+def _seed_text(res) -> str:
+    out = []
+    for B, runs in res.helix_runs:
+        h, n = sw.seed_helix(runs)
+        per = "; ".join(f"seed {q.seed}: " + (f"R = {q.helix.radius:.4g} ± {q.helix.radius_err:.2g} b, "
+                                              f"pitch = {q.helix.pitch:.4g} ± {q.helix.pitch_err:.2g} b"
+                                              if q.helix is not None else (q.helix_note or "not rotating"))
+                        for q in runs)
+        comb = (f"R = {h.radius:.4g} ± {h.radius_err:.2g} b, pitch = {h.pitch:.4g} ± {h.pitch_err:.2g} b, "
+                f"alpha = {math.degrees(h.alpha):.1f} ± {math.degrees(h.alpha_err):.1f} deg" if h is not None
+                else "no accepted fit")
+        out.append(f"helix at B = {B:g} over {n} of {len(runs)} seeds: {comb}\n    {per}")
+    return "\n".join(out)
+
+
 def _table_text(rows) -> str:
     head = (f"{'B':>7} {'sigma':>10} {'maxc4z_tr':>9} {'W_ind':>8} {'T':>6} {'st':>2} {'chi2z':>13} {'|chi2perp|':>13} "
             f"{'chi4z':>13} {'maxc4z':>7} {'om/om2':>14} {'drift':>7} {'oop':>3} {'rot':>3}")
@@ -197,28 +216,35 @@ def _table_text(rows) -> str:
             out.append(f"{'':7} helix: R = {r['helix_radius']:.3g} ± {r['helix_radius_err']:.2g} b, pitch = "
                        f"{r['helix_pitch']:.4g} ± {r['helix_pitch_err']:.2g} b, alpha = {math.degrees(r['helix_alpha']):.1f}"
                        f" ± {math.degrees(r['helix_alpha_err']):.1f} deg, omega = {r['helix_omega']:.3g} ± "
-                       f"{r['helix_omega_err']:.2g}, {r['helix_turns']:.2g} turns")
+                       f"{r['helix_omega_err']:.2g}, {r['helix_turns']:.2g} turns, {r['helix_seeds']:.0f} seed(s)")
     return "\n".join(out)
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
-    a = _parser().parse_args(argv)
+    parser = _parser()
+    a = parser.parse_args(argv)
+    if a.helix_seeds is not None and a.helix_seeds < 1:
+        parser.error(f"--helix-seeds: must be an integer >= 1, got {a.helix_seeds}")
     B = a.B if a.B is not None else (QUICK_B if a.quick else DEFAULT_B)
     t_max = a.t_max if a.t_max is not None else (3000.0 if a.quick else 40000.0)
     refine = a.refine if a.refine is not None else (0 if a.quick else 4)
+    helix_seeds = a.helix_seeds if a.helix_seeds is not None else (1 if a.quick else 4)
     nk = {"t_min": min(2000.0, t_max), "chunk": 1000.0} if a.quick else {}
     tk = {"T": 600.0, "frames": 120} if a.quick else {}
     os.makedirs(a.out, exist_ok=True)
     prov = provenance(__file__, argv)
     t0 = time.perf_counter()
     res = sw.sweep(B, D=a.noise, base_seed=a.seed, t_max=t_max, quick=a.quick, refine=refine,
-                   noisy_kwargs=nk, transient_kwargs=tk, log=lambda s: print(s, flush=True))
+                   noisy_kwargs=nk, transient_kwargs=tk, helix_seeds=helix_seeds, log=lambda s: print(s, flush=True))
     th = res.thresholds
     rows = sw.table_rows(res)
     w2 = sw.omega2(31)
     _write_csv(os.path.join(a.out, "single_filament.csv"), rows, prov)
     text = _thresholds_text(res, th, prov)
+    seeds = _seed_text(res)
+    if seeds:
+        text += seeds + "\n"
     write_text_atomic(os.path.join(a.out, "thresholds.txt"), text + "\n" + _table_text(rows) + "\n")
     _fig2(res, th, w2, os.path.join(a.out, "fig2_stationary.png"))
     _fig_thresholds(res, th, os.path.join(a.out, "thresholds.png"))

@@ -177,6 +177,84 @@ def fit_helix(time, path) -> HelixFit:
     )
 
 
+#: Largest relative difference between a helix fit's |ω| and the χ₂,⊥ rotation rate for the
+#: fit to be accepted (:func:`accepted_helix`): the COM of a rotating shape circles at the
+#: shape's rotation rate, so a fit at another rate has found a wrong minimum or an irregular path.
+HELIX_OMEGA_RTOL = 0.2
+
+
+def accepted_helix(time, path, omega: float, rtol: float = HELIX_OMEGA_RTOL) -> tuple[HelixFit | None, str]:
+    """The helix of a rotating shape's COM path, or None with the reason why not.
+
+    The one acceptance rule for helix fits (``analyze`` and the B sweep): a fit is
+    attempted when ω (the χ₂,⊥ rotation rate over the same frames) is finite, the
+    frames cover at least half a turn (|ω|·Δt ≥ π) and there are at least 6 of them;
+    it is accepted when its own |ω| agrees with |ω| within ``rtol`` (relative).
+
+    Parameters
+    ----------
+    time : array_like (T,) [γ₀b³/κ], the frames to fit (e.g. the stationary part)
+    path : array_like (T, 3) [b], the COM path over those frames
+    omega : float [1/time], the χ₂,⊥ rotation rate (:func:`rotation_frequency`)
+    rtol : float, relative tolerance of the ω agreement
+
+    Returns
+    -------
+    (HelixFit, "") when accepted; (None, "") when no fit was attempted (no rotation,
+    too few frames or turns); (None, reason) when the fit failed or was rejected.
+    """
+    t = np.asarray(time, dtype=np.float64)
+    w = float(omega)
+    if not math.isfinite(w) or len(t) < 6 or abs(w) * (t[-1] - t[0]) < math.pi:
+        return None, ""
+    try:
+        fit = fit_helix(t, path)
+    except ValueError as exc:  # includes numpy's LinAlgError and a degenerate path
+        return None, f"fit failed: {exc}"
+    if abs(abs(fit.omega) - abs(w)) <= rtol * abs(w):
+        return fit, ""
+    return None, (f"rejected: its omega {fit.omega:.3g} disagrees with the chi2perp rotation {w:.3g} "
+                  f"(path not a clean helix)")
+
+
+def combine_helix_fits(fits) -> HelixFit:
+    """One helix from the accepted fits of independent runs (noise seeds) of the same state.
+
+    Each quantity is the mean over the runs; its error combines in quadrature the
+    seed-to-seed standard error s/√n (s the sample standard deviation, n ≥ 2) and the
+    fit errors of the mean √(Σσ_k²)/n, so it is never below either.  The sense of
+    rotation is random (mirror symmetry), so ``omega`` is the mean |ω| (≥ 0).  ``centre``
+    is NaN (the runs drift apart), ``turns`` the fewest of the runs, ``rms_residual``
+    the largest.  One fit is returned unchanged.
+
+    Parameters
+    ----------
+    fits : sequence of HelixFit, at least one
+    """
+    fits = tuple(fits)
+    if not fits:
+        raise ValueError("fits: need at least one helix fit to combine")
+    if len(fits) == 1:
+        return fits[0]
+    n = len(fits)
+
+    def mean_err(vals, errs):
+        v = np.asarray(vals, dtype=np.float64)
+        e = np.asarray(errs, dtype=np.float64)
+        return float(v.mean()), float(math.sqrt(v.var(ddof=1) / n + float(np.sum(e * e)) / (n * n)))
+
+    R, sR = mean_err([f.radius for f in fits], [f.radius_err for f in fits])
+    P, sP = mean_err([f.pitch for f in fits], [f.pitch_err for f in fits])
+    w, sw = mean_err([abs(f.omega) for f in fits], [f.omega_err for f in fits])
+    a, sa = mean_err([f.alpha for f in fits], [f.alpha_err for f in fits])
+    vz, svz = mean_err([f.vz for f in fits], [f.vz_err for f in fits])
+    return HelixFit(
+        radius=R, radius_err=sR, pitch=P, pitch_err=sP, omega=w, omega_err=sw, alpha=a, alpha_err=sa,
+        vz=vz, vz_err=svz, centre=(math.nan, math.nan), turns=float(min(f.turns for f in fits)),
+        rms_residual=float(max(f.rms_residual for f in fits)),
+    )
+
+
 # ----------------------------------------------------------------------------- settling plane
 def settling_plane_axis(chi0) -> np.ndarray:
     """Horizontal unit vector e_∥ of each filament's settling plane, shape (F, 3).

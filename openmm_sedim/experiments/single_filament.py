@@ -69,6 +69,7 @@ __all__ = [
     "Thresholds",
     "thresholds",
     "SweepResult",
+    "seed_helix",
     "sweep",
     "TABLE_COLUMNS",
     "table_rows",
@@ -276,7 +277,9 @@ class NoisyPoint:
     noise_floor : float  a_D = √(D/ω₂) [b^(3/2)]
     out_of_plane : bool  stationary |χ₂,⊥| − half-width > 10 a_D
     rotating : bool  out of plane, |ω| > 3 σ_ω and ≥ half a turn in the stationary part
-    helix : observables.HelixFit or None  fit of the stationary COM path when rotating
+    helix : filament.HelixFit or None  fit of the stationary COM path when rotating, accepted by
+        :func:`openmm_sedim.analysis.filament.accepted_helix` (its ω agrees with the χ₂,⊥ rotation)
+    helix_note : str  why a rotating run has no helix ("" when it has one or is not rotating)
     wall_s : float  wall time [s]
     time, chi, com : ndarrays (T,), (T, 7, 3), (T, 3)  the recorded frames
     """
@@ -308,6 +311,7 @@ class NoisyPoint:
     time: np.ndarray = field(repr=False)
     chi: np.ndarray = field(repr=False)
     com: np.ndarray = field(repr=False)
+    helix_note: str = ""
 
 
 def _mean_hw(x, start: int) -> tuple:
@@ -386,14 +390,14 @@ def noisy_point(B: float, D: float = 1e-6, seed: int | None = None, base_seed: i
     omega = omega_err = math.nan
     turns = 0.0
     rotating = False
-    helix = None
+    helix, helix_note = None, ""
     if out_of_plane and len(time) - start >= 3:
         w, se = filobs.rotation_frequency(time, chi[:, None], n=2, start=start)
         omega, omega_err = float(w[0]), float(se[0])
         turns = abs(omega) * (time[-1] - time[start]) / (2 * math.pi)
         rotating = bool(abs(omega) > 3 * omega_err and turns >= 0.5)
-        if rotating and len(time) - start >= 6:
-            helix = filobs.fit_helix(time[start:], com[start:])
+        if rotating:
+            helix, helix_note = filobs.accepted_helix(time[start:], com[start:], omega)
     return NoisyPoint(
         B=float(B), D=float(D), seed=seed, t_end=float(time[-1]), stationary=stationary,
         t_stationary=float(time[s0]) if stationary else math.nan,
@@ -402,7 +406,7 @@ def noisy_point(B: float, D: float = 1e-6, seed: int | None = None, base_seed: i
         omega=omega, omega_err=omega_err, omega_over_omega2=omega / w2, omega_over_omega2_err=omega_err / w2,
         turns=float(turns), drift=_mean_hw(speed, start), vz=_mean_hw(vcom[:, 2], start),
         chi1z=_mean_hw(chi[:, 1, 2], start), noise_floor=floor, out_of_plane=out_of_plane, rotating=rotating,
-        helix=helix, wall_s=_time.perf_counter() - wall0, time=time, chi=chi, com=com,
+        helix=helix, wall_s=_time.perf_counter() - wall0, time=time, chi=chi, com=com, helix_note=helix_note,
     )
 
 
@@ -552,7 +556,12 @@ def thresholds(stab: list, trans: list, noisy: list, w_refined: list | None = No
 # ----------------------------------------------------------------------------- the sweep
 @dataclass(frozen=True)
 class SweepResult:
-    """All per-B results of :func:`sweep` (tuples sorted by B) and the thresholds."""
+    """All per-B results of :func:`sweep` (tuples sorted by B) and the thresholds.
+
+    ``helix_runs``: (B, runs) for each B whose noisy run rotates, ``runs`` the
+    :class:`NoisyPoint` of every seed (the first is the one in ``noisy``); empty
+    when one seed per B was run.
+    """
 
     B: tuple
     stability: tuple
@@ -560,14 +569,30 @@ class SweepResult:
     noisy: tuple
     w_refined: tuple
     thresholds: Thresholds
+    helix_runs: tuple = ()
+
+
+def seed_helix(runs) -> tuple[filobs.HelixFit | None, int]:
+    """The helix of one state from the runs of several seeds: (combined fit or None, fits used).
+
+    The accepted fits of ``runs`` (:class:`NoisyPoint`) are combined by
+    :func:`openmm_sedim.analysis.filament.combine_helix_fits`, so the error bars
+    include the seed-to-seed spread.
+    """
+    fits = [r.helix for r in runs if r.helix is not None]
+    return (filobs.combine_helix_fits(fits) if fits else None), len(fits)
 
 
 def sweep(B_values, D: float = 1e-6, base_seed: int = 1, t_max: float = 40000.0, quick: bool = False,
           refine: int = 4, stability_on: bool = True, transient_on: bool = True, noisy_on: bool = True,
-          noisy_kwargs: dict | None = None, transient_kwargs: dict | None = None, log=None) -> SweepResult:
+          noisy_kwargs: dict | None = None, transient_kwargs: dict | None = None, helix_seeds: int = 1,
+          log=None) -> SweepResult:
     """Run (a) σ(B), (b) the planar transient and (c) the noisy run for every B.
 
     ``quick``: σ from :func:`quick_stability_point` instead of a full relaxation.
+    ``helix_seeds``: where the noisy run rotates, run that many seeds in all (the extra
+    ones with :func:`seed_for` (B, base_seed + k), k = 1 …) and report the helix of
+    :func:`seed_helix`, whose errors include the seed-to-seed spread.
     ``refine``: bisection steps on the W sign change between the bracketing B values.
     ``log``: optional callable(str) for progress lines.
     """
@@ -592,6 +617,20 @@ def sweep(B_values, D: float = 1e-6, base_seed: int = 1, t_max: float = 40000.0,
             log(f"B = {B:g}: noisy t = {r.t_end:g} ({'stationary from %g' % r.t_stationary if r.stationary else 'NOT stationary'}), "
                 f"chi2z = {r.chi2z[0]:.4g}, |chi2perp| = {r.chi2perp[0]:.4g}, chi4z = {r.chi4z[0]:.4g}, "
                 f"omega/omega2 = {r.omega_over_omega2:.3g}, {r.wall_s:.1f} s")
+    helix_runs = []
+    if noisy_on and int(helix_seeds) > 1:
+        for r in noisy:  # loop over the rotating states
+            if not r.rotating:
+                continue
+            runs = [r]
+            for k in range(1, int(helix_seeds)):
+                runs.append(noisy_point(r.B, D=D, seed=seed_for(r.B, base_seed + k), t_max=t_max, **nk))
+            helix_runs.append((r.B, tuple(runs)))
+            h, n = seed_helix(runs)
+            log(f"B = {r.B:g}: helix over {n} of {len(runs)} seeds: "
+                + (f"R = {h.radius:.4g} ± {h.radius_err:.2g}" if h is not None else "no accepted fit")
+                + " (per seed: " + ", ".join(f"{q.helix.radius:.4g} ± {q.helix.radius_err:.2g}" if q.helix is not None
+                                             else (q.helix_note or "none") for q in runs) + ")")
     refined = []
     if transient_on and refine > 0 and len(trans) >= 2:
         x = np.array([q.B for q in trans])
@@ -602,7 +641,7 @@ def sweep(B_values, D: float = 1e-6, base_seed: int = 1, t_max: float = 40000.0,
             for b, v in refined:
                 log(f"refine B2*: B = {b:g}: W indicator {v:.4g}")
     th = thresholds(stab, trans, noisy, refined)
-    return SweepResult(tuple(B_values), tuple(stab), tuple(trans), tuple(noisy), tuple(refined), th)
+    return SweepResult(tuple(B_values), tuple(stab), tuple(trans), tuple(noisy), tuple(refined), th, tuple(helix_runs))
 
 
 #: Columns of :func:`table_rows` (name, unit).
@@ -619,15 +658,21 @@ TABLE_COLUMNS = (
     ("out_of_plane", "0/1"), ("rotating", "0/1"),
     ("helix_radius", "b"), ("helix_radius_err", "b"), ("helix_pitch", "b"), ("helix_pitch_err", "b"),
     ("helix_alpha", "rad"), ("helix_alpha_err", "rad"), ("helix_omega", "1/time"), ("helix_omega_err", "1/time"),
-    ("helix_turns", "1"), ("seed", "1"), ("wall_s", "s"),
+    ("helix_turns", "1"), ("helix_seeds", "1"), ("seed", "1"), ("wall_s", "s"),
 )
 
 
 def table_rows(result: SweepResult) -> list:
-    """One dict per B with the keys of :data:`TABLE_COLUMNS` (NaN / "" where not computed)."""
+    """One dict per B with the keys of :data:`TABLE_COLUMNS` (NaN / "" where not computed).
+
+    The helix columns are :func:`seed_helix` over every seed run at that B
+    (``helix_seeds`` of them had an accepted fit); the other noisy-run columns are
+    those of the first seed (``seed``).
+    """
     nan = math.nan
     by = lambda seq: {p.B: p for p in seq}  # noqa: E731
     S, Tr, Nz = by(result.stability), by(result.transient), by(result.noisy)
+    H = dict(result.helix_runs)
     rows = []
     for B in result.B:
         row = {k: nan for k, _ in TABLE_COLUMNS}
@@ -652,10 +697,10 @@ def table_rows(result: SweepResult) -> list:
                 drift=r.drift[0], drift_hw=r.drift[1], vz=r.vz[0], vz_hw=r.vz[1],
                 out_of_plane=int(r.out_of_plane), rotating=int(r.rotating), seed=r.seed, wall_s=r.wall_s,
             )
-            h = r.helix
+            h, n = seed_helix(H.get(B, (r,)))
             if h is not None:
                 row.update(helix_radius=h.radius, helix_radius_err=h.radius_err, helix_pitch=h.pitch,
                            helix_pitch_err=h.pitch_err, helix_alpha=h.alpha, helix_alpha_err=h.alpha_err,
-                           helix_omega=h.omega, helix_omega_err=h.omega_err, helix_turns=h.turns)
+                           helix_omega=h.omega, helix_omega_err=h.omega_err, helix_turns=h.turns, helix_seeds=n)
         rows.append(row)
     return rows
