@@ -170,7 +170,7 @@ def test_analyze_pair_and_dcd_twin(pair_run, tmp_path_factory):
     P = modes.beam_modes(N)
     dcol = obsrows[:, header.index("d_01")]
     np.testing.assert_allclose(dcol, 40.0 - 0.2 * t - P[2].mean(), atol=1e-12)
-    np.testing.assert_allclose(obsrows[:, header.index("dv_01")], -0.2, atol=1e-12)
+    np.testing.assert_allclose(obsrows[:, header.index("dv_01")], 0.2, atol=1e-12)  # the gap closes: Δv > 0
     Al = 2.0 * (P[2].max() - P[2].min())
     np.testing.assert_allclose(obsrows[:, header.index("asym_01")], -0.5 * Al / 15.0, atol=1e-12)
     np.testing.assert_allclose(obsrows[:, header.index("theta_01")], 0.0, atol=1e-6)

@@ -46,10 +46,11 @@ def test_stacked_pair_attracts_and_upper_bends_more():
 def test_dv_sign_matches_observables_and_continuum_convention():
     cfg = pairs.pair_config(195.0, L)
     tr = trajectory.simulate(cfg, 1000.0, 1000.0)
-    dv_obs = pairobs.upper_minus_lower_vz(tr.com, tr.vcom)  # < 0: attraction in that convention
-    assert dv_obs[-1] < 0
+    dv_obs = pairobs.delta_v(tr.com, tr.vcom)  # lower − upper > 0: attraction
+    assert dv_obs[-1] > 0
+    np.testing.assert_allclose(dv_obs, tr.vcom[:, 1, 2] - tr.vcom[:, 0, 2], rtol=0, atol=0)  # filament 1 is the lower one
     p = pairs.pair_point(195.0, L, t_relax=1000.0, t_window=30.0, frames=4)
-    assert p.dv == pytest.approx(-dv_obs[-1], rel=0.05)
+    assert p.dv == pytest.approx(dv_obs[-1], rel=0.05)
 
 
 def test_rotated_pair_reduction_on_a_short_run():

@@ -75,6 +75,50 @@ def test_helix_fit_noise_errors_are_honest():
     assert abs(fit.pitch - 2 * math.pi * 2.0 / 0.5) < 4 * fit.pitch_err
 
 
+def _helix_path(t, R=2.5, omega=0.7, vz=-4.0):
+    return np.stack([1.0 + R * np.cos(omega * t + 0.4), -2.0 + R * np.sin(omega * t + 0.4), 5.0 + vz * t], axis=1)
+
+
+def test_accepted_helix_gates_on_the_rotation_rate():
+    """The fit is kept when its |ω| matches the χ₂,⊥ rate within HELIX_OMEGA_RTOL (either sense), dropped
+    with a reason otherwise; no fit is tried below half a turn, with < 6 frames or an undefined ω."""
+    t = np.linspace(0.0, 20.0, 400)  # 2.2 turns at ω = 0.7
+    path = _helix_path(t)
+    rtol = filobs.HELIX_OMEGA_RTOL
+    for w in (0.7, -0.7, 0.7 / (1 - 0.99 * rtol), 0.7 / (1 + 0.99 * rtol)):  # |ω_fit − ω| ≤ rtol·|ω|
+        fit, why = filobs.accepted_helix(readonly(t), readonly(path), w)
+        assert fit is not None and why == "" and fit.radius == pytest.approx(2.5, rel=1e-8)
+    for w in (0.7 / (1 - 1.01 * rtol), 0.7 / (1 + 1.01 * rtol), 3 * 0.7):
+        fit, why = filobs.accepted_helix(t, path, w)
+        assert fit is None and why.startswith("rejected: its omega 0.7")
+    assert filobs.accepted_helix(t, path, math.nan) == (None, "")
+    assert filobs.accepted_helix(t[:5], path[:5], 0.7) == (None, "")
+    short = t <= 0.99 * math.pi / 0.7  # just under half a turn
+    assert filobs.accepted_helix(t[short], path[short], 0.7) == (None, "")
+    fit, why = filobs.accepted_helix(t[t <= 1.01 * math.pi / 0.7], path[t <= 1.01 * math.pi / 0.7], 0.7)
+    assert fit is not None
+
+
+def test_combine_helix_fits_includes_the_seed_spread():
+    """Two seeds of B = 8000 (issue 9): R = 55.3 ± 0.6 and 63.9 ± 0.8 b.  The mean is 59.6 b and the
+    error √(s²/n + Σσ²/n²) = √(8.6²/2/2 + (0.36 + 0.64)/4) = 4.33 b, so the interval covers both seeds
+    (the fit errors alone, 0.5 b, would exclude both); opposite senses of rotation average in |ω|."""
+    def fit(R, sR, w):
+        return filobs.HelixFit(radius=R, radius_err=sR, pitch=5000.0, pitch_err=10.0, omega=w, omega_err=1e-6,
+                               alpha=1.49, alpha_err=0.001, vz=-1.2, vz_err=1e-5, centre=(0.0, 0.0), turns=2.0,
+                               rms_residual=1.0)
+    a, b = fit(55.3, 0.6, -1.5e-3), fit(63.9, 0.8, 1.3e-3)
+    h = filobs.combine_helix_fits([a, b])
+    assert h.radius == pytest.approx(59.6, rel=1e-12)
+    assert h.radius_err == pytest.approx(math.sqrt(8.6**2 / 4 + 1.0 / 4), rel=1e-12)
+    assert h.radius - h.radius_err <= 55.3 and 63.9 <= h.radius + h.radius_err
+    assert h.omega == pytest.approx(1.4e-3, rel=1e-12)
+    assert h.pitch == pytest.approx(5000.0) and h.pitch_err == pytest.approx(math.sqrt(200.0) / 2)
+    assert filobs.combine_helix_fits([a]) is a
+    with pytest.raises(ValueError):
+        filobs.combine_helix_fits([])
+
+
 def test_settling_plane_and_components():
     """A V-shape in a plane at angle β to x: all χ₂ weight in-plane; a y-bend of it is out-of-plane."""
     beta = 0.6
@@ -154,8 +198,8 @@ def test_two_filaments_distance_dv_asymmetry():
     vcom = filobs.com_velocities_fd(t, com)
     d = pairobs.pairwise_distances(com)[:, 0, 1]
     np.testing.assert_allclose(d, 20.0 + (vu - vl) * t + (1.0 - 2.0) * P[2].mean(), atol=1e-12)
-    dv = pairobs.upper_minus_lower_vz(com, vcom, 0, 1)
-    np.testing.assert_allclose(dv, vu - vl, atol=1e-12)
+    dv = pairobs.delta_v(com, vcom, 0, 1)
+    np.testing.assert_allclose(dv, vl - vu, atol=1e-12)  # lower − upper = 0.3 > 0: the gap closes (attraction)
     A = pairobs.z_extent(pos, N)
     Al = 2.0 * (P[2].max() - P[2].min())
     np.testing.assert_allclose(A[:, 0], Al, atol=1e-12)
@@ -163,7 +207,7 @@ def test_two_filaments_distance_dv_asymmetry():
     np.testing.assert_allclose(delta, (0.5 * Al - Al) / 15.0, atol=1e-12)
     # Swapping the filament order keeps Δv and Δ (upper/lower decided by z, not by index).
     np.testing.assert_allclose(pairobs.bending_asymmetry(pos, N, 1, 0), delta, atol=1e-12)
-    np.testing.assert_allclose(pairobs.upper_minus_lower_vz(com, vcom, 1, 0), dv, atol=1e-12)
+    np.testing.assert_allclose(pairobs.delta_v(com, vcom, 1, 0), dv, atol=1e-12)
 
 
 def test_plane_angle_bent_and_straight():

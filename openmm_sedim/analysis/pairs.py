@@ -23,11 +23,14 @@ def pairwise_distances(com) -> np.ndarray:
     return np.sqrt(np.einsum("...k,...k->...", d, d))
 
 
-def upper_minus_lower_vz(com, vcom, i: int = 0, j: int = 1) -> np.ndarray:
-    """Δv = v_upper,z − v_lower,z of filaments i and j, shape (T,) [κ/(γ₀b²)].
+def delta_v(com, vcom, i: int = 0, j: int = 1) -> np.ndarray:
+    """Δv = v_lower,z − v_upper,z of filaments i and j, shape (T,) [κ/(γ₀b²)].
 
-    "Upper" is the filament with the larger COM z in each frame.  Sedimentation is
-    along −z, so Δv < 0 means the upper filament sinks faster (the gap closes).
+    The project's one Δv convention (the paper's Δv_cm = v¹ − v², as
+    :func:`openmm_sedim.engine.rigid.pair_delta_v` and
+    :func:`openmm_sedim.theory.continuum.delta_v_far_field`): "upper" is the filament
+    with the larger COM z in each frame; both settle towards −z, so **Δv > 0 is
+    attraction** (the upper filament sinks faster and the gap closes).
     ``com``, ``vcom``: (T, F, 3).
     """
     c = _as_array(com, "com", ndim=(3,), last=3)
@@ -35,7 +38,7 @@ def upper_minus_lower_vz(com, vcom, i: int = 0, j: int = 1) -> np.ndarray:
     if c.shape != v.shape:
         raise ConfigError(key="vcom", message=f"shape {v.shape} differs from com {c.shape}")
     up_i = c[:, i, 2] >= c[:, j, 2]
-    dv = v[:, i, 2] - v[:, j, 2]
+    dv = v[:, j, 2] - v[:, i, 2]  # lower − upper when i is the upper one
     return np.where(up_i, dv, -dv)
 
 

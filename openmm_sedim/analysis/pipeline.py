@@ -23,7 +23,6 @@ Student t); ω from the unwrapped phase of χ_{2,⊥} over the stationary part.
 
 from __future__ import annotations
 
-import math
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,10 +42,6 @@ from openmm_sedim.io.rundir import RunData, _run_dir, load_run
 #: Relative tolerance of the stationarity test of :func:`analyze_run` (see module docstring).
 STATIONARY_RTOL = 0.01
 
-#: Largest relative difference between the helix fit's |ω| and the χ₂,⊥ rotation rate
-#: for the fit to be reported.
-HELIX_OMEGA_RTOL = 0.2
-
 
 @dataclass(frozen=True)
 class AnalysisResult:
@@ -64,7 +59,7 @@ class AnalysisResult:
         part, or over the second half of the run when none was found
     omega, omega_err : ndarray (F,) rotation frequency from χ_{2,⊥} [1/time]
     omega1, omega1_err : ndarray (F,) the same from χ₁
-    helix : list (F) of observables.HelixFit or None (fitted when ≥ 0.5 turns)
+    helix : list (F) of filament.HelixFit or None (:func:`filament.accepted_helix` over the stationary part)
     period : ndarray (F,) or None, period of χ_{2,z} (≥ 2 filaments, uniform frames)
     phase_shift : ndarray (F,) or None [rad], relative to filament 0
     files : tuple of Path, files written
@@ -154,7 +149,7 @@ def analyze_run(run_dir, plots: bool = True) -> AnalysisResult:
     if F >= 2:
         dist = pairobs.pairwise_distances(com)
         pair_vals["d"] = dist[:, pairs[:, 0], pairs[:, 1]]
-        pair_vals["dv"] = np.stack([pairobs.upper_minus_lower_vz(com, vcom, i, j) for i, j in pairs], axis=1)
+        pair_vals["dv"] = np.stack([pairobs.delta_v(com, vcom, i, j) for i, j in pairs], axis=1)
         pair_vals["asym"] = np.stack([pairobs.bending_asymmetry(pos, N, i, j) for i, j in pairs], axis=1)
         pair_vals["theta"] = np.stack([pairobs.plane_angle(pos, N, i, j) for i, j in pairs], axis=1)
         for p, (i, j) in enumerate(pairs):
@@ -193,19 +188,9 @@ def analyze_run(run_dir, plots: bool = True) -> AnalysisResult:
                 notes.append(f"filament {k}: chi2perp is at round-off level, omega undefined (planar shape)")
             w, se = filobs.rotation_frequency(t, chi[:, k:k + 1], n=1, start=s0)
             omega1[k], omega1_err[k] = w[0], se[0]
-            if np.isfinite(omega[k]) and abs(omega[k]) * (t[-1] - t[s0]) >= math.pi and T - s0 >= 6:
-                try:
-                    fit = filobs.fit_helix(t[s0:], com[s0:, k])
-                except (ConfigError, np.linalg.LinAlgError, ValueError) as exc:
-                    notes.append(f"helix fit of filament {k} failed: {exc}")
-                else:
-                    # the COM circles at the shape's rotation rate: a fit whose ω disagrees
-                    # with the χ₂,⊥ phase has found a wrong minimum (seen for irregular paths)
-                    if abs(abs(fit.omega) - abs(omega[k])) <= HELIX_OMEGA_RTOL * abs(omega[k]):
-                        helix[k] = fit
-                    else:
-                        notes.append(f"helix fit of filament {k} rejected: its omega {fit.omega:.3g} disagrees with "
-                                     f"the chi2perp rotation {omega[k]:.3g} (path not a clean helix)")
+            helix[k], why = filobs.accepted_helix(t[s0:], com[s0:, k], omega[k])
+            if why:
+                notes.append(f"helix fit of filament {k} {why}")
 
     period = phase = None
     if F >= 2 and T >= 16:

@@ -108,7 +108,7 @@ def plot_com_projections(com, path) -> Path:
 
 
 def plot_dv_vs_d(d, dv, path) -> Path:
-    """|Δv| against d on log-log axes, with a d⁻² guide through the median point.
+    """|Δv| against d on log-log axes, with a d⁻² guide through the median point (Δv as :func:`openmm_sedim.analysis.pairs.delta_v`).
 
     ``d``: (T,) [b]; ``dv``: (T,) [κ/(γ₀b²)].  Non-positive values are dropped.
     """

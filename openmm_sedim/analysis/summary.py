@@ -43,7 +43,7 @@ def summary_text(result: AnalysisResult) -> str:
             tag = name[2:]
             dcol = cols[name]
             lines.append(f"pair {tag}: d = {np.nanmin(dcol):.4g} … {np.nanmax(dcol):.4g} (start {dcol[0]:.4g}, end {dcol[-1]:.4g}); "
-                         f"dv at end = {cols['dv_' + tag][-1]:.4g}; asym at end = {cols['asym_' + tag][-1]:.3g}; "
+                         f"dv = v_lower,z - v_upper,z at end = {cols['dv_' + tag][-1]:.4g}; asym at end = {cols['asym_' + tag][-1]:.3g}; "
                          f"theta at end = {cols['theta_' + tag][-1]:.3g}°")
         if result.period is not None:
             ps = "" if result.phase_shift is None else ", phase shifts " + ", ".join(f"{p:.3g}" for p in result.phase_shift) + " rad"

@@ -25,7 +25,7 @@ COLUMN_DOC = {
     "chi4z": ("chi_{4,z}", "b^(3/2)"),
     "zext": ("z extent A = max z - min z", "b"),
     "d": ("COM distance", "b"),
-    "dv": ("v_upper,z - v_lower,z (upper = larger COM z)", "kappa/(gamma0*b^2)"),
+    "dv": ("v_lower,z - v_upper,z (upper = larger COM z; > 0: attraction)", "kappa/(gamma0*b^2)"),
     "asym": ("bending asymmetry (A_upper - A_lower)/(L/2)", "1"),
     "theta": ("angle between principal planes", "deg"),
     "n_bundles": ("number of bundles (COMs closer than L, connected components)", "1"),

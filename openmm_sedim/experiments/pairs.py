@@ -13,9 +13,9 @@ Conventions
   the lower filament about z.
 * **Δv = v_z(lower) − v_z(upper)**, the sign of :func:`openmm_sedim.theory.continuum.delta_v_far_field`
   and :func:`openmm_sedim.engine.rigid.pair_delta_v`: both settle towards −z, so **Δv > 0 is
-  attraction** (the upper filament is faster, the paper's v_upper > v_lower).  This is
-  −:func:`observables.upper_minus_lower_vz`.
-* Δ = (A_upper − A_lower)/(L/2) with A the z extent (:func:`observables.bending_asymmetry`);
+  attraction** (the upper filament is faster, the paper's v_upper > v_lower), computed by
+  :func:`openmm_sedim.analysis.pairs.delta_v` (also ``analyze``'s ``dv`` column).
+* Δ = (A_upper − A_lower)/(L/2) with A the z extent (:func:`openmm_sedim.analysis.pairs.bending_asymmetry`);
   Δ > 0: the upper filament is more bent (the paper's finding).
 * "Quasi-stationary" Δv(d) (:func:`pair_sweep`): one run per initial separation d₀; the shapes
   relax for ``t_relax`` (≈ 5 τ, τ ≈ 2000 the V-shape relaxation time at B = 195), then Δv, Δ
@@ -154,7 +154,7 @@ def pair_point(B: float, d0: float, t_relax: float = 10000.0, t_window: float = 
     N = tr.beads
     win = slice(-frames, None) if tr.stopped is None else slice(-1, None)
     com, vcom = tr.com[win], tr.vcom[win]
-    dv = -pairobs.upper_minus_lower_vz(com, vcom, 0, 1)
+    dv = pairobs.delta_v(com, vcom, 0, 1)
     asym = pairobs.bending_asymmetry(tr.positions[win], N, 0, 1)
     d = pairobs.pairwise_distances(com)[:, 0, 1]
     chi2z = tr.chi[win][:, :, 2, 2]
@@ -320,7 +320,7 @@ def contact_distance(B: float, d0: float = 12.0, t_max: float = 200000.0, check:
     tr = simulate(cfg, t_max, check, stop=stop)
     last = tr.positions[-1:]
     com, vcom = tr.com[-1:], tr.vcom[-1:]
-    dv = float(-pairobs.upper_minus_lower_vz(com, vcom)[0])
+    dv = float(pairobs.delta_v(com, vcom)[0])
     return ContactResult(
         B=float(B), d0=float(d0), min_bead_distance=float(min_bead_distance(last, tr.beads)[0, 0]),
         com_distance=float(pairobs.pairwise_distances(com)[0, 0, 1]), dv_end=abs(dv),
@@ -400,6 +400,6 @@ def rotated_pair(B: float = 195.0, theta_deg: float = 18.0, d: float = 30.0, t_e
     om = np.radians(ang[k] - ang[0]) / span if span > 0 else np.full(2, np.nan)
     return RotatedPair(
         B=float(B), theta0=float(theta_deg), d0=float(d), time=tr.time, theta=theta, axis_angle=ang,
-        omega=omega, dv=-pairobs.upper_minus_lower_vz(com, vcom), d=dist,
+        omega=omega, dv=pairobs.delta_v(com, vcom), d=dist,
         gap=min_bead_distance(tr.positions, N)[:, 0], t_contact=t_c, theta_contact=th_c, omega_approach=om,
     )
