@@ -24,12 +24,27 @@ VISCOSITY = GAMMA0 / (3.0 * math.pi * BOND_LENGTH)
 #: Hydrodynamic bead radius a = b/2 used by RPY (self mobility 1/(6πηa) = 1/γ₀).
 BEAD_RADIUS = 0.5 * BOND_LENGTH
 
-#: Unit strings stored as the ``unit`` attribute of every dataset.
+#: Reduced unit strings (the ``reduced_unit`` attribute of every H5MD dataset).
 UNIT_LENGTH = "b"
 UNIT_TIME = "gamma0*b^3/kappa"
 UNIT_VELOCITY = "kappa/(gamma0*b^2)"
 UNIT_FORCE = "kappa/b^2"
 UNIT_ENERGY = "kappa/b"
+
+#: The OpenMM labels of the reduced units in the H5MD ``unit`` syntax (the one
+#: MDAnalysis and pyh5md read): b is labelled nm, γ₀b³/κ ps, κ/b kJ/mol, so one
+#: bond shows as 1 nm = 10 Å, as in the DCD.  The numbers are not converted: a
+#: value 0.5 with ``unit = "nm"`` means 0.5 b.  Reduced units without such a
+#: label (b^(3/2), degrees) carry only ``reduced_unit``.
+H5MD_LABEL = {
+    UNIT_LENGTH: "nm",
+    UNIT_TIME: "ps",
+    UNIT_VELOCITY: "nm ps-1",
+    UNIT_FORCE: "kJ mol-1 nm-1",
+    UNIT_ENERGY: "kJ mol-1",
+    "1": "1",
+    "rad": "rad",
+}
 
 
 def contour_length(beads: int, bond_length: float = BOND_LENGTH) -> float:

@@ -69,7 +69,7 @@ def _write_h5md(path, t, pos, F, vel=None, engine_com=True):
 def helix_run(tmp_path):
     t = np.arange(160) * 0.5
     pos = _spun_helix_positions(t)
-    _write_h5md(tmp_path / "trajectory.h5", t, pos, 1)
+    _write_h5md(tmp_path / "trajectory.h5md", t, pos, 1)
     return tmp_path, t, pos
 
 
@@ -77,7 +77,7 @@ def helix_run(tmp_path):
 def pair_run(tmp_path):
     t = np.arange(40) * 0.5
     pos = _two_filament_positions(t)
-    _write_h5md(tmp_path / "trajectory.h5", t, pos, 2, engine_com=False)
+    _write_h5md(tmp_path / "trajectory.h5md", t, pos, 2, engine_com=False)
     return tmp_path, t, pos
 
 
@@ -100,10 +100,10 @@ def test_load_run_h5(helix_run):
 def test_load_run_errors(tmp_path):
     with pytest.raises(ConfigError) as e:
         rundir.load_run(tmp_path)
-    assert e.value.key == "RUN_DIR" and "trajectory.h5" in e.value.message
+    assert e.value.key == "RUN_DIR" and "trajectory.h5md" in e.value.message
     with pytest.raises(ConfigError):
         rundir.load_run(tmp_path / "missing")
-    (tmp_path / "trajectory.h5").write_bytes(b"not hdf5")
+    (tmp_path / "trajectory.h5md").write_bytes(b"not hdf5")
     with pytest.raises(ConfigError):
         rundir.load_run(tmp_path)
 
@@ -139,12 +139,16 @@ def test_analyze_single_helix(helix_run):
     h_dt = 0.5
     assert res.stationary[0]["drift_speed"][0] == pytest.approx(0.3 * 2.0 * math.sin(0.3 * h_dt) / (0.3 * h_dt), rel=1e-3)
     # H5MD observables: new ones added with units, engine's com_position untouched.
-    with h5py.File(d / "trajectory.h5", "r") as f:
+    with h5py.File(d / "trajectory.h5md", "r") as f:
         o = f["observables"]
         np.testing.assert_array_equal(o["com_position/value"][()], 123.0)
-        for name in ("com_velocity", "mode_amplitudes", "chi2z", "chi2perp_abs", "chi4z", "drift_speed"):
+        labels = {"com_velocity": "nm ps-1", "drift_speed": "nm ps-1", "mode_amplitudes": None, "chi2z": None,
+                  "chi2perp_abs": None, "chi4z": None}  # b^(3/2) has no label in the H5MD unit grammar
+        for name, label in labels.items():
             assert set(o[name]) == {"step", "time", "value"}
-            assert "unit" in o[name]["value"].attrs
+            assert "reduced_unit" in o[name]["value"].attrs
+            assert o[name]["value"].attrs.get("unit") == label, name
+            assert o[name]["time"].attrs["unit"] == "ps"
             assert o[name]["value"].shape[0] == T
         np.testing.assert_allclose(o["mode_amplitudes/value"][()], chi, atol=1e-13)
         np.testing.assert_array_equal(o["chi2z/step"][()], np.arange(T) * 10)
@@ -155,7 +159,7 @@ def test_analyze_single_helix(helix_run):
     assert not list(d.glob(".*tmp"))
     text = summary.summary_text(res)
     assert "chi2z" in text and "helix" in text and "omega" in text
-    # Running it twice is fine (names already there are skipped).
+    # Running it twice is fine (the analysis groups are replaced, the engine's kept).
     pipeline.analyze_run(d, plots=False)
 
 
@@ -176,7 +180,7 @@ def test_analyze_pair_and_dcd_twin(pair_run, tmp_path_factory):
     np.testing.assert_allclose(obsrows[:, header.index("theta_01")], 0.0, atol=1e-6)
     assert (d / "dv_vs_d.png").is_file()
     assert "pair 01" in summary.summary_text(res)
-    with h5py.File(d / "trajectory.h5", "r") as f:
+    with h5py.File(d / "trajectory.h5md", "r") as f:
         assert f["observables/d/value"].shape == (len(t), 1)
         assert "com_position" in f["observables"]
 
@@ -202,23 +206,6 @@ def test_analyze_pair_and_dcd_twin(pair_run, tmp_path_factory):
     np.testing.assert_allclose(res2.chi, res.chi, atol=2e-6 * scale)
     _, rows2 = _read_csv(d2 / "modes.csv")
     assert rows2.shape == (len(t) * 2 * 7, 6)
-
-
-def test_dcd_without_config_uses_frame_index(tmp_path):
-    import mdtraj
-
-    t = np.arange(5) * 0.5
-    pos = _two_filament_positions(t)
-    top = mdtraj.Topology()
-    for _ in range(2):
-        ch = top.add_chain()
-        for i in range(N):
-            top.add_atom("C", mdtraj.element.carbon, top.add_residue("FIL", ch))
-    traj = mdtraj.Trajectory(pos.astype(np.float32), top)
-    traj.save_dcd(str(tmp_path / "trajectory.dcd"))
-    traj[0].save_pdb(str(tmp_path / "topology.pdb"))
-    run = rundir.load_run(tmp_path)
-    np.testing.assert_array_equal(run.time, np.arange(5))
 
 
 def test_analysis_does_not_modify_inputs(helix_run):
@@ -250,7 +237,7 @@ def test_analyze_three_filaments_periodic_bundle(tmp_path):
         pos[:, k * N:(k + 1) * N, 0] = s
         pos[:, k * N:(k + 1) * N, 1] = 5.0 * k
         pos[:, k * N:(k + 1) * N, 2] = amp[:, k, None] * P[2] - 0.5 * t[:, None]
-    _write_h5md(tmp_path / "trajectory.h5", t, pos, 3)
+    _write_h5md(tmp_path / "trajectory.h5md", t, pos, 3)
     res = pipeline.analyze_run(tmp_path, plots=False)
     np.testing.assert_allclose(res.period, period, rtol=2e-3)
     np.testing.assert_allclose(res.phase_shift, shifts, atol=0.02)
@@ -274,7 +261,7 @@ def test_transient_then_steady_is_detected(tmp_path):
     pos = np.zeros((len(t), N, 3))
     pos[:, :, 0] = s
     pos[:, :, 2] = a[:, None] * P[2] - t[:, None]
-    _write_h5md(tmp_path / "trajectory.h5", t, pos, 1)
+    _write_h5md(tmp_path / "trajectory.h5md", t, pos, 1)
     res = pipeline.analyze_run(tmp_path, plots=False)
     k = res.stationary_start[0]
     assert k is not None
@@ -293,7 +280,7 @@ def test_helix_fit_disagreeing_with_the_rotation_is_rejected(tmp_path):
     slow = _spun_helix_positions(t, omega=0.1, R=2.0)
     com_slow = slow.mean(axis=1) - shape_spin.mean(axis=1)
     pos = shape_spin + com_slow[:, None, :]
-    _write_h5md(tmp_path / "trajectory.h5", t, pos, 1)
+    _write_h5md(tmp_path / "trajectory.h5md", t, pos, 1)
     res = pipeline.analyze_run(tmp_path, plots=False)
     assert res.omega[0] == pytest.approx(0.3, rel=1e-6)
     assert res.helix[0] is None

@@ -29,7 +29,7 @@ def cli(capsys):
 
 
 def _frames(run_dir):
-    with h5py.File(os.path.join(run_dir, "trajectory.h5"), "r") as f:
+    with h5py.File(os.path.join(run_dir, "trajectory.h5md"), "r") as f:
         return f["particles/all/position/time"][:]
 
 
@@ -50,7 +50,7 @@ def test_true_builtin_default(cli, tmp_path, monkeypatch):
     code, stdout, err = cli("run", "--no-progress")
     assert code == 0, err
     run = tmp_path / "runs" / "default"
-    for name in ("config.toml", "topology.pdb", "trajectory.dcd", "trajectory.h5", "shape.png"):
+    for name in ("config.toml", "topology.pdb", "trajectory.dcd", "trajectory.h5md", "shape.png"):
         assert (run / name).is_file(), name
     t = _frames(run)
     assert len(t) == 101 and t[-1] == 3000.0

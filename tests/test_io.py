@@ -37,7 +37,7 @@ def run_dir(tmp_path_factory):
 
 def test_run_directory_contents(run_dir):
     out, cfg, res = run_dir
-    for name in ("config.toml", "topology.pdb", "trajectory.dcd", "trajectory.h5"):
+    for name in ("config.toml", "topology.pdb", "trajectory.dcd", "trajectory.h5md"):
         assert os.path.getsize(os.path.join(out, name)) > 0, name
     assert res.frames == FRAMES and res.sim_time == pytest.approx(T)
     assert params.load_config(os.path.join(out, "config.toml")) == cfg
@@ -57,7 +57,7 @@ def test_dcd_and_pdb_load_in_mdtraj(run_dir):
         bonds = {tuple(sorted((b[0].index, b[1].index))) for b in top.bonds if b[0].index in idx}
         assert bonds == {(i, i + 1) for i in idx[:-1]}
     # same frames as the H5MD file (DCD is float32 in Å; mdtraj returns nm = b)
-    with h5py.File(os.path.join(out, "trajectory.h5"), "r") as f:
+    with h5py.File(os.path.join(out, "trajectory.h5md"), "r") as f:
         pos = f["particles/all/position/value"][:]
     np.testing.assert_allclose(traj.xyz, pos, atol=1e-5)
     pdb = mdtraj.load(os.path.join(out, "topology.pdb"))
@@ -66,7 +66,7 @@ def test_dcd_and_pdb_load_in_mdtraj(run_dir):
 
 def test_h5md_layout(run_dir):
     out, cfg, _ = run_dir
-    with h5py.File(os.path.join(out, "trajectory.h5"), "r") as f:
+    with h5py.File(os.path.join(out, "trajectory.h5md"), "r") as f:
         assert list(f["h5md"].attrs["version"]) == [1, 1]
         assert f["h5md/creator"].attrs["name"] == "openmm_sedim"
         assert "version" in f["h5md/creator"].attrs
@@ -81,18 +81,21 @@ def test_h5md_layout(run_dir):
         fi = f["particles/all/filament"]
         assert fi.dtype == np.int32
         np.testing.assert_array_equal(fi[:], np.repeat(np.arange(NF), N))
+        # reduced unit and its OpenMM label in the H5MD unit grammar (b = "nm", γ₀b³/κ = "ps")
         units_of = {
-            "particles/all/position/value": units.UNIT_LENGTH,
-            "particles/all/velocity/value": units.UNIT_VELOCITY,
-            "observables/com_position/value": units.UNIT_LENGTH,
-            "observables/com_velocity/value": units.UNIT_VELOCITY,
-            "particles/all/position/time": units.UNIT_TIME,
+            "particles/all/position/value": (units.UNIT_LENGTH, "nm"),
+            "particles/all/velocity/value": (units.UNIT_VELOCITY, "nm ps-1"),
+            "observables/com_position/value": (units.UNIT_LENGTH, "nm"),
+            "observables/com_velocity/value": (units.UNIT_VELOCITY, "nm ps-1"),
+            "particles/all/position/time": (units.UNIT_TIME, "ps"),
+            "observables/com_position/time": (units.UNIT_TIME, "ps"),
         }
-        for path, unit in units_of.items():
-            assert f[path].attrs["unit"] == unit, path
-        for path in ("particles/all/position/value", "particles/all/velocity/value",
-                     "observables/com_position/value", "observables/com_velocity/value"):
-            assert "unit" in f[path].attrs  # every value dataset
+        for path, (reduced, label) in units_of.items():
+            assert f[path].attrs["reduced_unit"] == reduced, path
+            assert f[path].attrs["unit"] == label, path
+        box = f["particles/all/box"]  # H5MD 1.1: required; open boundaries
+        assert box.attrs["dimension"] == 3 and list(box.attrs["boundary"]) == ["none"] * 3
+        assert "edges" not in box
         par = f["parameters"].attrs
         for key in ("config_toml", "system_xml", "beads_per_filament", "n_filaments", "field_B",
                     "mobility", "bond_length", "conventions"):
@@ -112,7 +115,7 @@ def test_h5md_frame0_velocities_and_com(run_dir):
     positions (recomputed with the independent reference); COM observables are
     the bead centroids and their mean velocities."""
     out, cfg, res = run_dir
-    with h5py.File(os.path.join(out, "trajectory.h5"), "r") as f:
+    with h5py.File(os.path.join(out, "trajectory.h5md"), "r") as f:
         pos = f["particles/all/position/value"][:]
         vel = f["particles/all/velocity/value"][:]
         cpos = f["observables/com_position/value"][:]
@@ -147,3 +150,75 @@ def test_stock_dcd_reporter_writes_the_same_frames(simulation_factory, tmp_path)
     assert a.n_frames == b.n_frames == 10
     np.testing.assert_array_equal(a.xyz, b.xyz)
     np.testing.assert_allclose(a.xyz[-1], sim.positions, atol=1e-6)
+
+
+def test_h5md_opens_in_mdanalysis_and_agrees_with_h5py(run_dir):
+    """MDAnalysis reads trajectory.h5md by its extension (no format=): n frames, positions
+    10× the stored b (its nm → Å conversion: one bond = 10 Å, as in the DCD), times in
+    "ps" = γ₀b³/κ unchanged, velocities 10× (nm/ps → Å/ps), frame for frame."""
+    import MDAnalysis as mda
+
+    out, _, _ = run_dir
+    h5, pdb = os.path.join(out, "trajectory.h5md"), os.path.join(out, "topology.pdb")
+    with h5py.File(h5, "r") as f:
+        pos = f["particles/all/position/value"][:]
+        vel = f["particles/all/velocity/value"][:]
+        t = f["particles/all/position/time"][:]
+    u = mda.Universe(pdb, h5)
+    assert len(u.trajectory) == FRAMES and u.atoms.n_atoms == N * NF
+    assert u.trajectory.units["length"] == "nm" and u.trajectory.units["time"] == "ps"
+    for k, ts in enumerate(u.trajectory):
+        assert ts.frame == k and ts.dimensions is None  # open boundaries
+        assert ts.time == pytest.approx(t[k], rel=1e-12, abs=1e-12)
+        np.testing.assert_allclose(ts.positions, 10.0 * pos[k], rtol=1e-6, atol=1e-5)  # MDAnalysis keeps float32
+        np.testing.assert_allclose(ts.velocities, 10.0 * vel[k], rtol=1e-5, atol=1e-6 * np.abs(vel[k]).max())
+    u.trajectory.close()
+    u2 = mda.Universe(pdb, h5, format="H5MD", convert_units=False)  # the stored numbers, in b
+    np.testing.assert_allclose(u2.trajectory[FRAMES - 1].positions, pos[-1], rtol=1e-6, atol=1e-6)
+    u2.trajectory.close()
+
+
+def test_h5md_opens_in_pyh5md(run_dir):
+    import pyh5md
+
+    out, _, _ = run_dir
+    h5 = os.path.join(out, "trajectory.h5md")
+    with h5py.File(h5, "r") as f:
+        pos = f["particles/all/position/value"][:]
+        t = f["particles/all/position/time"][:]
+        steps = f["particles/all/position/step"][:]
+    with pyh5md.File(h5, "r") as f:
+        assert f["h5md/creator"].attrs["name"] == "openmm_sedim"
+        part = f.particles_group("all")
+        el = pyh5md.element(part, "position")
+        assert el.element_type == "TimeElement"
+        assert el.value.attrs["unit"] == "nm" and el.time.attrs["unit"] == "ps"
+        np.testing.assert_array_equal(el.value[:], pos)
+        np.testing.assert_array_equal(el.time[:], t)
+        np.testing.assert_array_equal(el.step[:], steps)
+        for k in range(FRAMES):
+            np.testing.assert_array_equal(el.get_by_idx(k), pos[k])
+        vel = pyh5md.element(part, "velocity")
+        np.testing.assert_array_equal(vel.time[:], t)  # shares the position clock
+        com = pyh5md.element(f["observables"], "com_position")
+        np.testing.assert_array_equal(com.time[:], t)
+
+
+def test_dcd_header_records_the_frame_times(run_dir):
+    """The DCD states its frame interval: in its header (MDAnalysis's dt) and exactly in its
+    first title line, which load_run reads on a DCD-only directory."""
+    import MDAnalysis as mda
+
+    from openmm_sedim.io import dcd
+
+    out, _, _ = run_dir
+    p = os.path.join(out, "trajectory.dcd")
+    h = dcd.read_header(p)
+    assert h.n_frames == FRAMES and h.first_step == 0 and h.step_interval == 1
+    assert h.timestep == pytest.approx(DT_REP, rel=1e-6)  # float32 in AKMA units
+    times, source = dcd.frame_times(h, FRAMES)
+    np.testing.assert_array_equal(times, np.arange(FRAMES) * DT_REP)  # exact, from the title
+    assert "title" in source
+    u = mda.Universe(os.path.join(out, "topology.pdb"), p)
+    assert u.trajectory.dt == pytest.approx(DT_REP, rel=1e-6)
+    u.trajectory.close()

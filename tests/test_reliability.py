@@ -27,7 +27,7 @@ import tomli_w
 from openmm_sedim.app import cli
 from openmm_sedim.config import params
 from openmm_sedim.io.checkpoint import load_checkpoint, save_checkpoint
-from openmm_sedim.io.h5md import clear_write_flags, open_h5md, read_positions
+from openmm_sedim.io.h5md import clear_write_flags, open_h5md, read_positions, read_trajectory
 from openmm_sedim.app.runner import resume_job, run_job
 
 SMALL = {
@@ -65,10 +65,10 @@ def _h5(path):
 
 def _dcd_frames(path, natoms):
     """Frames of a DCD as float32 (frames, natoms, 3), from the raw bytes (header count)."""
-    from openmm_sedim.io.reporters import _dcd_layout
+    from openmm_sedim.io.dcd import dcd_layout
 
     with open(path, "rb") as fh:
-        header, count, atoms = _dcd_layout(fh)
+        header, count, atoms = dcd_layout(fh)
         assert atoms == natoms
         fh.seek(header)
         raw = np.frombuffer(fh.read(count * 3 * (4 * natoms + 8)), dtype="<f4").reshape(count, 3, natoms + 2)
@@ -103,8 +103,8 @@ def _wait_for_checkpoint(proc, out, timeout=60.0):
 
 
 def _assert_same_run(a, b, natoms):
-    sa, ta, pa, ca = _h5(os.path.join(a, "trajectory.h5"))
-    sb, tb, pb, cb = _h5(os.path.join(b, "trajectory.h5"))
+    sa, ta, pa, ca = _h5(os.path.join(a, "trajectory.h5md"))
+    sb, tb, pb, cb = _h5(os.path.join(b, "trajectory.h5md"))
     assert len(ta) == len(tb)
     np.testing.assert_array_equal(ta, tb)  # each frame exactly once, same times
     np.testing.assert_array_equal(sa, sb)
@@ -117,15 +117,51 @@ def _assert_same_run(a, b, natoms):
     assert np.array_equal(ka["positions"], kb["positions"]) and ka["time"] == kb["time"] and ka["step"] == kb["step"]
 
 
+def _assert_h5md_clients_agree(h5, pdb, t, p):
+    """MDAnalysis and pyh5md read the committed frames ``t``, ``p`` of a killed run's H5MD
+    file exactly as h5py does (MDAnalysis: positions in Å = 10 b, times in ps = γ₀b³/κ).
+
+    pyh5md opens the file as the killed writer left it (``swmr=True``); MDAnalysis opens
+    files by name only, so it reads a copy whose "open for writing" flags were cleared
+    (what ``h5clear -s`` or ``clear_write_flags`` does, the README says so).
+    """
+    import MDAnalysis as mda
+    import pyh5md
+
+    n = len(t)
+    with pyh5md.File(h5, "r", swmr=True) as f:
+        el = pyh5md.element(f.particles_group("all"), "position")
+        np.testing.assert_array_equal(el.time[:n], t)
+        np.testing.assert_array_equal(el.value[:n], p)
+    copy = os.path.join(os.path.dirname(h5), "copy.h5md")
+    shutil.copy(h5, copy)
+    clear_write_flags(copy)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        u = mda.Universe(pdb, copy)
+    # MDAnalysis counts len(position/value): one more than committed if the kill hit a write
+    assert len(u.trajectory) - n in (0, 1)
+    for k in range(n):
+        ts = u.trajectory[k]
+        assert ts.time == t[k]
+        np.testing.assert_allclose(ts.positions, 10.0 * p[k], rtol=1e-6, atol=1e-4)
+    u.trajectory.close()
+    os.unlink(copy)
+
+
 def _assert_readable(out, natoms):
-    """The outputs of a killed run open in h5py, mdtraj and MDAnalysis; frames agree."""
+    """The outputs of a killed run open in h5py, MDAnalysis, pyh5md and mdtraj; frames agree."""
     import MDAnalysis as mda
     import mdtraj
 
-    h5 = os.path.join(out, "trajectory.h5")
+    h5 = os.path.join(out, "trajectory.h5md")
     dcd, pdb = os.path.join(out, "trajectory.dcd"), os.path.join(out, "topology.pdb")
     s, t, p, _ = _h5(h5)  # SWMR read works on a file a killed writer left open
     assert len(t) >= 1 and np.all(np.isfinite(p)) and np.all(np.diff(t) > 0)
+    tr = read_trajectory(h5)  # the package's reader: the committed frames
+    np.testing.assert_array_equal(tr.time, t[:len(tr.time)])
+    assert len(tr.time) >= len(t) - 1
+    _assert_h5md_clients_agree(h5, pdb, tr.time, tr.positions)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         traj = mdtraj.load(dcd, top=pdb)
@@ -155,7 +191,7 @@ def test_checkpoints_do_not_change_the_trajectory(tmp_path):
     b = _reference(tmp_path, _cfg(run={"time": 20.0, "checkpoint_interval": 1}), "every")
     c = _reference(tmp_path, d, "some")
     for x in (b, c):
-        pa, pb = _h5(os.path.join(a, "trajectory.h5"))[2], _h5(os.path.join(x, "trajectory.h5"))[2]
+        pa, pb = _h5(os.path.join(a, "trajectory.h5md"))[2], _h5(os.path.join(x, "trajectory.h5md"))[2]
         assert np.array_equal(pa, pb)
     assert load_checkpoint(os.path.join(a, "checkpoint.npz"))["reason"] == "end"  # written at the end even with 0
 
@@ -167,7 +203,7 @@ def test_checkpoint_round_trip(tmp_path):
         "positions": np.random.default_rng(1).standard_normal((6, 3)),
         "time": 0.1 + 0.2, "step": 17, "integrator": {"dt": 1 / 3, "last_dt": 2 ** -30, "n_accepted": 3, "n_rejected": 1},
         "integrator_name": "rosenbrock", "rng": rng.bit_generator.state, "field": 1000.0,
-        "next_time_report": {"trajectory.h5": 0.5}, "next_step_report": {}, "frames": {"trajectory.h5": 2},
+        "next_time_report": {"trajectory.h5md": 0.5}, "next_step_report": {}, "frames": {"trajectory.h5md": 2},
     }
     p = str(tmp_path / "c.npz")
     save_checkpoint(p, state, "x = 1\n", "periodic")
@@ -221,7 +257,7 @@ def test_kill9_then_resume_is_bit_identical(tmp_path, over, env):
     assert "resuming" in res.stderr
     ref = _reference(tmp_path, ref_d)
     _assert_same_run(out, ref, natoms)
-    with h5py.File(os.path.join(out, "trajectory.h5"), "r") as f:  # cleanly closed: plain open works
+    with h5py.File(os.path.join(out, "trajectory.h5md"), "r") as f:  # cleanly closed: plain open works
         assert f["particles/all/position/time"].shape[0] == int(60.0 / 0.5) + 1
 
 
@@ -237,8 +273,8 @@ def test_sigterm_saves_state_and_resume_continues(tmp_path):
     assert b"SIGTERM" in err and b"Traceback" not in err
     ck = load_checkpoint(os.path.join(out, "checkpoint.npz"))
     assert ck["reason"] == "interrupt" and ck["step"] % 20 != 0 or ck["reason"] == "interrupt"
-    with h5py.File(os.path.join(out, "trajectory.h5"), "r") as f:  # closed cleanly on SIGTERM
-        assert len(f["particles/all/position/time"]) == ck["frames"]["trajectory.h5"]
+    with h5py.File(os.path.join(out, "trajectory.h5md"), "r") as f:  # closed cleanly on SIGTERM
+        assert len(f["particles/all/position/time"]) == ck["frames"]["trajectory.h5md"]
     resume_job(out, progress=False, plot=False, log=_quiet)
     _assert_same_run(out, _reference(tmp_path, _cfg()), 22)
 
@@ -252,7 +288,7 @@ def test_resume_extends_and_changes_settings(tmp_path):
     # changed integrator settings: allowed, the run goes on (not bit-identical by design)
     r = resume_job(a, {"run": {"time": 25.0}, "integrator": {"tolerance": 1e-6}}, progress=False, plot=False, log=_quiet)
     assert r.frames == 51
-    t = read_positions(os.path.join(a, "trajectory.h5"))[0]
+    t = read_positions(os.path.join(a, "trajectory.h5md"))[0]
     np.testing.assert_allclose(t, np.arange(51) * 0.5, rtol=0, atol=1e-12)
 
 
@@ -273,7 +309,7 @@ def test_truncated_outputs_resume_exactly_once(tmp_path):
     shutil.copy(os.path.join(b, "checkpoint.npz"), os.path.join(a, "checkpoint.npz"))
     with open(os.path.join(a, "trajectory.dcd"), "ab") as fh:
         fh.write(b"\x00" * 37)  # a torn frame
-    assert ck["frames"]["trajectory.h5"] == 21
+    assert ck["frames"]["trajectory.h5md"] == 21
     resume_job(a, {"run": {"time": 10.0}}, progress=False, plot=False, log=_quiet)
     _assert_same_run(a, _reference(tmp_path, _cfg(run={"time": 10.0, "checkpoint_interval": 10}), "c"), 22)
 
@@ -296,8 +332,8 @@ def _assert_blowup(rc, err, out, cause):
     ck = load_checkpoint(os.path.join(out, "checkpoint.npz"))
     assert ck["reason"] == "blowup" and ck["blowup"]["cause"] == cause
     assert np.all(np.isfinite(ck["positions"])) and ck["time"] <= ck["blowup"]["time"]
-    with h5py.File(os.path.join(out, "trajectory.h5"), "r") as f:
-        assert len(f["particles/all/position/time"]) == ck["frames"]["trajectory.h5"]
+    with h5py.File(os.path.join(out, "trajectory.h5md"), "r") as f:
+        assert len(f["particles/all/position/time"]) == ck["frames"]["trajectory.h5md"]
         assert np.all(np.isfinite(f["particles/all/position/value"][:]))
     return ck
 
@@ -311,7 +347,7 @@ def test_oseen_blows_up_with_exit_3_and_resumes_with_rpy(tmp_path, capsys):
     assert "bad_positions" in ck
     rc = cli.main(["run", "--resume", out, "--set", 'hydrodynamics.mobility="rpy"', "--no-progress", "--no-plot"])
     assert rc == 0, capsys.readouterr().err
-    t = read_positions(os.path.join(out, "trajectory.h5"))[0]
+    t = read_positions(os.path.join(out, "trajectory.h5md"))[0]
     np.testing.assert_allclose(t, np.arange(31.0), atol=1e-9)  # each frame once
 
 
@@ -370,7 +406,7 @@ def test_final_artefacts_are_atomic(tmp_path, monkeypatch):
     from openmm_sedim.analysis.figure import plot_run_summary
 
     a = _reference(tmp_path, _cfg(run={"time": 2.0}), "a")
-    t, pos = read_positions(os.path.join(a, "trajectory.h5"))
+    t, pos = read_positions(os.path.join(a, "trajectory.h5md"))
     png = os.path.join(a, "shape.png")
     plot_run_summary(t, pos, 11, png)
     before = open(png, "rb").read()

@@ -23,7 +23,6 @@ Student t); ω from the unwrapped phase of χ_{2,⊥} over the stationary part.
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -86,6 +85,14 @@ class AnalysisResult:
 
 
 # ----------------------------------------------------------------------------- analysis
+def _os_reason(exc: OSError) -> str:
+    """One line for an HDF5/OS error, e.g. a file a killed or running writer holds open."""
+    text = str(exc)
+    if "already open for write" in text or "file locking" in text or "SWMR" in text:
+        return "it is still flagged open by its writer: a running or killed run; `openmm-sedim run --resume` clears that"
+    return text.splitlines()[0] if text else type(exc).__name__
+
+
 def _stationary_summary(series: dict, start: int | None, T: int) -> dict:
     s0 = start if start is not None else T // 2
     out = {}
@@ -117,15 +124,17 @@ def analyze_run(run_dir, plots: bool = True) -> AnalysisResult:
     notes: list[str] = []
     L = (N - 1) * 1.0
 
+    notes.extend(run.notes)
     chi = mode_amplitudes(pos, N, N_MODES)
     com = filobs.com_positions(pos, N)
     if run.velocities is not None:
         vcom = filobs.com_velocities_from_beads(run.velocities, N)
-    elif T >= 2:
+    elif T >= 2 and run.times_known:
         vcom = filobs.com_velocities_fd(t, com)
     else:
         vcom = np.full_like(com, np.nan)
-        notes.append("one frame only: no velocities")
+        if T < 2:
+            notes.append("one frame only: no velocities")
     speed, direction = filobs.horizontal_drift(vcom)
     e_par = filobs.settling_plane_axis(chi[0])
     h_in, _, out = filobs.plane_components(chi, e_par)
@@ -179,7 +188,7 @@ def analyze_run(run_dir, plots: bool = True) -> AnalysisResult:
     helix: list = [None] * F
     for k in range(F):
         s0 = starts[k] if starts[k] is not None else T // 2
-        if T - s0 >= 3:
+        if T - s0 >= 3 and run.times_known:
             w, se = filobs.rotation_frequency(t, chi[:, k:k + 1], n=2, start=s0)
             omega[k], omega_err[k] = w[0], se[0]
             # A phase of a χ_{2,⊥} at round-off level is meaningless (planar shape).
@@ -193,7 +202,7 @@ def analyze_run(run_dir, plots: bool = True) -> AnalysisResult:
                 notes.append(f"helix fit of filament {k} {why}")
 
     period = phase = None
-    if F >= 2 and T >= 16:
+    if F >= 2 and T >= 16 and run.times_known:
         dt = np.diff(t)
         if np.max(np.abs(dt - dt.mean())) <= 1e-6 * dt.mean():
             half = T // 2
@@ -216,7 +225,7 @@ def analyze_run(run_dir, plots: bool = True) -> AnalysisResult:
         if F >= 2:
             files.append(aplots.plot_dv_vs_d(pair_vals["d"][:, 0], pair_vals["dv"][:, 0], d / "dv_vs_d.png"))
 
-    if run.source.suffix == ".h5":
+    if run.source.suffix in (".h5md", ".h5"):
         groups = {
             "com_position": (com, "b", {}),
             "com_velocity": (vcom, "kappa/(gamma0*b^2)", {}),
@@ -234,11 +243,10 @@ def analyze_run(run_dir, plots: bool = True) -> AnalysisResult:
         try:
             added = _write_h5_observables(run.source, step, t, groups)
             if added:
-                notes.append(f"added /observables/{{{','.join(added)}}} to {run.source.name}")
+                notes.append(f"wrote /observables/{{{','.join(added)}}} to {run.source.name}")
         except OSError as exc:
-            msg = f"could not add observables to {run.source}: {exc}"
-            warnings.warn(msg, stacklevel=2)
-            notes.append(msg)
+            notes.append(f"observables not added to {run.source.name} ({_os_reason(exc)}); "
+                         "the tables above hold them")
 
     return AnalysisResult(
         run=run, chi=chi, com=com, vcom=vcom, columns=cols, stationary_start=starts, stationary=stat,

@@ -67,8 +67,15 @@ def _write_columns_csv(path: Path, columns: dict) -> Path:
 
 
 def _write_h5_observables(path: Path, step, time, groups: dict) -> list[str]:
-    """Add /observables/<name> groups not already present; returns the names written."""
+    """Write /observables/<name> groups, replacing those of an earlier analysis; returns the names written.
+
+    The engine's series (:data:`openmm_sedim.io.h5md.ENGINE_SERIES`) are never
+    touched.  Each group is written under a temporary name and then moved into place.
+    """
     import h5py
+
+    from openmm_sedim.io.h5md import ENGINE_SERIES, set_unit
+    from openmm_sedim.units import UNIT_TIME
 
     written = []
     with h5py.File(path, "r+") as f:
@@ -76,17 +83,18 @@ def _write_h5_observables(path: Path, step, time, groups: dict) -> list[str]:
         for stale in [k for k in og if k.startswith(".tmp_")]:
             del og[stale]
         for name, (value, unit, attrs) in groups.items():
-            if name in og:
+            if f"observables/{name}" in ENGINE_SERIES and name in og:
                 continue
             tmp = f".tmp_{name}"
             g = og.create_group(tmp)
             g.create_dataset("step", data=np.asarray(step, dtype=np.int64))
-            ds = g.create_dataset("time", data=np.asarray(time, dtype=np.float64))
-            ds.attrs["unit"] = "gamma0*b^3/kappa"
+            set_unit(g.create_dataset("time", data=np.asarray(time, dtype=np.float64)), UNIT_TIME)
             v = g.create_dataset("value", data=np.asarray(value))
-            v.attrs["unit"] = unit
+            set_unit(v, unit)
             for k, a in attrs.items():
                 v.attrs[k] = a
+            if name in og:
+                del og[name]
             og.move(tmp, name)
             written.append(name)
     return written

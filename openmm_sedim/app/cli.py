@@ -40,7 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.add_argument("--no-plot", action="store_true", help="skip shape.png")
     a = sub.add_parser("analyze", help="mode amplitudes and observables of a run directory")
-    a.add_argument("run_dir", help="directory with trajectory.h5, or trajectory.dcd + topology.pdb")
+    a.add_argument("run_dir", help="directory with trajectory.h5md, or trajectory.dcd + topology.pdb")
     a.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     sub.add_parser("presets", help="list the built-in configurations")
     return p

@@ -6,7 +6,7 @@ run directory::
     config.toml       the resolved configuration (atomically)
     topology.pdb      one chain per filament, bonds as CONECT records
     trajectory.dcd    frames every run.report_interval (VMD, mdtraj)
-    trajectory.h5     H5MD: positions, H·F velocities, COM observables, parameters
+    trajectory.h5md   H5MD: positions, H·F velocities, COM observables, parameters
     checkpoint.npz    the full state every run.checkpoint_interval steps, at the end,
                       on SIGTERM/SIGINT and (last good state) on a blow-up
     shape.png         final shape and χ₂,z(t)
@@ -37,10 +37,10 @@ from openmm_sedim.engine.simulation import SedimentationSimulation, StopRequeste
 from openmm_sedim.errors import BlowUpError, ConfigError
 from openmm_sedim.io.fileio import atomic_path, write_text_atomic
 from openmm_sedim.model.build import build_model
+from openmm_sedim.io.h5md import LEGACY_NAMES, TRAJECTORY_NAME
 from openmm_sedim.io.reporters import DCDTimeReporter, H5MDReporter, ProgressBar
 
-RUN_MARKERS = ("config.toml", "trajectory.h5", "trajectory.dcd", CHECKPOINT_NAME)
-OUTPUTS = ("trajectory.h5", "trajectory.dcd")
+RUN_MARKERS = ("config.toml", TRAJECTORY_NAME, *LEGACY_NAMES, "trajectory.dcd", CHECKPOINT_NAME)
 # keys that fix the shape of the state or the frame grid: a resume cannot change them
 FROZEN_ON_RESUME = ("model.beads", "model.filaments", "run.report_interval")
 
@@ -135,7 +135,7 @@ def run_job(config, out_dir: str, progress: bool = True, force: bool = False, pl
         with open(tmp, "w") as fh:
             app.PDBFile.writeFile(model.topology, model.positions * u.nanometers, fh)
     dt_rep = config.run.report_interval
-    h5 = H5MDReporter(os.path.join(out_dir, "trajectory.h5"), dt_rep, sim, parameters_attrs(config, model))
+    h5 = H5MDReporter(os.path.join(out_dir, TRAJECTORY_NAME), dt_rep, sim, parameters_attrs(config, model))
     dcd = DCDTimeReporter(os.path.join(out_dir, "trajectory.dcd"), dt_rep, model.topology)
     sim.reporters += [h5, dcd]
     return _execute(sim, config, out_dir, progress, plot, log, initial_report=True)
@@ -161,12 +161,20 @@ def _load_resume(run_dir: str, overrides: dict | None):
             raise ConfigError(key, f"cannot change on resume (the checkpoint has {getattr(getattr(old, sec), name)!r}); start a new run instead")
     if config.filament_kinds != old.filament_kinds:
         raise ConfigError("filament", "the [[filament]] shapes cannot change on resume; start a new run instead")
-    for name in OUTPUTS:
+    for name in (_h5md_name(ckpt), "trajectory.dcd"):
         if name not in ckpt["frames"]:
             raise ConfigError("--resume", f"the checkpoint does not count the frames of {name}")
         if not os.path.isfile(os.path.join(run_dir, name)):
             raise ConfigError("--resume", f"{os.path.join(run_dir, name)} is missing; cannot continue the run")
     return config, old, ckpt
+
+
+def _h5md_name(ckpt: dict) -> str:
+    """The H5MD file a checkpoint counts: TRAJECTORY_NAME, or a legacy name for runs of earlier versions."""
+    for name in LEGACY_NAMES:
+        if name in ckpt["frames"] and TRAJECTORY_NAME not in ckpt["frames"]:
+            return name
+    return TRAJECTORY_NAME
 
 
 def resume_job(run_dir: str, overrides: dict | None = None, progress: bool = True, plot: bool = True, log=None) -> RunResult:
@@ -188,8 +196,9 @@ def resume_job(run_dir: str, overrides: dict | None = None, progress: bool = Tru
     attrs = parameters_attrs(config, model)
     frames = ckpt["frames"]
     try:
-        h5 = H5MDReporter(os.path.join(run_dir, "trajectory.h5"), config.run.report_interval, sim, attrs,
-                          resume_frames=int(frames["trajectory.h5"]))
+        h5_name = _h5md_name(ckpt)
+        h5 = H5MDReporter(os.path.join(run_dir, h5_name), config.run.report_interval, sim, attrs,
+                          resume_frames=int(frames[h5_name]))
         try:
             dcd = DCDTimeReporter(os.path.join(run_dir, "trajectory.dcd"), config.run.report_interval, model.topology,
                                   resume_frames=int(frames["trajectory.dcd"]))
@@ -247,7 +256,7 @@ def _execute(sim, config, out_dir: str, progress: bool, plot: bool, log, initial
         from openmm_sedim.io.h5md import read_positions
         from openmm_sedim.analysis.figure import plot_run_summary
 
-        t, pos = read_positions(os.path.join(out_dir, "trajectory.h5"))
+        t, pos = read_positions(h5.writer.path)
         m = config.model
         plot_run_summary(
             t, pos, model.beads, os.path.join(out_dir, "shape.png"),
@@ -271,7 +280,7 @@ def _save_blowup(sim, ck: Checkpointer, exc: BlowUpError, out_dir: str) -> BlowU
     try:
         ck.save(good, "blowup", info, bad)
         saved = (f"the last good state (t = {good['time']:.6g}, step {good['step']}, "
-                 f"{good['frames'].get('trajectory.h5', 0)} frames) is in {ck.path}: inspect it, or continue "
+                 f"{good['frames'].get(getattr(sim.reporters[0], 'name', TRAJECTORY_NAME), 0)} frames) is in {ck.path}: inspect it, or continue "
                  f"with changed settings: openmm-sedim run --resume {out_dir} --set SECTION.KEY=VALUE")
     except OSError as err:  # pragma: no cover - disk full etc.
         saved = f"the last good state could not be saved: {err}"

@@ -1,8 +1,9 @@
-"""H5MD 1.1 output (h5py), written crash-safely in SWMR mode.
+"""H5MD 1.1 output (h5py), written crash-safely in SWMR mode, and the one reader.
 
 Layout (see ARCHITECTURE.md)::
 
-    /h5md                         version = [1, 1]; /h5md/creator name, version
+    /h5md                         version = [1, 1]; /h5md/creator, /h5md/author name, version
+    /particles/all/box            dimension = 3, boundary = ["none", "none", "none"]
     /particles/all/position/{step,time,value}   (frames, n_beads, 3) float64 [b]
     /particles/all/velocity/{step,time,value}   deterministic H·F, float64
     /particles/all/filament       (n_beads,) int32
@@ -10,27 +11,51 @@ Layout (see ARCHITECTURE.md)::
     /observables/com_position/{step,time,value} (frames, n_filaments, 3)
     /observables/com_velocity/{step,time,value} (frames, n_filaments, 3)
 
+Units: every dataset with a dimension carries ``reduced_unit`` (``b``,
+``gamma0*b^3/kappa``, …) and, where the H5MD unit grammar can write it, ``unit``
+with the OpenMM label of that reduced unit (:data:`openmm_sedim.units.H5MD_LABEL`:
+b → ``nm``, γ₀b³/κ → ``ps``, κ/(γ₀b²) → ``nm ps-1``).  The numbers are never
+converted: MDAnalysis, which converts nm to Å, shows one bond as 10 Å and one time
+unit as 1 ps, the same labelling as the DCD.
+
 The file is opened with ``libver="latest"`` and switched to SWMR mode once the
-layout exists; every frame is flushed, so a killed run leaves a file whose
-already reported frames are intact and readable.  A frame is committed when its
-``time`` entry exists: the values are written first, the clocks last, so a
-frame caught half-written by a kill is never counted (readers use ``len(time)``).
+layout exists.  Every frame is written in two flushed stages: first the values of
+every series, then the clocks (``step``, ``time``).  A frame is **committed**
+when every engine series (:data:`ENGINE_SERIES`) holds it in all of its
+datasets: :func:`committed_frames`, used by :func:`read_trajectory` (hence
+``analyze``) and by :meth:`H5MDWriter.reopen` (``--resume``).  A kill between
+the two stages leaves values one frame longer than the clocks; that frame is not
+committed and readers skip it.  (MDAnalysis counts ``len(position/value)`` and
+then stops with an error at such a frame; ``--resume`` cuts it.)
 
 After ``kill -9`` the superblock still says "open for SWMR writing", and HDF5
 refuses a plain ``h5py.File(path, "r")``.  Open it with ``swmr=True``
-(:func:`open_h5md` does), or clear the flags with :func:`clear_write_flags`
-(``openmm-sedim run --resume`` does that).
+(:func:`open_h5md` does, and its result can be handed to MDAnalysis or pyh5md),
+or clear the flags with :func:`clear_write_flags` (``openmm-sedim run --resume``
+does that).
 """
 
 from __future__ import annotations
 
 import os
 import struct
+from dataclasses import dataclass
 
 import h5py
 import numpy as np
 
 from openmm_sedim import units as U
+
+#: File name of the H5MD trajectory in a run directory (the extension MDAnalysis
+#: recognises: ``MDAnalysis.Universe("topology.pdb", "trajectory.h5md")``).
+TRAJECTORY_NAME = "trajectory.h5md"
+#: Names earlier versions used; still read, and continued by ``--resume``.
+LEGACY_NAMES = ("trajectory.h5",)
+
+#: The time series the engine writes frame by frame; a frame is committed when
+#: all of them hold it (:func:`committed_frames`).
+ENGINE_SERIES = ("particles/all/position", "particles/all/velocity",
+                 "observables/com_position", "observables/com_velocity")
 
 CONVENTIONS = (
     "reduced units b = kappa = gamma0 = 1 (OpenMM labels: nm, kJ/mol, ps); "
@@ -48,19 +73,34 @@ def _version():
         return "0+unknown"
 
 
+def set_unit(ds: h5py.Dataset, reduced_unit: str) -> None:
+    """Attach ``reduced_unit`` and, where it has one, its H5MD ``unit`` label (see the module docstring)."""
+    ds.attrs["reduced_unit"] = reduced_unit
+    label = U.H5MD_LABEL.get(reduced_unit)
+    if label is not None:
+        ds.attrs["unit"] = label
+
+
+def _create_box(particles: h5py.Group) -> None:
+    """The ``box`` group H5MD 1.1 (and MDAnalysis) requires: three open (non-periodic) dimensions."""
+    box = particles.create_group("box")
+    box.attrs["dimension"] = np.int32(3)
+    box.attrs["boundary"] = ["none", "none", "none"]
+
+
 def _time_series(group: h5py.Group, name: str, shape_tail: tuple, unit: str, link_from: h5py.Group | None = None):
     g = group.create_group(name)
     if link_from is None:
         g.create_dataset("step", shape=(0,), maxshape=(None,), dtype=np.int64, chunks=(256,))
         t = g.create_dataset("time", shape=(0,), maxshape=(None,), dtype=np.float64, chunks=(256,))
-        t.attrs["unit"] = U.UNIT_TIME
+        set_unit(t, U.UNIT_TIME)
     else:
         g["step"] = link_from["step"]
         g["time"] = link_from["time"]
     v = g.create_dataset(
         "value", shape=(0,) + shape_tail, maxshape=(None,) + shape_tail, dtype=np.float64, chunks=(1,) + shape_tail
     )
-    v.attrs["unit"] = unit
+    set_unit(v, unit)
     return g
 
 
@@ -88,10 +128,11 @@ class H5MDWriter:
         a = h.create_group("author")
         a.attrs["name"] = "openmm_sedim user"
         parts = f.create_group("particles/all")
+        _create_box(parts)
         pos = _time_series(parts, "position", (n_beads, 3), U.UNIT_LENGTH)
         vel = _time_series(parts, "velocity", (n_beads, 3), U.UNIT_VELOCITY, link_from=pos)
         fi = parts.create_dataset("filament", data=np.asarray(filament_index, dtype=np.int32))
-        fi.attrs["unit"] = "1"
+        fi.attrs["description"] = "filament index of each bead (0-based)"
         par = f.create_group("parameters")
         par.attrs["conventions"] = CONVENTIONS
         for k, v in parameters.items():
@@ -105,7 +146,7 @@ class H5MDWriter:
         self.n_frames = 0
 
     def append(self, step: int, time: float, positions, velocities, com_positions, com_velocities) -> None:
-        """Write one frame and flush it to disk."""
+        """Write one frame: every value, flush, then the clocks, flush (see the module docstring)."""
         n = self.n_frames
         for name, val in (
             ("position", positions),
@@ -116,7 +157,8 @@ class H5MDWriter:
             ds = self._series[name]["value"]
             ds.resize((n + 1,) + ds.shape[1:])
             ds[n] = val
-        for g in self._clocks:  # clocks last: len(time) is the committed frame count
+        self.file.flush()  # the values are in the file before any clock counts them
+        for g in self._clocks:
             for name, val in (("step", step), ("time", time)):
                 ds = g[name]
                 ds.resize((n + 1,))
@@ -130,6 +172,8 @@ class H5MDWriter:
 
         Used on resume: frames written after the checkpoint are dropped, so every
         frame ends up in the file exactly once.  ``parameters`` updates /parameters.
+        Observables that ``analyze`` added (every /observables group but the
+        engine's) describe the old frames and are removed.
         """
         clear_write_flags(path)
         self = cls.__new__(cls)
@@ -146,8 +190,7 @@ class H5MDWriter:
                 "com_velocity": f["observables/com_velocity"],
             }
             self._clocks = [pos, cp]
-            have = min(len(g["time"]) for g in self._clocks)
-            have = min([have] + [len(g["value"]) for g in self._series.values()])
+            have = committed_frames(f)
         except KeyError as exc:
             f.close()
             raise ValueError(f"{path} is not an openmm_sedim H5MD trajectory ({exc})") from None
@@ -160,6 +203,9 @@ class H5MDWriter:
         for g in self._series.values():
             ds = g["value"]
             ds.resize((n_frames,) + ds.shape[1:])
+        for name in [k for k in f["observables"] if f"observables/{k}" not in ENGINE_SERIES]:
+            del f["observables"][name]
+        _upgrade_units(f)
         for k, v in (parameters or {}).items():
             f["parameters"].attrs[k] = v
         f.flush()
@@ -179,20 +225,124 @@ class H5MDWriter:
         self.close()
 
 
+def _upgrade_units(f: h5py.File) -> None:
+    """Give a file of an earlier version the box and unit attributes of this one (on resume)."""
+    if "box" not in f["particles/all"]:
+        _create_box(f["particles/all"])
+    for path in ENGINE_SERIES:
+        for name in ("time", "value"):
+            ds = f[path][name]
+            unit = ds.attrs.get("unit")
+            if "reduced_unit" not in ds.attrs and isinstance(unit, str) and unit in U.H5MD_LABEL:
+                set_unit(ds, unit)
+
+
 def open_h5md(path: str) -> h5py.File:
-    """Open an H5MD file for reading, also one left "open for writing" by a killed run."""
+    """Open an H5MD file for reading, also one left "open for writing" by a killed run.
+
+    The result can be given to MDAnalysis (``Universe(top, open_h5md(path), format="H5MD")``).
+    """
     try:
         return h5py.File(path, "r")
     except OSError:
         return h5py.File(path, "r", swmr=True)
 
 
-def read_positions(path: str):
-    """(time (frames,), positions (frames, n_beads, 3)) from an H5MD file (committed frames only)."""
+def _series_length(g: h5py.Group) -> int:
+    """Frames of one time series: the shortest of its explicit step/time and its value."""
+    n = len(g["value"])
+    for name in ("step", "time"):
+        if name in g and g[name].ndim == 1:  # a scalar step/time is a fixed interval (H5MD "linear")
+            n = min(n, len(g[name]))
+    return n
+
+
+def committed_frames(f: h5py.File) -> int:
+    """Number of committed frames: the shortest engine series (:data:`ENGINE_SERIES`) present.
+
+    Raises KeyError when the file has no ``/particles/all/position``.
+    """
+    n = _series_length(f["particles/all/position"])
+    for path in ENGINE_SERIES[1:]:
+        if path in f and isinstance(f[path], h5py.Group) and "value" in f[path]:
+            n = min(n, _series_length(f[path]))
+    return n
+
+
+@dataclass(frozen=True)
+class H5MDTrajectory:
+    """The committed frames of an H5MD file (see :func:`read_trajectory`).
+
+    Attributes
+    ----------
+    step : ndarray (T,) int64
+    time : ndarray (T,) float64 [γ₀b³/κ]
+    positions : ndarray (T, n_beads, 3) float64 [b]
+    velocities : ndarray (T, n_beads, 3) float64 [κ/(γ₀b²)] or None (absent or another shape)
+    filament : ndarray (n_beads,) int or None, ``/particles/all/filament``
+    parameters : dict, the attributes of ``/parameters`` (empty if absent)
+    uncommitted : int, frames present in some dataset but not committed (a killed write)
+    """
+
+    step: np.ndarray
+    time: np.ndarray
+    positions: np.ndarray
+    velocities: np.ndarray | None
+    filament: np.ndarray | None
+    parameters: dict
+    uncommitted: int = 0
+
+
+def _clock(g: h5py.Group, name: str, T: int, dtype) -> np.ndarray:
+    """Explicit (1-D) or fixed-interval (scalar with ``offset``) step/time of a series, (T,)."""
+    if name not in g:
+        return np.arange(T).astype(dtype)
+    ds = g[name]
+    if ds.ndim == 0:
+        return (ds.attrs.get("offset", 0) + ds[()] * np.arange(T)).astype(dtype)
+    return np.asarray(ds[:T], dtype=dtype)
+
+
+def read_trajectory(path: str, velocities: bool = True) -> H5MDTrajectory:
+    """Read the committed frames (:func:`committed_frames`) of an H5MD trajectory.
+
+    The one reader of trajectory files: ``analyze`` (:mod:`openmm_sedim.io.rundir`),
+    the run summary figure and the tests use it.  Also reads a file a killed run
+    left open.  Raises OSError (cannot open), KeyError (no /particles/all/position)
+    or ValueError (position is not (T, n, 3)).
+    """
     with open_h5md(path) as f:
         g = f["particles/all/position"]
-        n = min(len(g["time"]), len(g["value"]))
-        return g["time"][:n], g["value"][:n]
+        if g["value"].ndim != 3 or g["value"].shape[-1] != 3:
+            raise ValueError(f"position value has shape {g['value'].shape}, expected (T, n, 3)")
+        T = committed_frames(f)
+        longest = max(len(f[p]["value"]) for p in ENGINE_SERIES if p in f and "value" in f[p])
+        pos = np.asarray(g["value"][:T], dtype=np.float64)
+        vel = None
+        if velocities and "particles/all/velocity/value" in f:
+            v = f["particles/all/velocity/value"]
+            if v.shape[1:] == pos.shape[1:]:
+                vel = np.asarray(v[:T], dtype=np.float64)
+        fil = np.asarray(f["particles/all/filament"][()]) if "particles/all/filament" in f else None
+        attrs = dict(f["parameters"].attrs) if "parameters" in f else {}
+        return H5MDTrajectory(step=_clock(g, "step", T, np.int64), time=_clock(g, "time", T, np.float64),
+                              positions=pos, velocities=vel, filament=fil, parameters=attrs,
+                              uncommitted=longest - T)
+
+
+def read_positions(path: str):
+    """(time (frames,), positions (frames, n_beads, 3)) of the committed frames of an H5MD file."""
+    tr = read_trajectory(path, velocities=False)
+    return tr.time, tr.positions
+
+
+def find_trajectory(run_dir: str) -> str | None:
+    """Path of the H5MD trajectory in ``run_dir`` (:data:`TRAJECTORY_NAME`, else a legacy name), or None."""
+    for name in (TRAJECTORY_NAME,) + LEGACY_NAMES:
+        p = os.path.join(run_dir, name)
+        if os.path.isfile(p):
+            return p
+    return None
 
 
 # ---------------------------------------------------------------------- h5clear -s

@@ -19,6 +19,7 @@ import numpy as np
 import openmm.app as app
 import openmm.unit as u
 
+from openmm_sedim.io.dcd import dcd_layout, frame_title
 from openmm_sedim.io.h5md import H5MDWriter
 
 
@@ -52,24 +53,13 @@ class H5MDReporter:
         self.writer.close()
 
 
-def _dcd_layout(fh):
-    """(header bytes, frame count in the header, atoms) of a CHARMM DCD written by OpenMM."""
-    fh.seek(0)
-    magic = fh.read(8)
-    if len(magic) < 8 or magic[4:8] != b"CORD" or struct.unpack("<i", magic[:4])[0] != 84:
-        raise ValueError("not a DCD file (bad header)")
-    count = struct.unpack("<i", fh.read(4))[0]
-    fh.seek(92)
-    comments = struct.unpack("<i", fh.read(4))[0]
-    fh.seek(104 + comments)
-    atoms = struct.unpack("<i", fh.read(4))[0]
-    return 112 + comments, count, atoms
-
-
 class DCDTimeReporter:
     """DCD frames every ``time_interval`` (header time step = the interval).
 
-    The header is OpenMM's (``app.DCDFile``).  A frame is written with one
+    The header is OpenMM's (``app.DCDFile``: ISTART 0, NSAVC 1, DELTA = the
+    interval), with a first title line that states the interval exactly
+    (:func:`openmm_sedim.io.dcd.frame_title`), so readers find frame k at
+    t = k · interval (:func:`openmm_sedim.io.dcd.frame_times`).  A frame is written with one
     ``write`` call and only then counted in the header, so a kill at any moment
     leaves a header that counts only complete frames.
     """
@@ -83,11 +73,13 @@ class DCDTimeReporter:
         if resume_frames is None:
             self._out = open(path, "w+b")
             app.DCDFile(self._out, topology, self.time_interval * u.picoseconds, 0, 1)
+            self._out.seek(100)  # the first 80-byte title line
+            self._out.write(frame_title(self.time_interval))
             self._out.flush()
             self.n_frames = 0
         else:
             self._out = open(path, "r+b")
-            header, count, atoms = _dcd_layout(self._out)
+            header, count, atoms = dcd_layout(self._out)
             if atoms != self._natoms:
                 self._out.close()
                 raise ValueError(f"{path} holds {atoms} atoms, the model has {self._natoms}")
@@ -98,7 +90,7 @@ class DCDTimeReporter:
             self._out.truncate(header + resume_frames * self._frame_bytes)
             self.n_frames = resume_frames
             self._write_count()
-        self._header = _dcd_layout(self._out)[0]
+        self._header = dcd_layout(self._out)[0]
 
     @property
     def _frame_bytes(self) -> int:

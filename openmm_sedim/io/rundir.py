@@ -1,12 +1,21 @@
-"""Loading a run directory: ``trajectory.h5`` (H5MD) or ``trajectory.dcd`` + ``topology.pdb``, and its config.
+"""Loading a run directory: ``trajectory.h5md`` (H5MD) or ``trajectory.dcd`` + ``topology.pdb``, and its config.
+
+The H5MD file is read by the one reader, :func:`openmm_sedim.io.h5md.read_trajectory`
+(committed frames only).  DCD frame times come from the DCD's own title line, else from ``[run]
+report_interval`` of the directory's ``config.toml``, else from an OpenMM DCD
+header (:func:`openmm_sedim.io.dcd.frame_times`); when none says, ``RunData.time_source`` is
+None, ``time`` is the frame index and the analysis computes no velocities or rates.
 """
 
 from __future__ import annotations
+import struct
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from openmm_sedim.errors import ConfigError
+from openmm_sedim.io.dcd import frame_times, read_header
+from openmm_sedim.io.h5md import TRAJECTORY_NAME, find_trajectory
 
 try:  # Python ≥ 3.11
     import tomllib
@@ -20,13 +29,15 @@ class RunData:
 
     Attributes
     ----------
-    time : ndarray (T,) float64 [γ₀b³/κ] (frame index if the DCD run has no config.toml)
+    time : ndarray (T,) float64 [γ₀b³/κ]; the frame index when ``time_source`` is None
     positions : ndarray (T, n_beads, 3) float64 [b], filament by filament
     velocities : ndarray (T, n_beads, 3) float64 [κ/(γ₀b²)] or None
     beads_per_filament : int
     n_filaments : int
     source : Path (the file read)
     step : ndarray (T,) int64, integration step of each frame (frame index if unknown)
+    time_source : str or None, where the frame times come from; None = unknown
+    notes : tuple of str, remarks on the loading (uncommitted frames skipped, ...)
     """
 
     time: np.ndarray
@@ -36,6 +47,13 @@ class RunData:
     n_filaments: int
     source: Path
     step: np.ndarray | None = None
+    time_source: str | None = "the H5MD time datasets"
+    notes: tuple = ()
+
+    @property
+    def times_known(self) -> bool:
+        """Whether ``time`` holds real times (else the frame index)."""
+        return self.time_source is not None
 
 
 # ----------------------------------------------------------------------------- loading
@@ -46,60 +64,32 @@ def _run_dir(run_dir) -> Path:
     return p
 
 
-def _h5_series_time(grp, T: int):
-    """step and time arrays (T,) of an H5MD time-dependent group (explicit or fixed-interval)."""
-    step = np.arange(T, dtype=np.int64)
-    time = step.astype(np.float64)
-    if "step" in grp:
-        s = np.asarray(grp["step"][()])
-        if s.ndim == 0:
-            step = int(grp["step"].attrs.get("offset", 0)) + s * np.arange(T, dtype=np.int64)
-        else:
-            step = s.astype(np.int64)
-    if "time" in grp:
-        tt = np.asarray(grp["time"][()], dtype=np.float64)
-        if tt.ndim == 0:
-            time = float(grp["time"].attrs.get("offset", 0.0)) + tt * np.arange(T)
-        else:
-            time = tt
-    return step, time
-
-
 def _load_h5(path: Path) -> RunData:
-    from openmm_sedim.io.h5md import open_h5md
+    from openmm_sedim.io.h5md import read_trajectory
 
     try:
-        f = open_h5md(str(path))  # also a file left flagged "open for SWMR writing" by a killed run
+        tr = read_trajectory(str(path))  # also a file left flagged "open for SWMR writing" by a killed run
     except OSError as exc:
         raise ConfigError(key="RUN_DIR", message=f"cannot open {path}: {exc}") from None
-    with f:
-        try:
-            pg = f["particles/all/position"]
-        except KeyError:
-            raise ConfigError(key="RUN_DIR", message=f"{path} has no /particles/all/position") from None
-        pos = np.array(pg["value"][()], dtype=np.float64)
-        if pos.ndim != 3 or pos.shape[-1] != 3:
-            raise ConfigError(key="RUN_DIR", message=f"{path}: position value has shape {pos.shape}, expected (T, n, 3)")
-        step, time = _h5_series_time(pg, pos.shape[0])
-        vel = None
-        if "particles/all/velocity/value" in f:
-            v = np.array(f["particles/all/velocity/value"][()], dtype=np.float64)
-            if v.shape == pos.shape:
-                vel = v
-        attrs = f["parameters"].attrs if "parameters" in f else {}
-        N = None
-        if "beads_per_filament" in attrs:
-            N = int(np.asarray(attrs["beads_per_filament"]).ravel()[0])
-        elif "particles/all/filament" in f:
-            fil = np.asarray(f["particles/all/filament"][()])
-            counts = np.bincount(fil)
-            N = int(counts[0])
-        else:
-            raise ConfigError(key="RUN_DIR", message=f"{path}: neither /parameters beads_per_filament nor /particles/all/filament")
+    except KeyError:
+        raise ConfigError(key="RUN_DIR", message=f"{path} has no /particles/all/position") from None
+    except ValueError as exc:
+        raise ConfigError(key="RUN_DIR", message=f"{path}: {exc}") from None
+    pos = tr.positions
+    attrs = tr.parameters
+    if "beads_per_filament" in attrs:
+        N = int(np.asarray(attrs["beads_per_filament"]).ravel()[0])
+    elif tr.filament is not None:
+        N = int(np.bincount(tr.filament)[0])
+    else:
+        raise ConfigError(key="RUN_DIR", message=f"{path}: neither /parameters beads_per_filament nor /particles/all/filament")
     if N < 2 or pos.shape[1] % N:
         raise ConfigError(key="RUN_DIR", message=f"{path}: {pos.shape[1]} beads are not whole filaments of {N}")
-    return RunData(time=time, positions=pos, velocities=vel, beads_per_filament=N,
-                   n_filaments=pos.shape[1] // N, source=path, step=step)
+    notes = ()
+    if tr.uncommitted:
+        notes = (f"{path.name}: {tr.uncommitted} frame(s) written only in part (run killed during a write) are skipped",)
+    return RunData(time=tr.time, positions=pos, velocities=tr.velocities, beads_per_filament=N,
+                   n_filaments=pos.shape[1] // N, source=path, step=tr.step, notes=notes)
 
 
 def _read_config(run_dir: Path) -> dict:
@@ -135,26 +125,33 @@ def _load_dcd(dcd: Path, pdb: Path, run_dir: Path) -> RunData:
     T = pos.shape[0]
     step = np.arange(T, dtype=np.int64)
     interval = cfg.get("run", {}).get("report_interval")
-    time = step * float(interval) if interval is not None else step.astype(np.float64)
-    return RunData(time=time, positions=pos, velocities=None, beads_per_filament=N,
-                   n_filaments=n // N, source=dcd, step=step)
+    try:
+        time, source = frame_times(read_header(str(dcd)), T, None if interval is None else float(interval))
+    except (OSError, ValueError, TypeError, struct.error) as exc:
+        raise ConfigError(key="RUN_DIR", message=f"cannot read the frame times of {dcd}: {exc}") from None
+    notes = ()
+    if time is None:
+        time = step.astype(np.float64)
+        notes = (f"{dcd.name} does not record its frame times (no openmm_sedim or OpenMM header, no config.toml "
+                 "run.report_interval): time is the frame index; velocities, rates and the helix are not computed",)
+    return RunData(time=np.asarray(time, dtype=np.float64), positions=pos, velocities=None, beads_per_filament=N,
+                   n_filaments=n // N, source=dcd, step=step, time_source=source, notes=notes)
 
 
 def load_run(run_dir) -> RunData:
-    """Load ``RUN_DIR/trajectory.h5``, or ``trajectory.dcd`` + ``topology.pdb``.
+    """Load ``RUN_DIR/trajectory.h5md`` (or the legacy ``trajectory.h5``), or ``trajectory.dcd`` + ``topology.pdb``.
 
-    DCD frame times are frame · ``[run] report_interval`` of ``RUN_DIR/config.toml``
-    when that exists, else the frame index.  Raises :class:`ConfigError` with
+    DCD frame times: see the module docstring.  Raises :class:`ConfigError` with
     key ``"RUN_DIR"`` when nothing readable is there.
     """
     d = _run_dir(run_dir)
-    h5 = d / "trajectory.h5"
-    if h5.is_file():
-        return _load_h5(h5)
+    h5 = find_trajectory(str(d))
+    if h5 is not None:
+        return _load_h5(Path(h5))
     dcd, pdb = d / "trajectory.dcd", d / "topology.pdb"
     if dcd.is_file() and pdb.is_file():
         return _load_dcd(dcd, pdb, d)
     raise ConfigError(
         key="RUN_DIR",
-        message=f"no trajectory in {d}: expected trajectory.h5, or trajectory.dcd together with topology.pdb",
+        message=f"no trajectory in {d}: expected {TRAJECTORY_NAME}, or trajectory.dcd together with topology.pdb",
     )
