@@ -54,6 +54,31 @@ def bending_energy_forces(pos, beads, kappa, b=1.0):
     return U, F
 
 
+def cosine_bending_energy_forces(pos, beads, kappa, b=1.0):
+    """U = (κ/b) Σ (1 − cos θ_i), θ_i the angle between bonds i and i+1, F = −∇U, by a loop.
+
+    With u = r_{i+1} − r_i, v = r_{i+2} − r_{i+1}: ∂cos θ/∂u = (v/|v| − cos θ u/|u|)/|u|.
+    """
+    pos = np.asarray(pos, dtype=np.float64)
+    F = np.zeros_like(pos)
+    U = 0.0
+    k = kappa / b
+    for start in range(0, len(pos), beads):
+        for i in range(start, start + beads - 2):
+            u = pos[i + 1] - pos[i]
+            v = pos[i + 2] - pos[i + 1]
+            lu, lv = math.sqrt(u @ u), math.sqrt(v @ v)
+            c = (u @ v) / (lu * lv)
+            U += k * (1.0 - c)
+            dc_du = (v / lv - c * u / lu) / lu
+            dc_dv = (u / lu - c * v / lv) / lv
+            # F = −∇U = +k ∇c;  ∂u/∂r_i = −1, ∂u/∂r_{i+1} = ∂v/∂r_{i+2} = 1, ∂v/∂r_{i+1} = −1
+            F[i] -= k * dc_du
+            F[i + 1] += k * (dc_du - dc_dv)
+            F[i + 2] += k * dc_dv
+    return U, F
+
+
 def field_energy_forces(pos, beads, B, kappa=1.0, b=1.0):
     """Per-bead force f = Bκ/(N L²) along −z with L = (N − 1) b; U = f Σ z_i."""
     pos = np.asarray(pos, dtype=np.float64)
@@ -117,7 +142,7 @@ def _pair_block(r_vec, kind, a=A_RPY, eta=ETA, gamma0=GAMMA0, b=B_LEN):
     e = r_vec / r
     ee = np.outer(e, e)
     eye = np.eye(3)
-    if kind == "oseen":  # the paper's eq. 6
+    if kind == "oseen":  # the paper's eq. 6: 3b/(8γ₀r) = 1/(8πηr) whatever the bead radius
         return 3.0 * b / (8.0 * gamma0 * r) * (eye + ee)
     if kind == "rpy":
         if r >= 2 * a:
@@ -128,19 +153,23 @@ def _pair_block(r_vec, kind, a=A_RPY, eta=ETA, gamma0=GAMMA0, b=B_LEN):
     raise ValueError(kind)
 
 
-def mobility(pos, kind):
-    """Dense (3n, 3n) mobility, bead-major ordering, by a double loop over beads."""
+def mobility(pos, kind, a=A_RPY):
+    """Dense (3n, 3n) mobility, bead-major ordering, by a double loop over beads.
+
+    Bead radius ``a`` at the fixed viscosity η: self term I/(6πηa) for rpy and oseen
+    (= I/γ₀ at a = b/2), I/γ₀ for free draining; the Oseen pair term does not depend on a.
+    """
     pos = np.asarray(pos, dtype=np.float64)
     n = len(pos)
     H = np.zeros((3 * n, 3 * n))
     for i in range(n):
-        if kind == "rpy":
-            H[3 * i:3 * i + 3, 3 * i:3 * i + 3] = np.eye(3) / (6 * math.pi * ETA * A_RPY)
+        if kind in ("rpy", "oseen"):
+            H[3 * i:3 * i + 3, 3 * i:3 * i + 3] = np.eye(3) / (6 * math.pi * ETA * a)
         else:
             H[3 * i:3 * i + 3, 3 * i:3 * i + 3] = np.eye(3) / GAMMA0
         for j in range(n):
             if j != i:
-                H[3 * i:3 * i + 3, 3 * j:3 * j + 3] = _pair_block(pos[i] - pos[j], kind)
+                H[3 * i:3 * i + 3, 3 * j:3 * j + 3] = _pair_block(pos[i] - pos[j], kind, a=a)
     return H
 
 
@@ -148,17 +177,18 @@ def total_forces(pos, beads, cfg_model):
     """Sum of all terms for a ``ModelParams``-like object (attributes by name)."""
     m = cfg_model
     F = bond_energy_forces(pos, beads, m.bond_stiffness)[1]
-    F = F + bending_energy_forces(pos, beads, m.bending)[1]
+    bend = cosine_bending_energy_forces if getattr(m, "bending_form", "harmonic") == "cosine" else bending_energy_forces
+    F = F + bend(pos, beads, m.bending)[1]
     F = F + field_energy_forces(pos, beads, m.field, m.bending)[1]
     if len(pos) > beads and m.yukawa_strength > 0:
         F = F + yukawa_energy_forces(pos, beads, m.yukawa_strength, m.yukawa_screening, m.yukawa_cutoff)[1]
     return F
 
 
-def velocities(pos, beads, cfg_model, kind):
-    """Deterministic bead velocities H·F from the reference."""
+def velocities(pos, beads, cfg_model, kind, a=A_RPY):
+    """Deterministic bead velocities H·F from the reference (bead radius ``a``)."""
     F = total_forces(pos, beads, cfg_model)
-    return (mobility(pos, kind) @ F.reshape(-1)).reshape(F.shape)
+    return (mobility(pos, kind, a) @ F.reshape(-1)).reshape(F.shape)
 
 
 def filament_positions(n_filaments, beads, rng, jitter=0.1, spacing=1.5):

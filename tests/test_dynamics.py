@@ -99,3 +99,68 @@ def test_frozen_and_rigid_runs_keep_their_shape(simulation_factory):
         d1 = np.linalg.norm(x1[k][:, None] - x1[k][None], axis=-1)
         assert np.abs(d1 - d0).max() < 1e-6
     assert np.ptp(x1[2, :, 2]) > 0.1  # the flexible one bent
+
+
+def _fd_hessian_cosine(pos, beads, kb, kappa, eps=1e-6):
+    """−∂F/∂r of the reference bonds + cosine bending, central differences."""
+    def forces(p):
+        return ref.bond_energy_forces(p, beads, kb)[1] + ref.cosine_bending_energy_forces(p, beads, kappa)[1]
+
+    n = pos.size
+    K = np.empty((n, n))
+    for j in range(n):
+        p = pos.reshape(-1).copy()
+        p[j] += eps
+        fp = forces(p.reshape(-1, 3))
+        p[j] -= 2 * eps
+        fm = forces(p.reshape(-1, 3))
+        K[:, j] = -(fp - fm).reshape(-1) / (2 * eps)
+    return K
+
+
+def test_bonded_hessian_cosine_equals_finite_differences(rng):
+    """bending_form = "cosine": the position-dependent analytic Hessian, per filament of a batch."""
+    N, kb, kappa = 8, 100.0, 1.7
+    pos = np.concatenate([np.cumsum(rng.normal(0.0, 0.6, size=(N, 3)), axis=0) for _ in range(2)])
+    pos.setflags(write=False)
+    K = bonded_hessian(pos, N, kb, kappa, bending_form="cosine")
+    assert K.shape == (2, 3 * N, 3 * N)
+    for k in range(2):
+        Kn = _fd_hessian_cosine(pos[k * N:(k + 1) * N], N, kb, kappa)
+        np.testing.assert_allclose(K[k], Kn, rtol=1e-6, atol=1e-6)
+        np.testing.assert_allclose(K[k], K[k].T, atol=1e-12)
+    assert np.abs(K[0] - bonded_hessian(pos[:N], N, kb, kappa)).max() > 1e-2  # differs from the harmonic one
+
+
+def test_dynamics_uses_the_configured_bending_form(simulation_factory, rng):
+    """The Jacobian blocks the integrators read follow model.bending_form."""
+    sim = simulation_factory(model=dict(beads=9, filaments=2, bending_form="cosine"), initial=dict(separation=6.0))
+    pos = sim.positions + rng.normal(0.0, 0.2, size=sim.positions.shape)
+    _, K = sim.dynamics.flexible_blocks(pos)
+    for k in range(2):
+        want = bonded_hessian(pos[9 * k:9 * (k + 1)], 9, 100.0, 1.0, bending_form="cosine")
+        np.testing.assert_allclose(K[k], want, rtol=1e-13, atol=1e-12)
+        np.testing.assert_allclose(sim.dynamics.stiffness(pos, k), want, rtol=1e-13, atol=1e-12)
+
+
+@pytest.mark.filterwarnings("ignore:the paper.s Oseen mobility is not positive definite")
+@pytest.mark.parametrize("kind", ["rpy", "oseen"])
+@pytest.mark.parametrize("method", ["dense", "numba", "fmm"])
+def test_radius_reaches_every_product_path(model_factory, kind, method, rng):
+    """hydrodynamics.radius = 0.3: the Dynamics velocity (dense, numba and FMM products) and the
+    batched self-mobility blocks the integrators use equal the loop reference with a = 0.3."""
+    if method == "fmm":
+        pytest.importorskip("fmm3dpy")
+    from openmm_sedim.engine.simulation import SedimentationSimulation
+
+    a, N = 0.3, 9
+    sim = SedimentationSimulation(model_factory(model=dict(beads=N, filaments=3, field=800.0),
+                                                hydrodynamics=dict(mobility=kind, method=method, radius=a),
+                                                initial=dict(separation=3.0)))
+    pos = sim.positions + rng.normal(0.0, 0.1, size=sim.positions.shape)
+    want = ref.velocities(pos, N, sim.config.model, kind, a)
+    tol = 1e-5 if method == "fmm" else 1e-12
+    assert np.linalg.norm(sim.dynamics.velocity(pos) - want) <= tol * np.linalg.norm(want)
+    H, _ = sim.dynamics.flexible_blocks(pos)
+    for k in range(3):
+        np.testing.assert_allclose(H[k], ref.mobility(pos[k * N:(k + 1) * N], kind, a), rtol=1e-12, atol=1e-14)

@@ -169,3 +169,108 @@ def test_yukawa_acts_only_between_filaments(model_factory):
     U, F = _group_state(ctx, FORCE_GROUPS["yukawa"])
     assert U > 0 and np.all(F[:5, 2] < 0) and np.all(F[5:, 2] > 0)  # repulsive
     np.testing.assert_allclose(F.sum(axis=0), 0.0, atol=1e-10)  # Newton's third law
+
+
+# ----------------------------------------------------------------------------- bending forms
+def _unit_bond_chain(rng, N, theta_scale):
+    """A chain with every bond of length exactly b = 1 and random bond angles ~ theta_scale."""
+    x = np.zeros((N, 3))
+    t = np.array([1.0, 0.0, 0.0])
+    for i in range(1, N):
+        t = t + theta_scale * rng.standard_normal(3)
+        t /= np.linalg.norm(t)
+        x[i] = x[i - 1] + t
+    return x
+
+
+def test_cosine_reference_forces_are_minus_gradient(rng):
+    """The reference cosine form is self-consistent: F = −∇U by central differences."""
+    N = 6
+    pos = ref.filament_positions(3, N, rng, jitter=0.3, spacing=1.2)
+    F = ref.cosine_bending_energy_forces(pos, N, 1.7)[1]
+    Fn = ref.numerical_forces(lambda p: ref.cosine_bending_energy_forces(p, N, 1.7)[0], pos)
+    assert _rel(F, Fn) < 1e-7
+
+
+@pytest.mark.parametrize("platform", PLATFORMS)
+@pytest.mark.parametrize("nf,N,kappa", [(1, 5, 1.0), (3, 7, 2.5), (2, 31, 0.5)])
+def test_cosine_bending_group_matches_reference(model_factory, rng, platform, nf, N, kappa):
+    """model.bending_form = "cosine": the OpenMM bending group, its energy and the total
+    force equal the independent loop reference (κ/b) Σ (1 − cos θ)."""
+    model = model_factory(model=dict(beads=N, filaments=nf, bending=kappa, bending_form="cosine"),
+                          initial=dict(separation=1.5))
+    pos = ref.filament_positions(nf, N, rng, jitter=0.3, spacing=1.3)
+    ctx = make_context(model.system, platform, 1)
+    ctx.setPositions(pos)
+    U, F = _group_state(ctx, FORCE_GROUPS["bending"])
+    Ur, Fr = ref.cosine_bending_energy_forces(pos, N, kappa)
+    assert _rel(F, Fr) < TOL[platform]
+    assert abs(U - Ur) <= TOL[platform] * abs(Ur)
+    assert _rel(F, ref.bending_energy_forces(pos, N, kappa)[1]) > 1e-2  # not the harmonic form
+    Ft = np.array(ctx.getState(getForces=True).getForces(asNumpy=True)._value)
+    assert _rel(Ft, ref.total_forces(pos, N, model.config.model)) < TOL[platform]
+
+
+def test_cosine_bending_straight_chain_is_force_free(model_factory):
+    """At θ = 0 (the default straight start) the distance-only expression has a finite
+    (zero) force, where an angle()-based one would divide by sin(π)."""
+    model = model_factory(model=dict(beads=9, bending_form="cosine"))
+    ctx = make_context(model.system, "Reference", 1)
+    ctx.setPositions(model.positions)
+    U, F = _group_state(ctx, FORCE_GROUPS["bending"])
+    assert np.all(np.isfinite(F)) and np.max(np.abs(F)) < 1e-12 and abs(U) < 1e-12
+
+
+@pytest.mark.parametrize("form", ["harmonic", "cosine"])
+def test_numpy_bending_kernels_match_reference(form, rng):
+    from openmm_sedim.model import kernels
+
+    N = 8
+    pos = ref.filament_positions(3, N, rng, jitter=0.3, spacing=1.3)
+    pos.setflags(write=False)
+    fn = ref.bending_energy_forces if form == "harmonic" else ref.cosine_bending_energy_forces
+    Ur, Fr = fn(pos, N, 1.3)
+    assert _rel(kernels.bending_forces(pos, N, 1.3, form=form), Fr) < 1e-13
+    assert kernels.bending_energy(pos, N, 1.3, form=form) == pytest.approx(Ur, rel=1e-13)
+    with pytest.raises(ValueError, match="bending form"):
+        kernels.bending_forces(pos, N, form="worm")
+
+
+@pytest.mark.parametrize("theta", [0.05, 0.4, 1.2])
+def test_bending_forms_equal_energy_at_unit_bonds_and_differ_along_bonds(theta, rng):
+    """With every bond of length b the two energies are equal at any angle
+    (|R_{i+1} − R_i|² = 2b²(1 − cos θ)); their forces then differ only along the bond
+    length gradients: the difference is in the span of ∂l_i/∂r, so it vanishes after
+    projecting onto the fixed-bond-length tangent space."""
+    N = 9
+    x = _unit_bond_chain(rng, N, theta)
+    Uh, Fh = ref.bending_energy_forces(x, N, 1.0)
+    Uc, Fc = ref.cosine_bending_energy_forces(x, N, 1.0)
+    assert Uh == pytest.approx(Uc, rel=1e-12)
+    G = np.zeros((N - 1, 3 * N))  # rows: gradients of the bond lengths
+    for i in range(N - 1):
+        u = (x[i + 1] - x[i]) / np.linalg.norm(x[i + 1] - x[i])
+        G[i, 3 * i:3 * i + 3] = -u
+        G[i, 3 * i + 3:3 * i + 6] = u
+    Q, _ = np.linalg.qr(G.T)
+    d = (Fh - Fc).ravel()
+    resid = d - Q @ (Q.T @ d)
+    assert np.linalg.norm(resid) < 1e-12 * np.linalg.norm(Fc.ravel())
+    if theta >= 0.4:  # the bond-direction part is real at large angles
+        assert np.linalg.norm(d) > 1e-2 * np.linalg.norm(Fc.ravel())
+
+
+def test_bending_forms_agree_in_the_small_angle_limit(rng):
+    """The harmonic − cosine force difference is O(θ²) against forces O(θ):
+    the relative difference falls ∝ θ (measured: 4.4e-3, 4.4e-4, 4.4e-5 at θ ~ 1e-2, 1e-3, 1e-4)."""
+    N = 11
+    rel = []
+    thetas = [1e-2, 1e-3, 1e-4]
+    for th in thetas:
+        x = _unit_bond_chain(np.random.default_rng(7), N, th)
+        Fh = ref.bending_energy_forces(x, N, 1.0)[1]
+        Fc = ref.cosine_bending_energy_forces(x, N, 1.0)[1]
+        rel.append(np.linalg.norm(Fh - Fc) / np.linalg.norm(Fc))
+    slope = np.polyfit(np.log(thetas), np.log(rel), 1)[0]
+    assert abs(slope - 1.0) < 0.01
+    assert rel[-1] < 1e-4

@@ -163,3 +163,48 @@ def test_rpy_self_term_and_coincident_limit():
     H = mob.rpy_tensor(np.array([[0.0, 0, 0], [1e-12, 0, 0]]))
     np.testing.assert_allclose(H[:3, :3], np.eye(3) / ref.GAMMA0, rtol=1e-14)
     np.testing.assert_allclose(H[:3, 3:], np.eye(3) / ref.GAMMA0, atol=1e-10)
+
+
+# ----------------------------------------------------------------------------- bead radius
+@pytest.mark.parametrize("kind", ["rpy", "oseen"])
+@pytest.mark.parametrize("a", [0.3, 0.5, 0.75, 1.0])
+def test_radius_matches_independent_reference(kind, a, rng):
+    """hydrodynamics.radius: the dense tensor for bead radius a, overlaps included, equals the loop reference."""
+    pos = random_cloud(rng, 25, 3.0)
+    np.testing.assert_allclose(mob.mobility_matrix(pos, kind, a), ref.mobility(pos, kind, a), rtol=1e-12, atol=1e-14)
+    F = rng.standard_normal((25, 3))
+    np.testing.assert_allclose(mob.apply_mobility(pos, F, kind, a), (ref.mobility(pos, kind, a) @ F.ravel()).reshape(25, 3),
+                               rtol=1e-12, atol=1e-13)
+
+
+@pytest.mark.parametrize("kind", ["rpy", "oseen"])
+@pytest.mark.parametrize("a", [0.3, 1.0])
+def test_radius_stokes_self_mobility_and_fixed_far_field(kind, a, rng):
+    """At the fixed viscosity η = γ₀/(3πb): a lone bead moves at F/(6πηa) = (b/2a) F/γ₀ (Stokes),
+    and the far field is the Stokeslet 1/(8πηr)(I + r̂r̂) whatever a (RPY: plus (1/8πηr)(2a²/3r²)(I − 3r̂r̂))."""
+    F = rng.standard_normal((1, 3))
+    np.testing.assert_allclose(mob.apply_mobility(np.zeros((1, 3)), F, kind, a), F / (2 * a), rtol=1e-14)
+    r = 40.0
+    e = random_unit(rng)
+    H = mob.mobility_matrix(np.array([[0.0, 0, 0], r * e]), kind, a)[:3, 3:]
+    stokeslet = (np.eye(3) + np.outer(e, e)) / (8 * math.pi * ref.ETA * r)
+    extra = (2 * a * a / (3 * r * r)) * (np.eye(3) - 3 * np.outer(e, e)) / (8 * math.pi * ref.ETA * r) if kind == "rpy" else 0.0
+    np.testing.assert_allclose(H, stokeslet + extra, rtol=1e-12, atol=1e-16)
+
+
+def test_oseen_default_radius_is_exactly_eq6():
+    """a = b/2 maps to (γ₀, b) exactly, so the default is bit-identical to the paper's eq. 6."""
+    assert mob.oseen_parameters(0.5) == (1.0, 1.0)
+    pos = straight(9) + 0.01
+    assert np.array_equal(mob.mobility_matrix(pos, "oseen", 0.5), mob.oseen_tensor(pos))
+    assert np.array_equal(mob.mobility_matrix(pos, "rpy", 0.5), mob.rpy_tensor(pos))
+    with pytest.raises(ValueError, match="radius"):
+        mob.oseen_parameters(0.0)
+
+
+def test_smaller_radius_regularises_the_oseen_chain():
+    """A smaller bead radius raises the Oseen self term against the fixed far field: the straight
+    31-bead chain is indefinite at a = b/2 and positive definite at a = 0.3 b."""
+    x = straight(31)
+    assert mob.min_eigenvalue(mob.mobility_matrix(x, "oseen", 0.5)) < 0
+    assert mob.min_eigenvalue(mob.mobility_matrix(x, "oseen", 0.3)) > 0

@@ -206,7 +206,7 @@ def test_dispatcher_methods_agree(kind, n_fil, rng):
 
 def test_auto_threshold_choice(monkeypatch, rng):
     calls = []
-    monkeypatch.setattr(nk, "rpy_apply", lambda p, f: calls.append("numba") or dense.apply_mobility(p, f))
+    monkeypatch.setattr(nk, "rpy_apply", lambda p, f, **kw: calls.append("numba") or dense.apply_mobility(p, f))
     small = rng.normal(size=(dispatch.AUTO_NUMBA_MIN_BEADS - 1, 3)) * 5
     large = rng.normal(size=(dispatch.AUTO_NUMBA_MIN_BEADS, 3)) * 5
     dispatch.mobility_apply(small, small)

@@ -16,7 +16,8 @@ DEFAULTS = [
     ("model", "beads", 31), ("model", "filaments", 1), ("model", "field", 1000.0),
     ("model", "bond_stiffness", 100.0), ("model", "bending", 1.0),
     ("model", "yukawa_strength", 0.2), ("model", "yukawa_screening", 1.0), ("model", "yukawa_cutoff", 8.0),
-    ("hydrodynamics", "mobility", "rpy"), ("hydrodynamics", "method", "auto"),
+    ("model", "bending_form", "harmonic"),
+    ("hydrodynamics", "mobility", "rpy"), ("hydrodynamics", "method", "auto"), ("hydrodynamics", "radius", 0.5),
     ("noise", "amplitude", 0.0), ("noise", "kT", 0.0), ("noise", "seed", 1),
     ("integrator", "method", "rosenbrock"), ("integrator", "dt", 0.01), ("integrator", "tolerance", 1e-4),
     ("integrator", "dt_min", 1e-7), ("integrator", "dt_max", 100.0),
@@ -105,6 +106,7 @@ BAD_VALUES = [
     ("model", "field", math.nan), ("model", "field", math.inf), ("model", "bond_stiffness", 0.0),
     ("model", "yukawa_screening", 0.0), ("model", "bending", -0.1),
     ("hydrodynamics", "mobility", "stokes"), ("hydrodynamics", "mobility", 1),
+    ("hydrodynamics", "radius", 0.0), ("hydrodynamics", "radius", 11.0), ("model", "bending_form", "wlc"),
     ("noise", "kT", -1.0), ("noise", "seed", -1), ("noise", "amplitude", "small"),
     ("integrator", "method", "rk4"), ("integrator", "dt", 0.0), ("integrator", "dt", -0.01),
     ("integrator", "tolerance", 0.0), ("integrator", "tolerance", 2.0),
@@ -144,11 +146,24 @@ def test_boundaries_allowed(section, key, value):
     ({"initial": {"offset": [[0, 0, 1]]}}, "initial.offset[0]"),
     ({"initial": {"layout": "file"}}, "initial.positions"),
     ({"model": {"filaments": 3}, "filament": [{}, {}]}, "model.filaments"),
+    ({"hydrodynamics": {"mobility": "free", "radius": 0.3}}, "hydrodynamics.radius"),
 ])
 def test_cross_checks_name_key(d, key):
     with pytest.raises(ConfigError) as e:
         config_from_dict(d)
     assert e.value.key == key
+
+
+def test_radius_with_free_draining_names_both_keys():
+    """A bead radius has no effect on free draining: refused, naming both keys; the default
+    value and the radius with rpy / oseen are accepted (and survive a round trip)."""
+    with pytest.raises(ConfigError) as e:
+        config_from_dict({"hydrodynamics": {"mobility": "free", "radius": 0.3}})
+    assert e.value.key == "hydrodynamics.radius" and "hydrodynamics.mobility" in str(e.value)
+    assert config_from_dict({"hydrodynamics": {"mobility": "free"}}).hydrodynamics.radius == 0.5
+    for kind in ("rpy", "oseen"):
+        cfg = config_from_dict({"hydrodynamics": {"mobility": kind, "radius": 0.3}})
+        assert config_from_dict(cfg.to_dict()) == cfg
 
 
 def test_replace_validates():

@@ -49,6 +49,7 @@ class ModelParams:
     field: float = _p(1000.0, "field strength B = N f L²/κ [dimensionless]", 0.0, 1e8)
     bond_stiffness: float = _p(100.0, "bond stiffness k_b [κ/b³]", 0.0, 1e8, lo_open=True)
     bending: float = _p(1.0, "bending rigidity κ [κ]; 1 in reduced units", 0.0, 1e8)
+    bending_form: str = _p("harmonic", "bending energy: harmonic = the paper's eq. 2, (κ/2b³) Σ |R_{i+1} − R_i|² (also pushes along the bonds); cosine = (κ/b) Σ (1 − cos θ_i), θ_i the angle between consecutive bonds (the two are equal when every bond has length b)", choices=("harmonic", "cosine"))
     yukawa_strength: float = _p(0.2, "Yukawa prefactor ε between beads of different filaments [κ]; 0.2 gives the paper's minimal distance ≈ 5 b at B = 195", 0.0, 1e8)
     yukawa_screening: float = _p(1.0, "Yukawa screening length λ [b]", 0.0, 1e4, lo_open=True)
     yukawa_cutoff: float = _p(8.0, "Yukawa cutoff r_c [b] (force-shifted to zero there)", 0.0, 1e4, lo_open=True)
@@ -60,6 +61,7 @@ class HydroParams:
 
     mobility: str = _p("rpy", "mobility tensor", choices=("rpy", "oseen", "free"))
     method: str = _p("auto", "mobility product: dense matrix, matrix-free numba, or FMM", choices=("auto", "dense", "numba", "fmm"))
+    radius: float = _p(0.5, "hydrodynamic bead radius a [b] of rpy and oseen: self mobility 1/(6πηa) at the fixed viscosity η = γ₀/(3πb), so the bead friction is 6πηa = (2a/b) γ₀ and the far field 1/(8πηr) does not change; oseen becomes eq. 6 with the bead diameter 2a in place of b; a = b/2 gives the self term 1/γ₀. Not used by mobility = \"free\"", 0.0, 10.0, lo_open=True)
 
 
 @dataclass(frozen=True)
@@ -294,6 +296,10 @@ def config_from_dict(d: dict) -> Config:
                           "the adaptive step grows past the bond relaxation time and breaks equipartition")
     if secs["noise"].kT > 0 and secs["hydrodynamics"].mobility == "oseen":
         raise ConfigError("noise.kT", "thermal noise needs a positive-definite mobility; the paper's Oseen tensor is not (use mobility = \"rpy\" or \"free\")")
+    hydro = secs["hydrodynamics"]
+    if hydro.mobility == "free" and hydro.radius != HydroParams.radius:
+        raise ConfigError("hydrodynamics.radius", f"= {hydro.radius:g} has no effect with hydrodynamics.mobility = \"free\" "
+                          "(free draining has no bead radius); drop the key or use mobility = \"rpy\" or \"oseen\"")
     if n > 1 and model.yukawa_cutoff <= 0:
         raise ConfigError("model.yukawa_cutoff", "must be > 0")
     return Config(filament=filament, **secs)

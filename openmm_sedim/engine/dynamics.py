@@ -38,19 +38,33 @@ def make_context(system: openmm.System, platform: str = "Reference", threads: in
     return openmm.Context(system, openmm.VerletIntegrator(1.0), plat, props)
 
 
-def bonded_hessian(pos: np.ndarray, beads: int, k_bond: float, kappa: float, K_bend: np.ndarray | None = None) -> np.ndarray:
+def bonded_hessian(pos: np.ndarray, beads: int, k_bond: float, kappa: float, K_bend: np.ndarray | None = None,
+                   bending_form: str = "harmonic") -> np.ndarray:
     """Hessian ∂²U/∂r² of bonds + bending per filament.
 
     ``pos`` holds whole filaments, shape (m·N, 3); returns (m, 3N, 3N) — or (3N, 3N)
-    when ``pos`` is a single filament of shape (N, 3).  ``K_bend`` is the constant
-    bending Hessian kron(K, I₃), (3N, 3N) (computed if not given).
+    when ``pos`` is a single filament of shape (N, 3).  ``bending_form`` is
+    ``"harmonic"`` (the constant Hessian kron(K, I₃), (3N, 3N), passed as ``K_bend``
+    or computed) or ``"cosine"`` (position dependent, from
+    :func:`openmm_sedim.model.kernels.cosine_bending_hessian_blocks`; ``K_bend`` unused).
     """
     N = beads
     pos = np.asarray(pos, dtype=np.float64)
     m = len(pos) // N
-    if K_bend is None:
-        K_bend = np.kron(kernels.bending_matrix(N, kappa), np.eye(3))
-    K = np.repeat(K_bend[None], m, axis=0)
+    if bending_form == "cosine":
+        K = np.zeros((m, 3 * N, 3 * N))
+        tb = kernels.cosine_bending_hessian_blocks(pos, N, kappa).reshape(m, N - 2, 3, 3, 3, 3)
+        K6 = K.reshape(m, N, 3, N, 3)
+        j = np.arange(N - 2)
+        for a in range(3):  # the 3 × 3 bead pairs of each triplet
+            for c in range(3):
+                K6[:, j + a, :, j + c, :] += tb[:, :, a, :, c, :].transpose(1, 0, 2, 3)
+    elif bending_form == "harmonic":
+        if K_bend is None:
+            K_bend = np.kron(kernels.bending_matrix(N, kappa), np.eye(3))
+        K = np.repeat(K_bend[None], m, axis=0)
+    else:
+        raise ValueError(f"bending_form must be 'harmonic' or 'cosine', got {bending_form!r}")
     blocks = kernels.bond_hessian_blocks(pos, N, k_bond).reshape(m, N - 1, 3, 3)
     K5 = K.reshape(m, N, 3, N, 3)
     i = np.arange(N - 1)
@@ -85,6 +99,8 @@ class Dynamics:
         cfg = model.config.model
         self.k_bond = cfg.bond_stiffness
         self.kappa = cfg.bending
+        self.bending_form = cfg.bending_form
+        self.radius = model.config.hydrodynamics.radius
         self.B = cfg.field
         self.K_bend = np.kron(kernels.bending_matrix(model.beads, self.kappa), np.eye(3))
         self._H_cache = (None, None)  # (copy of the positions, dense H at them)
@@ -131,14 +147,14 @@ class Dynamics:
             fs = self.model.field_scale
             for idx in self.frozen:
                 p = pos[idx]
-                F[idx] = kernels.bending_forces(p, N, self.kappa) + kernels.field_forces(N, self.B, fs)
+                F[idx] = kernels.bending_forces(p, N, self.kappa, form=self.bending_form) + kernels.field_forces(N, self.B, fs)
         return F
 
     def mobility_matrix(self, pos: np.ndarray) -> np.ndarray:
         """Dense mobility (3n, 3n) at ``pos`` (the last one is cached, keyed by the positions' values)."""
         cached_pos, H = self._H_cache
         if cached_pos is None or not np.array_equal(cached_pos, pos):
-            H = mob.mobility_matrix(pos, self.mobility)
+            H = mob.mobility_matrix(pos, self.mobility, self.radius)
             self._H_cache = (np.array(pos, dtype=np.float64), H)
         return H
 
@@ -150,7 +166,7 @@ class Dynamics:
             return (self.mobility_matrix(pos) @ F.reshape(-1)).reshape(F.shape)
         from openmm_sedim.hydro.dispatch import mobility_apply
 
-        return mobility_apply(pos, F, kind=self.mobility, method=self.method)
+        return mobility_apply(pos, F, kind=self.mobility, method=self.method, radius=self.radius)
 
     def velocity(self, pos: np.ndarray) -> np.ndarray:
         """Bead velocities dr/dt, (n, 3) float64 [b/(γ₀b³/κ)]."""
@@ -174,12 +190,12 @@ class Dynamics:
         if self.model.n_filaments == 1:
             return self.mobility_matrix(pos)
         s = self.model.filament_slices()[k]
-        return mob.mobility_matrix(pos[s], self.mobility)
+        return mob.mobility_matrix(pos[s], self.mobility, self.radius)
 
     def stiffness(self, pos: np.ndarray, k: int) -> np.ndarray:
         """Hessian of the bonded energy of filament k, (3N, 3N)."""
         s = self.model.filament_slices()[k]
-        return bonded_hessian(pos[s], self.model.beads, self.k_bond, self.kappa, self.K_bend)
+        return bonded_hessian(pos[s], self.model.beads, self.k_bond, self.kappa, self.K_bend, self.bending_form)
 
     def flexible_blocks(self, pos: np.ndarray):
         """Self-mobility blocks H_kk and bonded Hessians K_k of all flexible filaments.
@@ -194,8 +210,8 @@ class Dynamics:
         elif self.mobility == "rpy" and self.method != "dense":
             from openmm_sedim.hydro.numba_kernels import rpy_blocks
 
-            H = rpy_blocks(x)
+            H = rpy_blocks(x, a=self.radius)
         else:
-            H = mob.mobility_matrix(x, self.mobility)
-        K = bonded_hessian(x.reshape(-1, 3), N, self.k_bond, self.kappa, self.K_bend)
+            H = mob.mobility_matrix(x, self.mobility, self.radius)
+        K = bonded_hessian(x.reshape(-1, 3), N, self.k_bond, self.kappa, self.K_bend, self.bending_form)
         return H, K

@@ -102,7 +102,7 @@ class SedimentationSimulation:
         """Warn (at start) when the mobility at the initial state is not positive definite."""
         if self.dynamics.mobility != "oseen" or self.model.n_beads > 3000:
             return None
-        lam = mob.min_eigenvalue(mob.mobility_matrix(self.positions, "oseen"))
+        lam = mob.min_eigenvalue(mob.mobility_matrix(self.positions, "oseen", self.dynamics.radius))
         if lam <= 0.0:
             warnings.warn(
                 f"the paper's Oseen mobility is not positive definite for the initial configuration "

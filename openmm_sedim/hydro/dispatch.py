@@ -68,7 +68,7 @@ import numpy as np
 
 from openmm_sedim.hydro import tensors as _dense
 from openmm_sedim.errors import ConfigError
-from openmm_sedim.units import GAMMA0
+from openmm_sedim.units import BEAD_RADIUS, GAMMA0
 from openmm_sedim.hydro.fmm import FMM_EPS, oseen_apply_fmm, rpy_apply_fmm
 from openmm_sedim.hydro import numba_kernels as nk
 
@@ -94,6 +94,7 @@ def mobility_apply(
     kind: str = "rpy",
     method: str = "auto",
     eps: float = FMM_EPS,
+    radius: float = BEAD_RADIUS,
 ) -> np.ndarray:
     """Bead velocities H·F of the named mobility by the named method.
 
@@ -111,6 +112,9 @@ def mobility_apply(
         (dense if numba is not importable).
     eps : float
         FMM precision, used only by ``method="fmm"``.
+    radius : float
+        Bead radius a [b] of ``"rpy"`` and ``"oseen"`` (see
+        :func:`openmm_sedim.hydro.tensors.oseen_parameters`); not used by ``"free"``.
 
     Returns
     -------
@@ -129,7 +133,12 @@ def mobility_apply(
         method = "numba" if (nk.HAVE_NUMBA and n >= AUTO_NUMBA_MIN_BEADS) else "dense"
     if method == "dense":
         p, f = nk._check_pair(pos, forces)
-        return _dense.apply_mobility(p, f, kind)
+        return _dense.apply_mobility(p, f, kind, radius)
+    if kind == "rpy":
+        if method == "numba":
+            return nk.rpy_apply(pos, forces, a=radius)
+        return rpy_apply_fmm(pos, forces, a=radius, eps=eps)
+    g, b = _dense.oseen_parameters(radius)
     if method == "numba":
-        return nk.rpy_apply(pos, forces) if kind == "rpy" else nk.oseen_apply(pos, forces)
-    return rpy_apply_fmm(pos, forces, eps=eps) if kind == "rpy" else oseen_apply_fmm(pos, forces, eps=eps)
+        return nk.oseen_apply(pos, forces, gamma0=g, b=b)
+    return oseen_apply_fmm(pos, forces, gamma0=g, b=b, eps=eps)

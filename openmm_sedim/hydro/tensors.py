@@ -15,9 +15,19 @@ Conventions (``shared/CONVENTIONS.md``):
   r ≥ 2a: (1/8πηr)[(1 + 2a²/3r²) I + (1 − 2a²/r²) r̂r̂],
   r < 2a: (1/6πηa)[(1 − 9r/32a) I + (3r/32a) r̂r̂].
 * Free draining: H = I/γ₀.
+
+Bead radius (config ``hydrodynamics.radius``): the viscosity η = γ₀/(3πb) is held
+fixed, so a bead of radius a has the friction 6πηa = (2a/b) γ₀ and the self
+mobility 1/(6πηa); the far field 1/(8πηr) does not depend on a.  For the Oseen
+form a sets the self term only: eq. 6 with the bead diameter 2a in place of b,
+δ_ij I/(6πηa) + (1 − δ_ij)(1/8πηr)(I + r̂r̂) (:func:`oseen_parameters`).
+Changing γ₀ instead at fixed self mobility would multiply H by a constant, i.e.
+rescale time only: the shapes and the thresholds are the same either way.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -97,23 +107,39 @@ def free_draining_tensor(pos: np.ndarray, gamma0: float = GAMMA0) -> np.ndarray:
     return np.broadcast_to(np.eye(3 * n) / gamma0, pos.shape[:-2] + (3 * n, 3 * n)).copy()
 
 
-def mobility_matrix(pos: np.ndarray, kind: str = "rpy") -> np.ndarray:
-    """Dense mobility of the named kind (``"rpy"``, ``"oseen"`` or ``"free"``)."""
+def oseen_parameters(radius: float = BEAD_RADIUS) -> tuple:
+    """``(gamma0, b)`` of :func:`oseen_tensor` for a bead radius a: (6πηa, 2a) = ((2a/b) γ₀, 2a).
+
+    Self term 1/(6πηa), pair term 3(2a)/(8·6πηa·r) = 1/(8πηr) whatever a; a = b/2
+    gives exactly (γ₀, b), the paper's eq. 6.
+    """
+    if not (isinstance(radius, (int, float)) and math.isfinite(radius) and radius > 0):
+        raise ValueError(f"radius must be a finite number > 0, got {radius!r}")
+    scale = radius / BEAD_RADIUS
+    return GAMMA0 * scale, BOND_LENGTH * scale
+
+
+def mobility_matrix(pos: np.ndarray, kind: str = "rpy", radius: float = BEAD_RADIUS) -> np.ndarray:
+    """Dense mobility of the named kind (``"rpy"``, ``"oseen"`` or ``"free"``) for bead radius ``radius`` [b].
+
+    ``radius`` is not used by ``"free"``.
+    """
     if kind == "rpy":
-        return rpy_tensor(pos)
+        return rpy_tensor(pos, a=radius)
     if kind == "oseen":
-        return oseen_tensor(pos)
+        g, b = oseen_parameters(radius)
+        return oseen_tensor(pos, gamma0=g, b=b)
     if kind == "free":
         return free_draining_tensor(pos)
     raise ConfigError("hydrodynamics.mobility", f"unknown mobility {kind!r}; allowed: {', '.join(MOBILITIES)}")
 
 
-def apply_mobility(pos: np.ndarray, forces: np.ndarray, kind: str = "rpy") -> np.ndarray:
+def apply_mobility(pos: np.ndarray, forces: np.ndarray, kind: str = "rpy", radius: float = BEAD_RADIUS) -> np.ndarray:
     """Bead velocities H·F for forces of shape (n, 3); dense reference path."""
     forces = np.asarray(forces, dtype=np.float64)
     if kind == "free":
         return forces / GAMMA0
-    H = mobility_matrix(pos, kind)
+    H = mobility_matrix(pos, kind, radius)
     return (H @ forces.reshape(-1)).reshape(forces.shape)
 
 

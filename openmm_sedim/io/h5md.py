@@ -59,7 +59,8 @@ ENGINE_SERIES = ("particles/all/position", "particles/all/velocity",
 
 CONVENTIONS = (
     "reduced units b = kappa = gamma0 = 1 (OpenMM labels: nm, kJ/mol, ps); "
-    "B = N f L^2/kappa with L = (N-1) b; mobility rpy (a = b/2), oseen (paper eq. 6) or free; "
+    "B = N f L^2/kappa with L = (N-1) b; mobility rpy or oseen (paper eq. 6) with bead radius a = hydrodynamics.radius "
+    "(default b/2, self mobility 1/(6 pi eta a) at fixed eta), or free; bending model.bending_form (harmonic = paper eq. 2, or cosine); "
     "see shared/CONVENTIONS.md"
 )
 

@@ -83,7 +83,7 @@ def build_model(config) -> Model:
     for _ in range(N * nf):
         system.addParticle(1.0)
     system.addForce(forces.make_bond_force(nf, N, m.bond_stiffness))
-    system.addForce(forces.make_bending_force(nf, N, m.bending))
+    system.addForce(forces.make_bending_force(nf, N, m.bending, form=m.bending_form))
     L = contour_length(N)
     system.addForce(forces.make_field_force(N * nf, m.field, m.bending / (N * L * L)))
     if nf > 1 and m.yukawa_strength > 0:

@@ -10,8 +10,9 @@ Two faces of the same physics:
 Energies (reduced units, κ = b = 1 by default):
 
 * bonds   U_b = (k_b/2) Σ (|R_i| − b)²,             R_i = r_{i+1} − r_i
-* bending U   = (κ/2b³) Σ |R_{i+1} − R_i|²           (paper eq. 2, three-body)
+* bending U   = (κ/2b³) Σ |R_{i+1} − R_i|²           (paper eq. 2, three-body; ``bending_form = "harmonic"``)
               = (κ/2b³) Σ (2|r₁₂|² + 2|r₂₃|² − |r₁₃|²)
+       or U   = (κ/b) Σ (1 − cos θ_i)                 (``bending_form = "cosine"``; equal when |R_i| = b)
 * field   U_G = f Σ z_i,  f = Bκ/(N L²)              (force −f ẑ on every bead)
 * Yukawa  U_Y = ε [y(r) − y(r_c) − (r − r_c) y'(r_c)],  y(r) = e^{−r/λ}/r,
   for beads of *different* filaments and r < r_c (force-shifted: energy and force
@@ -39,12 +40,28 @@ def make_bond_force(n_filaments: int, beads: int, k_bond: float, b: float = 1.0)
     return f
 
 
-def make_bending_force(n_filaments: int, beads: int, kappa: float, b: float = 1.0) -> openmm.CustomCompoundBondForce:
-    """Three-body bending (κ/2b³)|r₁ − 2r₂ + r₃|², written with distances only."""
-    f = openmm.CustomCompoundBondForce(
-        3, "0.5*k_bend*(2*distance(p1,p2)^2 + 2*distance(p2,p3)^2 - distance(p1,p3)^2)"
-    )
-    f.addGlobalParameter("k_bend", kappa / b**3)
+#: Energy of one triplet per ``model.bending_form``, and the value of its ``k_bend``.
+BENDING_EXPRESSIONS = {
+    # (κ/2b³)|r₁ − 2r₂ + r₃|² = (κ/2b³)(2|r₁₂|² + 2|r₂₃|² − |r₁₃|²)
+    "harmonic": "0.5*k_bend*(2*distance(p1,p2)^2 + 2*distance(p2,p3)^2 - distance(p1,p3)^2)",
+    # (κ/b)(1 − cos θ), cos θ = R₁·R₂/(|R₁||R₂|) and 2 R₁·R₂ = |r₁₃|² − |r₁₂|² − |r₂₃|²:
+    # distances only, smooth at θ = 0 (the straight chain), unlike angle().
+    "cosine": "k_bend*(1 - (distance(p1,p3)^2 - distance(p1,p2)^2 - distance(p2,p3)^2)"
+              "/(2*distance(p1,p2)*distance(p2,p3)))",
+}
+
+
+def make_bending_force(n_filaments: int, beads: int, kappa: float, b: float = 1.0,
+                       form: str = "harmonic") -> openmm.CustomCompoundBondForce:
+    """Three-body bending of every triplet, written with distances only.
+
+    ``form = "harmonic"``: (κ/2b³)|r₁ − 2r₂ + r₃|² (paper eq. 2), ``k_bend`` = κ/b³;
+    ``form = "cosine"``: (κ/b)(1 − cos θ), ``k_bend`` = κ/b.
+    """
+    if form not in BENDING_EXPRESSIONS:
+        raise ValueError(f"bending form must be one of {', '.join(BENDING_EXPRESSIONS)}, got {form!r}")
+    f = openmm.CustomCompoundBondForce(3, BENDING_EXPRESSIONS[form])
+    f.addGlobalParameter("k_bend", kappa / b**3 if form == "harmonic" else kappa / b)
     for m in range(n_filaments):
         o = m * beads
         for i in range(beads - 2):

@@ -28,19 +28,104 @@ def bond_forces(pos: np.ndarray, beads: int, k_bond: float, b: float = 1.0) -> n
     return F.reshape(-1, 3)
 
 
-def bending_forces(pos: np.ndarray, beads: int, kappa: float = 1.0, b: float = 1.0) -> np.ndarray:
-    """Bending forces −∂U/∂r of U = (κ/2b³) Σ |r_i − 2r_{i+1} + r_{i+2}|², shape (n, 3)."""
+#: Values of ``model.bending_form``.
+BENDING_FORMS = ("harmonic", "cosine")
+
+
+def _bending_form(form: str) -> str:
+    if form not in BENDING_FORMS:
+        raise ValueError(f"bending form must be one of {', '.join(BENDING_FORMS)}, got {form!r}")
+    return form
+
+
+def _bond_pairs(x: np.ndarray):
+    """Consecutive bond vectors u = R_i, v = R_{i+1} of every triplet, their lengths and cos θ."""
+    R = np.diff(x, axis=1)
+    u, v = R[:, :-1], R[:, 1:]
+    lu = np.linalg.norm(u, axis=2)
+    lv = np.linalg.norm(v, axis=2)
+    c = np.einsum("mik,mik->mi", u, v) / (lu * lv)
+    return u, v, lu, lv, c
+
+
+def bending_energy(pos: np.ndarray, beads: int, kappa: float = 1.0, b: float = 1.0, form: str = "harmonic") -> float:
+    """Bending energy [κ/b] of all filaments.
+
+    ``"harmonic"`` (paper eq. 2): U = (κ/2b³) Σ |r_i − 2r_{i+1} + r_{i+2}|²;
+    ``"cosine"``: U = (κ/b) Σ (1 − cos θ_i), θ_i the angle between bonds i and i + 1.
+    Both equal (κ/b) Σ (1 − cos θ_i) when every bond has length b.
+    """
     x = _as_chains(pos, beads)
-    c = x[:, :-2] - 2.0 * x[:, 1:-1] + x[:, 2:]
-    g = np.zeros_like(x)  # gradient
-    g[:, :-2] += c
-    g[:, 1:-1] -= 2.0 * c
-    g[:, 2:] += c
-    return (-(kappa / b**3) * g).reshape(-1, 3)
+    if _bending_form(form) == "harmonic":
+        c = x[:, :-2] - 2.0 * x[:, 1:-1] + x[:, 2:]
+        return float(0.5 * kappa / b**3 * np.sum(c * c))
+    return float(kappa / b * np.sum(1.0 - _bond_pairs(x)[4]))
+
+
+def bending_forces(pos: np.ndarray, beads: int, kappa: float = 1.0, b: float = 1.0, form: str = "harmonic") -> np.ndarray:
+    """Bending forces −∂U/∂r of :func:`bending_energy`, shape (n, 3)."""
+    x = _as_chains(pos, beads)
+    g = np.zeros_like(x)  # gradient of |c|²/2 (harmonic), of cos θ (cosine)
+    if _bending_form(form) == "harmonic":
+        c = x[:, :-2] - 2.0 * x[:, 1:-1] + x[:, 2:]
+        g[:, :-2] += c
+        g[:, 1:-1] -= 2.0 * c
+        g[:, 2:] += c
+        return (-(kappa / b**3) * g).reshape(-1, 3)
+    u, v, lu, lv, c = _bond_pairs(x)
+    uh, vh = u / lu[..., None], v / lv[..., None]
+    gu = (vh - c[..., None] * uh) / lu[..., None]  # ∂cos θ/∂u
+    gv = (uh - c[..., None] * vh) / lv[..., None]  # ∂cos θ/∂v
+    # u = r_{i+1} − r_i, v = r_{i+2} − r_{i+1};  U = (κ/b)(1 − cos θ), so F = (κ/b) ∇cos θ
+    g[:, :-2] -= gu
+    g[:, 1:-1] += gu - gv
+    g[:, 2:] += gv
+    return ((kappa / b) * g).reshape(-1, 3)
+
+
+def cosine_bending_hessian_blocks(pos: np.ndarray, beads: int, kappa: float = 1.0, b: float = 1.0) -> np.ndarray:
+    """Hessian of (κ/b)(1 − cos θ) of every triplet, shape (n_triplets, 3, 3, 3, 3).
+
+    Entry [t, a, :, c, :] is the 3×3 block ∂²U_t/∂r_a∂r_c for the beads a, c ∈ {0, 1, 2}
+    of triplet t (beads i, i + 1, i + 2).  With u = r₁ − r₀, v = r₂ − r₁, û, v̂ unit,
+    c = û·v̂ and P_u = I − ûû:
+
+        ∂²c/∂u² = [−(v̂û + ûv̂) + 3c ûû − c I]/|u|²,
+        ∂²c/∂u∂v = [P_u − v̂v̂ + c ûv̂]/(|u||v|)   (i.e. I − ûû − v̂v̂ + c ûv̂),
+        ∂²c/∂v² = [−(ûv̂ + v̂û) + 3c v̂v̂ − c I]/|v|²,
+
+    mapped to the beads by u = r₁ − r₀, v = r₂ − r₁.
+    """
+    x = _as_chains(pos, beads)
+    u, v, lu, lv, c = _bond_pairs(x)
+    u, v, lu, lv, c = (a.reshape((-1,) + a.shape[2:]) for a in (u, v, lu, lv, c))
+    uh, vh = u / lu[:, None], v / lv[:, None]
+    eye = np.eye(3)[None]
+    cc = c[:, None, None]
+    uu = uh[:, :, None] * uh[:, None, :]
+    vv = vh[:, :, None] * vh[:, None, :]
+    uv = uh[:, :, None] * vh[:, None, :]
+    vu = np.swapaxes(uv, 1, 2)
+    Cuu = (-(vu + uv) + 3.0 * cc * uu - cc * eye) / (lu * lu)[:, None, None]
+    Cvv = (-(uv + vu) + 3.0 * cc * vv - cc * eye) / (lv * lv)[:, None, None]
+    Cuv = (eye - uu - vv + cc * uv) / (lu * lv)[:, None, None]
+    Cvu = np.swapaxes(Cuv, 1, 2)
+    k = -kappa / b  # U = (κ/b)(1 − c)
+    out = np.empty((len(c), 3, 3, 3, 3))
+    out[:, 0, :, 0] = k * Cuu
+    out[:, 0, :, 1] = k * (Cuv - Cuu)
+    out[:, 0, :, 2] = -k * Cuv
+    out[:, 1, :, 0] = k * (Cvu - Cuu)
+    out[:, 1, :, 1] = k * (Cuu - Cuv - Cvu + Cvv)
+    out[:, 1, :, 2] = k * (Cuv - Cvv)
+    out[:, 2, :, 0] = -k * Cvu
+    out[:, 2, :, 1] = k * (Cvu - Cvv)
+    out[:, 2, :, 2] = k * Cvv
+    return out
 
 
 def bending_matrix(beads: int, kappa: float = 1.0, b: float = 1.0) -> np.ndarray:
-    """The constant bending stiffness K (beads × beads) with F_bend = −K x per coordinate."""
+    """The constant bending stiffness K (beads × beads) of the harmonic form, F_bend = −K x per coordinate."""
     D = np.zeros((beads - 2, beads))
     i = np.arange(beads - 2)
     D[i, i], D[i, i + 1], D[i, i + 2] = 1.0, -2.0, 1.0
