@@ -14,9 +14,13 @@ from openmm_sedim.model.modes import mode_amplitudes
 from openmm_sedim.config.params import IntegratorParams
 
 
-def fixed_rosenbrock(h):
-    """ROS2 that never adapts: step h (dt_max = h) and a tolerance no error reaches."""
-    return RosenbrockW(h, tolerance=1e9, dt_min=1e-12, dt_max=h)
+def fixed_rosenbrock(h, scheme="ros2"):
+    """Rosenbrock that never adapts: step h (dt_max = h) and a tolerance no error reaches."""
+    return RosenbrockW(h, tolerance=1e9, dt_min=1e-12, dt_max=h, scheme=scheme)
+
+
+def fixed_ros34pw2(h):
+    return fixed_rosenbrock(h, "ros34pw2")
 
 
 def integrate(integ, dyn, p0, T):
@@ -57,6 +61,7 @@ def bent_relaxation(simulation_factory):
 ORDER_TABLE = [
     ("euler", ExplicitEuler, [0.002, 0.001, 0.0005], 1),
     ("rosenbrock", fixed_rosenbrock, [0.004, 0.002, 0.001, 0.0005], 2),
+    ("ros34pw2", fixed_ros34pw2, [0.008, 0.004, 0.002, 0.001], 3),
 ]
 
 

@@ -19,6 +19,14 @@ from openmm_sedim.hydro import tensors as mob
 from openmm_sedim.errors import ConfigError
 
 
+#: Beads per filament from which nothing builds a dense 3N×3N matrix for it: ``method =
+#: "auto"`` takes the matrix-free product for one filament too, and the implicit
+#: integrators solve by preconditioned GMRES (:mod:`openmm_sedim.engine.linsolve`)
+#: instead of dense LU.  Measured crossover of a whole Rosenbrock step (one filament,
+#: B = 1000, ``scripts/bench_scaling.py``): see the README performance table.
+LONG_FILAMENT_BEADS = 200
+
+
 def make_context(system: openmm.System, platform: str = "Reference", threads: int = 1) -> openmm.Context:
     """An OpenMM Context used only to evaluate forces (its integrator is never stepped).
 
@@ -75,6 +83,46 @@ def bonded_hessian(pos: np.ndarray, beads: int, k_bond: float, kappa: float, K_b
     return K[0] if pos.ndim == 2 and m == 1 and len(pos) == N else K
 
 
+def block_sparse(rows: np.ndarray, cols: np.ndarray, blocks: np.ndarray, n_blocks: int):
+    """CSR matrix (3·n_blocks)² with the 3×3 ``blocks`` at block positions (rows, cols), summed where repeated."""
+    import scipy.sparse as sp
+
+    a = np.arange(3)
+    r = (3 * np.asarray(rows)[:, None, None] + a[None, :, None]) + 0 * a[None, None, :]
+    c = (3 * np.asarray(cols)[:, None, None] + a[None, None, :]) + 0 * a[None, :, None]
+    return sp.csr_matrix((np.asarray(blocks, dtype=np.float64).ravel(), (r.ravel(), c.ravel())),
+                         shape=(3 * n_blocks, 3 * n_blocks))
+
+
+def bonded_hessian_sparse(pos: np.ndarray, beads: int, k_bond: float, kappa: float, bending_form: str = "harmonic"):
+    """Sparse twin of :func:`bonded_hessian`: the block-diagonal Hessian of all filaments in ``pos``
+    (m·N, 3) as one (3mN, 3mN) CSR matrix (block bandwidth 2; memory O(mN))."""
+    import scipy.sparse as sp
+
+    N = beads
+    pos = np.asarray(pos, dtype=np.float64)
+    m = len(pos) // N
+    blocks = kernels.bond_hessian_blocks(pos, N, k_bond)  # (m(N-1), 3, 3)
+    i = (np.arange(m)[:, None] * N + np.arange(N - 1)[None, :]).ravel()
+    rows = [i, i + 1, i, i + 1]
+    cols = [i, i + 1, i + 1, i]
+    parts = [blocks, blocks, -blocks, -blocks]
+    if bending_form == "cosine":
+        tb = kernels.cosine_bending_hessian_blocks(pos, N, kappa)  # (m(N-2), 3, 3, 3, 3)
+        j = (np.arange(m)[:, None] * N + np.arange(N - 2)[None, :]).ravel()
+        for a in range(3):
+            for c in range(3):
+                rows.append(j + a)
+                cols.append(j + c)
+                parts.append(tb[:, a, :, c, :])
+    elif bending_form != "harmonic":
+        raise ValueError(f"bending_form must be 'harmonic' or 'cosine', got {bending_form!r}")
+    K = block_sparse(np.concatenate(rows), np.concatenate(cols), np.concatenate(parts), m * N)
+    if bending_form == "harmonic":
+        K = K + sp.kron(sp.kron(sp.identity(m, format="csr"), kernels.bending_matrix_sparse(N, kappa)), sp.identity(3))
+    return K.tocsr()
+
+
 class Dynamics:
     """Right-hand side of the equation of motion for one model.
 
@@ -102,7 +150,7 @@ class Dynamics:
         self.bending_form = cfg.bending_form
         self.radius = model.config.hydrodynamics.radius
         self.B = cfg.field
-        self.K_bend = np.kron(kernels.bending_matrix(model.beads, self.kappa), np.eye(3))
+        self._K_bend = None  # dense kron(K_bend, I3), built on first use (direct solves only)
         self._H_cache = (None, None)  # (copy of the positions, dense H at them)
         sl = model.filament_slices()
         self.flexible = [k for k, kind in enumerate(model.kinds) if kind == "flexible"]
@@ -116,6 +164,16 @@ class Dynamics:
         #: errors smaller than the random kick of the same step.
         self.noise_variance_rate = 2.0 * (noise.amplitude + noise.kT)
 
+    @property
+    def K_bend(self) -> np.ndarray:
+        """The constant dense bending Hessian kron(K, I₃), (3N, 3N), built on first use."""
+        if self._K_bend is None:
+            self._K_bend = np.kron(kernels.bending_matrix(self.model.beads, self.kappa), np.eye(3))
+        return self._K_bend
+
+    def _harmonic_K_bend(self):
+        return self.K_bend if self.bending_form == "harmonic" else None
+
     def noise_rms(self, dt: float) -> float:
         """RMS random displacement of one coordinate in a step dt [b]."""
         return (self.noise_variance_rate * dt) ** 0.5
@@ -123,14 +181,19 @@ class Dynamics:
     # ------------------------------------------------------------------ pieces
     def _use_dense(self) -> bool:
         """Dense H for the product?  Frozen/rigid bodies need the matrix; a single
-        filament reuses the H that the implicit integrator's Jacobian needs anyway;
-        otherwise ``"auto"`` leaves the choice to :func:`mobility_fast.mobility_apply`
+        filament below :data:`LONG_FILAMENT_BEADS` beads reuses the H that the implicit
+        integrator's direct solve needs anyway; otherwise ``"auto"`` leaves the choice to :func:`mobility_fast.mobility_apply`
         (matrix-free numba from 64 beads, about 8× faster than dense at 100 beads)."""
         if self.method == "dense" or self.frozen or self.rigid:
             return True
         if self.method == "auto":
-            return self.model.n_filaments == 1
+            return self.model.n_filaments == 1 and self.model.beads < LONG_FILAMENT_BEADS
         return False
+
+    @property
+    def matrix_free(self) -> bool:
+        """True when the product H·F builds no dense mobility matrix."""
+        return not self._dense
 
     def set_field(self, B: float) -> None:
         """Change the field strength B in the live context."""
@@ -195,7 +258,7 @@ class Dynamics:
     def stiffness(self, pos: np.ndarray, k: int) -> np.ndarray:
         """Hessian of the bonded energy of filament k, (3N, 3N)."""
         s = self.model.filament_slices()[k]
-        return bonded_hessian(pos[s], self.model.beads, self.k_bond, self.kappa, self.K_bend, self.bending_form)
+        return bonded_hessian(pos[s], self.model.beads, self.k_bond, self.kappa, self._harmonic_K_bend(), self.bending_form)
 
     def flexible_blocks(self, pos: np.ndarray):
         """Self-mobility blocks H_kk and bonded Hessians K_k of all flexible filaments.
@@ -213,5 +276,5 @@ class Dynamics:
             H = rpy_blocks(x, a=self.radius)
         else:
             H = mob.mobility_matrix(x, self.mobility, self.radius)
-        K = bonded_hessian(x.reshape(-1, 3), N, self.k_bond, self.kappa, self.K_bend, self.bending_form)
+        K = bonded_hessian(x.reshape(-1, 3), N, self.k_bond, self.kappa, self._harmonic_K_bend(), self.bending_form)
         return H, K

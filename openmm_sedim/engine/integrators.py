@@ -18,23 +18,30 @@ positions and the step actually taken; the driver adds noise and reports.
   h is far above the bond relaxation time.  (Adding the noise after a stiff
   implicit step, as the adaptive integrator would, inflates ⟨δl²⟩ roughly
   by (1 + λh)²/(2λh) and is refused for k_BT > 0.)
-* :class:`RosenbrockW` — the two-stage, second-order Rosenbrock-W method ROS2
-  (Verwer, Spee, Blom & Hundsdorfer, SIAM J. Sci. Comput. 20, 1456 (1999)),
-  γ = 1 + 1/√2::
+* :class:`RosenbrockW` — adaptive Rosenbrock-W, by default the two-stage,
+  second-order ROS2 (Verwer, Spee, Blom & Hundsdorfer, SIAM J. Sci. Comput. 20,
+  1456 (1999)), γ = 1 + 1/√2::
 
       (I − γ h W) k₁ = v(r)
       (I − γ h W) k₂ = v(r + h k₁) − 2 k₁
       r₁ = r + (3/2) h k₁ + (1/2) h k₂
 
+  or (``scheme="ros34pw2"``) the four-stage ROS34PW2 of Rang & Angermann, order 3 as
+  a W-method with an embedded order-2 solution (:class:`RosenbrockTableau` holds
+  either in the transformed form of Hairer & Wanner),
   with W = −H_kk K_k block-diagonal over filaments (H_kk the filament's self
   mobility, K_k the Hessian of its bond + bending energy).  A W-method keeps its
   order for any W, so neglecting ∂H/∂r and the inter-filament blocks costs
-  stability margin, never accuracy.  The embedded first-order solution r + h k₁
-  (linearly implicit Euler) gives the error estimate e = (h/2)(k₁ + k₂); a step is
+  stability margin, never accuracy.  The embedded solution (for ROS2 the linearly
+  implicit Euler r + h k₁) gives the error estimate e (ROS2: (h/2)(k₁ + k₂)); a step is
   accepted when RMS(e) ≤ tolerance (an absolute length in b) + the RMS random
   displacement of the same step (√(2(D + k_BT/γ₀)h) when there is noise: a
   deterministic error below the step's own random kick is not resolved), and the
-  next step is h·min(5, max(0.2, 0.9·(tol/RMS(e))^{1/2})).
+  next step is h·min(5, max(0.2, 0.9·(tol/RMS(e))^{1/p})), p the order.
+
+Both linearly implicit integrators solve (I + g H_kk K_k) x = b with the shared
+solver of :mod:`openmm_sedim.engine.linsolve` (composition): dense LU for short
+filaments, preconditioned GMRES on the matrix-free product for long ones.
 """
 
 from __future__ import annotations
@@ -43,8 +50,8 @@ import math
 
 import numpy as np
 import openmm.unit as u
-import scipy.linalg as sla
 
+from openmm_sedim.engine.linsolve import LINEAR_SOLVERS, LinearSolveError, make_linear_solver
 from openmm_sedim.errors import BlowUpError
 
 GAMMA_ROS2 = 1.0 + 1.0 / math.sqrt(2.0)
@@ -92,8 +99,82 @@ class ExplicitEuler(_Base):
         return self._accept_fixed(pos + h * dyn.velocity(pos), h, t, "an explicit Euler")
 
 
-class RosenbrockW(_Base):
-    """Adaptive second-order Rosenbrock-W (ROS2) with an embedded error estimate.
+class RosenbrockTableau:
+    """Coefficients of an s-stage Rosenbrock-W method in the form of Hairer & Wanner (IV.7.4).
+
+    Given α (strictly lower), Γ (lower, constant diagonal γ), weights b and embedded
+    weights b̂, the stages are taken in the transformed variables (no product with W)::
+
+        (I − γ h W) w_i = v(r + γh Σ_{j<i} a_ij w_j) + γ Σ_{j<i} c_ij w_j
+        r₁ = r + γh Σ m_i w_i,     error = γh Σ (m_i − m̂_i) w_i
+
+    with A = αΓ⁻¹, C = diag(1/γ) − Γ⁻¹, m = bΓ⁻¹, m̂ = b̂Γ⁻¹.
+    """
+
+    def __init__(self, name: str, order: int, alpha, Gamma, b, bhat):
+        Gamma = np.asarray(Gamma, dtype=np.float64)
+        Gi = np.linalg.inv(Gamma)
+        self.name = name
+        self.order = int(order)  # of the propagated solution; the embedded one has order − 1
+        self.gamma = float(Gamma[0, 0])
+        self.stages = len(Gamma)
+        self.a = np.asarray(alpha, dtype=np.float64) @ Gi
+        self.c = np.diag(1.0 / np.diag(Gamma)) - Gi
+        self.m = np.asarray(b, dtype=np.float64) @ Gi
+        self.e = self.m - np.asarray(bhat, dtype=np.float64) @ Gi
+        #: Stages that need a new velocity evaluation (a row of A that is not zero).
+        self.new_velocity = [i > 0 and bool(np.any(self.a[i, :i] != 0.0)) for i in range(self.stages)]
+
+
+#: ROS2 (Verwer et al. 1999): two stages, order 2 for any W, embedded order 1, L-stable.
+ROS2 = RosenbrockTableau(
+    "ros2", 2, [[0.0, 0.0], [1.0, 0.0]], [[GAMMA_ROS2, 0.0], [-2.0 * GAMMA_ROS2, GAMMA_ROS2]], [0.5, 0.5], [1.0, 0.0])
+
+#: ROS34PW2 (Rang & Angermann, BIT 45, 761 (2005)): four stages, order 3 as a
+#: W-method, embedded order 2, L-stable and stiffly accurate.
+ROS34PW2 = RosenbrockTableau(
+    "ros34pw2", 3,
+    [[0.0, 0.0, 0.0, 0.0],
+     [8.7173304301691801e-01, 0.0, 0.0, 0.0],
+     [8.4457060015369423e-01, -1.1299064236484185e-01, 0.0, 0.0],
+     [0.0, 0.0, 1.0, 0.0]],
+    [[4.3586652150845900e-01, 0.0, 0.0, 0.0],
+     [-8.7173304301691801e-01, 4.3586652150845900e-01, 0.0, 0.0],
+     [-9.0338057013044082e-01, 5.4180672388095326e-02, 4.3586652150845900e-01, 0.0],
+     [2.4212380706095346e-01, -1.2232505839045147e+00, 5.4526025533510214e-01, 4.3586652150845900e-01]],
+    [2.4212380706095346e-01, -1.2232505839045147e+00, 1.5452602553351020e+00, 4.3586652150845900e-01],
+    [3.7810903145819369e-01, -9.6042292212423178e-02, 5.0000000000000000e-01, 2.1793326075422950e-01],
+)
+
+#: Schemes of :class:`RosenbrockW` by name.
+SCHEMES = {t.name: t for t in (ROS2, ROS34PW2)}
+#: The Krylov solves of a Rosenbrock step stop at an RMS residual of
+#: KRYLOV_SAFETY × tolerance / h (velocity units), i.e. a solve error in the step of
+#: about KRYLOV_SAFETY × the local error tolerance.
+KRYLOV_SAFETY = 1e-3
+
+
+class _LinearlyImplicit(_Base):
+    """Holds the shared linear solver of :mod:`openmm_sedim.engine.linsolve` (composition)."""
+
+    def __init__(self, dt: float, linear_solver: str = "auto"):
+        super().__init__(dt)
+        if linear_solver not in LINEAR_SOLVERS:
+            raise ValueError(f"linear_solver must be one of {LINEAR_SOLVERS}, got {linear_solver!r}")
+        self.linear_solver = linear_solver
+        self.solver = None
+        self._solver_dyn = None
+
+    def _linear(self, dyn):
+        """The solver bound to ``dyn`` (made on first use)."""
+        if self.solver is None or self._solver_dyn is not dyn:
+            self.solver = make_linear_solver(dyn, self.linear_solver)
+            self._solver_dyn = dyn
+        return self.solver
+
+
+class RosenbrockW(_LinearlyImplicit):
+    """Adaptive Rosenbrock-W (ROS2 by default, or ROS34PW2) with an embedded error estimate.
 
     Parameters
     ----------
@@ -103,56 +184,67 @@ class RosenbrockW(_Base):
         Accepted RMS local error per bead coordinate [b].
     dt_min, dt_max : float
         Bounds of the step [γ₀b³/κ]; needing a step below ``dt_min`` stops the run.
+    scheme : {"ros2", "ros34pw2"}
+        The tableau (:data:`SCHEMES`).
+    linear_solver : {"auto", "direct", "krylov"}
+        See :func:`openmm_sedim.engine.linsolve.make_linear_solver`.
     """
 
     name = "rosenbrock"
     adaptive = True
 
-    def __init__(self, dt: float = 0.01, tolerance: float = 1e-4, dt_min: float = 1e-7, dt_max: float = 100.0):
-        super().__init__(min(dt, dt_max))
+    def __init__(self, dt: float = 0.01, tolerance: float = 1e-4, dt_min: float = 1e-7, dt_max: float = 100.0,
+                 scheme: str = "ros2", linear_solver: str = "auto"):
+        super().__init__(min(dt, dt_max), linear_solver)
+        if scheme not in SCHEMES:
+            raise ValueError(f"scheme must be one of {tuple(SCHEMES)}, got {scheme!r}")
+        self.tableau = SCHEMES[scheme]
         self.tolerance = float(tolerance)
         self.dt_min = float(dt_min)
         self.dt_max = float(dt_max)
         self.last_error = 0.0
 
-    # ---------------------------------------------------------------- linear algebra
-    def _factor(self, dyn, pos: np.ndarray, h: float, gamma: float = GAMMA_ROS2):
-        """LU factors of M_k = I + γh H_kk K_k for every flexible filament k."""
-        g = gamma * h
-        if not dyn.flexible:
-            return []
-        H, K = dyn.flexible_blocks(pos)
-        M = np.matmul(H, K)
-        M *= g
-        M += np.eye(M.shape[-1])
-        return [sla.lu_factor(Mk, check_finite=False) for Mk in M]
-
-    @staticmethod
-    def _solve(dyn, lus, rhs: np.ndarray) -> np.ndarray:
-        out = rhs.copy()
-        sl = dyn.model.filament_slices()
-        for k, lu in zip(dyn.flexible, lus):
-            s = sl[k]
-            out[s] = sla.lu_solve(lu, rhs[s].reshape(-1), check_finite=False).reshape(-1, 3)
-        return out
+    def _stages(self, dyn, solver, pos: np.ndarray, v0: np.ndarray, h: float, atol: float):
+        """The stage vectors w_i of one step of length h, or None when a stage is not finite."""
+        tab = self.tableau
+        gh = tab.gamma * h
+        w: list[np.ndarray] = []
+        for i in range(tab.stages):
+            if tab.new_velocity[i]:
+                y = pos + gh * sum(tab.a[i, j] * w[j] for j in range(i) if tab.a[i, j] != 0.0)
+                if not np.all(np.isfinite(y)):
+                    return None
+                rhs = dyn.velocity(y)
+            else:
+                rhs = v0.copy()
+            for j in range(i):
+                rhs += (tab.gamma * tab.c[i, j]) * w[j]
+            w.append(solver.solve(rhs, atol))
+        return w
 
     # ---------------------------------------------------------------- one step
     def advance(self, dyn, pos: np.ndarray, t: float, dt_limit: float = math.inf):
+        tab = self.tableau
+        solver = self._linear(dyn)
         v0 = dyn.velocity(pos)
+        expo = -1.0 / tab.order  # the embedded solution has order p − 1
         while True:
             h = min(self.dt, self.dt_max, dt_limit)
-            lus = self._factor(dyn, pos, h)
-            k1 = self._solve(dyn, lus, v0)
-            y2 = pos + h * k1
-            if np.all(np.isfinite(y2)):
-                k2 = self._solve(dyn, lus, dyn.velocity(y2) - 2.0 * k1)
-                err = 0.5 * h * (k1 + k2)
-                en = math.sqrt(float(np.mean(err * err))) / (self.tolerance + dyn.noise_rms(h))
+            scale = self.tolerance + dyn.noise_rms(h)
+            solver.factor(dyn, pos, tab.gamma * h)
+            try:
+                w = self._stages(dyn, solver, pos, v0, h, KRYLOV_SAFETY * scale / h)
+            except LinearSolveError:
+                w = None
+            if w is not None:
+                gh = tab.gamma * h
+                err = gh * sum(tab.e[i] * w[i] for i in range(tab.stages))
+                en = math.sqrt(float(np.mean(err * err))) / scale
             else:
                 en = math.inf
             if en <= 1.0:
-                new = pos + h * (1.5 * k1 + 0.5 * k2)
-                fac = 5.0 if en == 0.0 else min(5.0, max(0.2, 0.9 * en ** -0.5))
+                new = pos + gh * sum(tab.m[i] * w[i] for i in range(tab.stages))
+                fac = 5.0 if en == 0.0 else min(5.0, max(0.2, 0.9 * en ** expo))
                 if h >= self.dt or fac < 1.0:  # a step clipped to a report time does not shrink dt
                     self.dt = min(self.dt_max, h * fac)
                 self.n_accepted += 1
@@ -160,7 +252,7 @@ class RosenbrockW(_Base):
                 self.last_error = en
                 return new, h
             self.n_rejected += 1
-            fac = 0.25 if not math.isfinite(en) else max(0.2, 0.9 * en ** -0.5)
+            fac = 0.25 if not math.isfinite(en) else max(0.2, 0.9 * en ** expo)
             self.dt = h * fac
             if self.dt < self.dt_min:
                 raise BlowUpError(
@@ -171,7 +263,7 @@ class RosenbrockW(_Base):
                 )
 
 
-class ThetaMaruyama(RosenbrockW):
+class ThetaMaruyama(_LinearlyImplicit):
     """Fixed-step linearly implicit Crank–Nicolson–Maruyama (θ = ½), noise inside the solve.
 
     ``stochastic = True`` tells the driver to pass its :class:`~openmm_sedim.engine.noise.Noise`
@@ -179,21 +271,21 @@ class ThetaMaruyama(RosenbrockW):
     """
 
     name = "theta"
-    adaptive = False
     stochastic = True
     THETA = 0.5
 
-    def __init__(self, dt: float):
-        super().__init__(dt, tolerance=1.0, dt_min=0.0, dt_max=dt)
-
     def advance(self, dyn, pos: np.ndarray, t: float, dt_limit: float = math.inf, noise=None):
         h = min(self.dt, dt_limit)
-        v0 = dyn.velocity(pos)
-        rhs = h * v0
+        solver = self._linear(dyn)
+        rhs = h * dyn.velocity(pos)
         if noise is not None and noise.active:
             rhs = rhs + noise.increment(dyn, pos, h, t)
-        lus = self._factor(dyn, pos, h, self.THETA)
-        return self._accept_fixed(pos + self._solve(dyn, lus, rhs), h, t, "a theta")
+        solver.factor(dyn, pos, self.THETA * h)
+        try:
+            delta = solver.solve(rhs)
+        except LinearSolveError as exc:
+            raise BlowUpError("nan", f"the theta step's linear solve failed ({exc}); reduce integrator.dt", t) from None
+        return self._accept_fixed(pos + delta, h, t, "a theta")
 
 
 def make_integrator(params):

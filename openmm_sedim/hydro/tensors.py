@@ -134,6 +134,28 @@ def mobility_matrix(pos: np.ndarray, kind: str = "rpy", radius: float = BEAD_RAD
     raise ConfigError("hydrodynamics.mobility", f"unknown mobility {kind!r}; allowed: {', '.join(MOBILITIES)}")
 
 
+def chain_band_blocks(pos: np.ndarray, beads: int, kind: str = "rpy", reach: int = 1,
+                      radius: float = BEAD_RADIUS) -> list[np.ndarray]:
+    """The 3×3 mobility blocks H_{i,i+d}, d = 0 … ``reach``, of chains of ``beads`` beads.
+
+    ``pos`` (m·beads, 3) holds whole chains.  Returns a list whose entry d has shape
+    (m, beads − d, 3, 3), taken from :func:`mobility_matrix` of the pairs (i, i + d) of
+    each chain: the banded "local mobility" that preconditions the implicit
+    integrators' Krylov solve (``reach = 1``: self and nearest neighbours).
+    """
+    pos = np.asarray(pos, dtype=np.float64)
+    if pos.ndim != 2 or pos.shape[1] != 3 or beads < 1 or pos.shape[0] % beads:
+        raise ValueError(f"pos must have shape (chains*{beads}, 3), got {pos.shape}")
+    if int(reach) < 0:
+        raise ValueError(f"reach must be ≥ 0, got {reach}")
+    x = pos.reshape(-1, beads, 3)
+    out = [np.repeat(mobility_matrix(x[:, :1], kind, radius).reshape(-1, 1, 3, 3), beads, axis=1)]
+    for d in range(1, min(int(reach), beads - 1) + 1):
+        pairs = np.stack([x[:, :-d], x[:, d:]], axis=2)  # (m, beads − d, 2, 3)
+        out.append(mobility_matrix(pairs, kind, radius)[..., :3, 3:])
+    return out
+
+
 def apply_mobility(pos: np.ndarray, forces: np.ndarray, kind: str = "rpy", radius: float = BEAD_RADIUS) -> np.ndarray:
     """Bead velocities H·F for forces of shape (n, 3); dense reference path."""
     forces = np.asarray(forces, dtype=np.float64)

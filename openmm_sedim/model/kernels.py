@@ -124,12 +124,20 @@ def cosine_bending_hessian_blocks(pos: np.ndarray, beads: int, kappa: float = 1.
     return out
 
 
+def bending_matrix_sparse(beads: int, kappa: float = 1.0, b: float = 1.0):
+    """The constant bending stiffness K (beads × beads, pentadiagonal) as a ``scipy.sparse`` CSR
+    matrix, F_bend = −K x per coordinate: K = (κ/b³) DᵀD with D the second difference."""
+    import scipy.sparse as sp
+
+    if beads < 3:
+        return sp.csr_matrix((beads, beads))
+    D = sp.diags([1.0, -2.0, 1.0], [0, 1, 2], shape=(beads - 2, beads), format="csr")
+    return ((kappa / b**3) * (D.T @ D)).tocsr()
+
+
 def bending_matrix(beads: int, kappa: float = 1.0, b: float = 1.0) -> np.ndarray:
-    """The constant bending stiffness K (beads × beads) of the harmonic form, F_bend = −K x per coordinate."""
-    D = np.zeros((beads - 2, beads))
-    i = np.arange(beads - 2)
-    D[i, i], D[i, i + 1], D[i, i + 2] = 1.0, -2.0, 1.0
-    return (kappa / b**3) * D.T @ D
+    """The constant bending stiffness K (beads × beads) of the harmonic form, F_bend = −K x per coordinate (dense)."""
+    return bending_matrix_sparse(beads, kappa, b).toarray()
 
 
 def field_forces(n: int, B: float, field_scale: float) -> np.ndarray:

@@ -1,0 +1,146 @@
+"""The shared linear solver of the implicit integrators: the matrix-free Krylov path
+against the dense direct reference, and the pieces it is built from."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from openmm_sedim.engine.dynamics import LONG_FILAMENT_BEADS, bonded_hessian, bonded_hessian_sparse
+from openmm_sedim.engine.integrators import RosenbrockW, ThetaMaruyama
+from openmm_sedim.engine.linsolve import DirectSolver, KrylovSolver, LinearSolveError, gmres, make_linear_solver
+from openmm_sedim.hydro import tensors as mob
+from openmm_sedim.model import kernels
+
+
+def wavy(N, m=1, amp=0.3, seed=0):
+    """m chains of N beads, bent out of line and jittered, 30 b apart."""
+    rng = np.random.default_rng(seed)
+    s = np.arange(N, dtype=float)
+    out = []
+    for k in range(m):
+        x = np.stack([s, amp * N / 10 * np.sin(2 * np.pi * s / N), amp * np.cos(3 * s / N) + 30.0 * k], axis=1)
+        out.append(x + 0.02 * rng.standard_normal((N, 3)))
+    return np.concatenate(out)
+
+
+@pytest.mark.parametrize("form", ["harmonic", "cosine"])
+def test_sparse_bonded_hessian_equals_dense(form):
+    N, m, kb, kappa = 13, 3, 100.0, 2.0
+    pos = wavy(N, m)
+    Ks = bonded_hessian_sparse(pos, N, kb, kappa, form).toarray()
+    Kd = bonded_hessian(pos, N, kb, kappa, bending_form=form)
+    for k in range(m):
+        blk = slice(3 * N * k, 3 * N * (k + 1))
+        np.testing.assert_allclose(Ks[blk, blk], Kd[k], rtol=0, atol=1e-12 * np.abs(Kd).max())
+    assert np.count_nonzero(Ks[:3 * N, 3 * N:]) == 0  # no coupling between filaments
+    np.testing.assert_allclose(kernels.bending_matrix_sparse(N, kappa).toarray(), kernels.bending_matrix(N, kappa))
+
+
+@pytest.mark.parametrize("kind", ["rpy", "oseen", "free"])
+def test_chain_band_blocks_are_the_dense_blocks(kind):
+    N, m, reach = 9, 2, 3
+    pos = wavy(N, m)
+    band = mob.chain_band_blocks(pos, N, kind, reach)
+    assert len(band) == reach + 1
+    for k in range(m):
+        H = mob.mobility_matrix(pos[k * N:(k + 1) * N], kind).reshape(N, 3, N, 3)
+        for d, B in enumerate(band):
+            for i in range(N - d):
+                np.testing.assert_allclose(B[k, i], H[i, :, i + d, :], rtol=1e-14, atol=1e-15)
+
+
+def test_gmres_solves_a_nonsymmetric_system_and_reports_failure(rng):
+    n = 60
+    A = np.eye(n) + 0.3 * rng.standard_normal((n, n)) / math.sqrt(n)
+    b = rng.standard_normal(n)
+    x, its = gmres(lambda v: A @ v, lambda v: v, b, 1e-12, restart=7)  # forces restarts
+    np.testing.assert_allclose(A @ x, b, atol=1e-11)
+    assert 7 < its < n
+    with pytest.raises(LinearSolveError):
+        gmres(lambda v: A @ v, lambda v: v, b, 1e-12, restart=5, max_iter=4)
+
+
+@pytest.fixture
+def long_sim(simulation_factory):
+    """One filament of ``N`` beads (RPY, matrix-free product), bent, B = 1000."""
+
+    def make(N, m=1, method="numba", mobility="rpy", bending_form="harmonic"):
+        sim = simulation_factory(model=dict(beads=N, filaments=m, field=1000.0, bending_form=bending_form),
+                                 initial=dict(separation=30.0), hydrodynamics=dict(method=method, mobility=mobility))
+        sim.positions = wavy(N, m)
+        return sim
+
+    return make
+
+
+@pytest.mark.filterwarnings("ignore:the paper's Oseen mobility")
+@pytest.mark.parametrize("N,m,mobility,form", [(40, 1, "rpy", "harmonic"), (40, 1, "oseen", "harmonic"),
+                                               (25, 3, "rpy", "harmonic"), (30, 1, "free", "harmonic"),
+                                               (40, 1, "rpy", "cosine")])
+@pytest.mark.parametrize("g", [0.05, 3.0, 80.0])
+def test_krylov_solve_equals_direct(long_sim, N, m, mobility, form, g):
+    """Same matrix (I + g H_kk K_k), same right-hand side: the Krylov solution is the
+    direct one to its residual tolerance (RMS 1e-9 × RMS(rhs), relative error below 1e-7;
+    the operator's condition number is at most ~1e3 here)."""
+    sim = long_sim(N, m, mobility=mobility, bending_form=form)
+    dyn, pos = sim.dynamics, sim.positions
+    rhs = dyn.velocity(pos) + np.random.default_rng(3).standard_normal(pos.shape)
+    direct, kry = DirectSolver(), KrylovSolver()
+    direct.factor(dyn, pos, g)
+    kry.factor(dyn, pos, g)
+    scale = math.sqrt(float(np.mean(rhs**2)))
+    x_d = direct.solve(rhs)
+    x_k = kry.solve(rhs, 1e-9 * scale)
+    err = math.sqrt(float(np.mean((x_k - x_d) ** 2))) / math.sqrt(float(np.mean(x_d**2)))
+    assert err < 1e-7, err
+    assert kry.last_iterations <= (1 if mobility == "free" else 40)  # free draining: the preconditioner is exact
+
+
+def test_auto_picks_krylov_for_long_filaments_without_dense_matrices(long_sim, simulation_factory):
+    N = LONG_FILAMENT_BEADS
+    sim = simulation_factory(model=dict(beads=N, field=1000.0), run=dict(time=0.2, report_interval=0.2))
+    sim.run_until(0.2)
+    assert sim.dynamics.matrix_free
+    assert sim.integrator.solver.name == "krylov"
+    assert sim.dynamics._H_cache[1] is None and sim.dynamics._K_bend is None  # no dense H, no dense K
+    short = simulation_factory(model=dict(beads=31))
+    assert make_linear_solver(short.dynamics).name == "direct"
+
+
+@pytest.mark.parametrize("scheme", ["ros2", "ros34pw2"])
+def test_rosenbrock_krylov_trajectory_equals_direct(long_sim, scheme):
+    """Adaptive Rosenbrock (tol 1e-4) from a bent 60-bead filament to t = 2 by both
+    solvers: the same accepted and rejected steps, and positions equal to 1 % of the
+    tolerance (Krylov solves stop at 1e-3 × tol / h)."""
+    out = []
+    for ls in ("direct", "krylov"):
+        sim = long_sim(60)
+        sim.integrator = RosenbrockW(0.01, 1e-4, scheme=scheme, linear_solver=ls)
+        sim.run_until(2.0)
+        out.append((sim.positions.copy(), sim.integrator.n_accepted, sim.integrator.n_rejected))
+    (pd, na_d, nr_d), (pk, na_k, nr_k) = out
+    assert (na_d, nr_d) == (na_k, nr_k)
+    assert math.sqrt(float(np.mean((pd - pk) ** 2))) < 1e-2 * 1e-4
+
+
+def test_theta_krylov_step_equals_direct(long_sim):
+    """One θ = ½ step with weak noise by both solvers, same seed: equal to 1e-8 relative."""
+    out = []
+    for ls in ("direct", "krylov"):
+        sim = long_sim(50)
+        sim.integrator = ThetaMaruyama(0.05, linear_solver=ls)
+        sim.noise.amplitude = 1e-3
+        p0 = sim.positions.copy()
+        new, h = sim.integrator.advance(sim.dynamics, p0, 0.0, noise=sim.noise)
+        out.append(new - p0)
+    np.testing.assert_allclose(out[1], out[0], rtol=0, atol=1e-8 * np.abs(out[0]).max())
+
+
+def test_unknown_linear_solver_is_refused(long_sim):
+    with pytest.raises(ValueError, match="linear_solver"):
+        RosenbrockW(linear_solver="lu")
+    with pytest.raises(ValueError, match="scheme"):
+        RosenbrockW(scheme="ros4")
