@@ -32,9 +32,9 @@ import openmm
 import openmm.app as app
 import openmm.unit as u
 
-from openmm_sedim.io.checkpoint import CHECKPOINT_NAME, Checkpointer, CheckpointError, load_checkpoint
+from openmm_sedim.io.checkpoint import CHECKPOINT_NAME, Checkpointer, load_checkpoint
 from openmm_sedim.engine.simulation import SedimentationSimulation, StopRequested, blowup_message
-from openmm_sedim.errors import BlowUpError, ConfigError
+from openmm_sedim.errors import BlowUpError, CheckpointError, ConfigError
 from openmm_sedim.io.fileio import atomic_path, write_text_atomic
 from openmm_sedim.model.build import build_model
 from openmm_sedim.io.h5md import LEGACY_NAMES, TRAJECTORY_NAME

@@ -30,15 +30,12 @@ import os
 
 import numpy as np
 
+from openmm_sedim.errors import CheckpointError
 from openmm_sedim.io.fileio import atomic_path
 
 CHECKPOINT_NAME = "checkpoint.npz"
 FORMAT = "openmm_sedim-checkpoint-1"
 REASONS = ("periodic", "end", "interrupt", "blowup")
-
-
-class CheckpointError(ValueError):
-    """A checkpoint file is missing, unreadable or does not fit the run."""
 
 
 def save_checkpoint(path: str, state: dict, config_toml: str, reason: str = "periodic",
