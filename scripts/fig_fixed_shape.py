@@ -83,7 +83,15 @@ def main(argv: list[str] | None = None) -> int:
             raise ConfigError("--d-over-L", f"needs 0 < MIN < MAX, got {lo} {hi}")
         if args.points < 2:
             raise ConfigError("--points", f"needs at least 2, got {args.points}")
+        if args.beads < 3:
+            raise ConfigError("--beads", f"an imposed shape needs at least 3 beads, got {args.beads}")
+        if not all(np.isfinite(c) and c != 0.0 for c in args.chi2z):
+            raise ConfigError("--chi2z", f"needs finite, non-zero amplitudes, got {args.chi2z}")
+        if not np.isfinite(args.B):
+            raise ConfigError("--B", f"must be finite, got {args.B}")
         x = np.geomspace(lo, hi, args.points)
+        if np.count_nonzero(x >= args.fit_from) < 2:
+            raise ConfigError("--fit-from", f"leaves fewer than two separations to fit in [{lo}, {hi}]; choose a value < MAX")
         table = fixed_shape_table(args.beads, args.chi2z, x, mobility=args.mobility, B=args.B)
         summary = fixed_shape_summary(table, args.fit_from)
     except ConfigError as err:

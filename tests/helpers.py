@@ -2,7 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
+import pytest
+
+from openmm_sedim.errors import SedimError
 
 
 def readonly(a) -> np.ndarray:
@@ -10,3 +15,14 @@ def readonly(a) -> np.ndarray:
     a = np.array(a, dtype=np.float64)
     a.setflags(write=False)
     return a
+
+
+@contextlib.contextmanager
+def kernel_error(key: str | None = None):
+    """Expect the error of a pure kernel: a plain ``ValueError`` (never a project error such as
+    the CLI's ``ConfigError``) whose message starts with the argument's name, ``"key: ..."``."""
+    with pytest.raises(ValueError) as info:
+        yield info
+    assert not isinstance(info.value, SedimError), f"a kernel raised {type(info.value).__name__}: {info.value}"
+    if key is not None:
+        assert str(info.value).startswith(f"{key}: "), f"the message does not name {key!r}: {info.value}"

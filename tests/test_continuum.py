@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from openmm_sedim.theory.continuum import bending_rates, common_prefactor, delta_v_far_field, delta_v_full, fit_power_law, mode_mobility, shape_amplitudes
-from openmm_sedim.errors import ConfigError
+from helpers import kernel_error
 from openmm_sedim.engine.rigid import pair_delta_v
 from openmm_sedim.units import VISCOSITY
 
@@ -90,15 +90,12 @@ def test_fit_power_law_and_prefactor():
 
 
 def test_errors_name_the_argument():
-    with pytest.raises(ConfigError) as err:
+    with kernel_error("kernel"):
         delta_v_far_field(1.0, 90.0, L, kernel="stokeslet")
-    assert err.value.key == "kernel"
-    with pytest.raises(ConfigError) as err:
+    with kernel_error("d"):
         delta_v_full(1.0, -1.0, L)
-    assert err.value.key == "d"
-    with pytest.raises(ConfigError) as err:
+    with kernel_error("x_min"):
         fit_power_law([1.0, 2.0], [1.0, 2.0], x_min=5.0)
-    assert err.value.key == "x_min"
 
 
 def test_fixed_shape_table_and_summary():
@@ -113,9 +110,8 @@ def test_fixed_shape_table_and_summary():
     assert s["chi2_exponent"] == pytest.approx(2.0, abs=1e-3)
     assert s["delta_oseen"] == pytest.approx(1.0, abs=0.03)
     assert s["delta_scalar"] == pytest.approx(2.0 * s["delta_oseen"], rel=1e-12)
-    with pytest.raises(ConfigError) as err:
+    with kernel_error("chi2z"):
         fixed_shape_table(N, [0.0], [5.0])
-    assert err.value.key == "chi2z"
 
 
 def test_script_writes_csv_and_png(tmp_path):

@@ -9,7 +9,7 @@ import pytest
 
 import reference as ref
 from openmm_sedim.hydro import tensors as mob
-from openmm_sedim.errors import ConfigError
+from helpers import kernel_error
 
 OSEEN_ASYMPTOTE = 1.0 - 1.5 * math.log(2.0)  # ≈ −0.0397
 
@@ -47,9 +47,8 @@ def test_apply_mobility_is_H_dot_F(kind, rng):
 
 
 def test_unknown_kind_and_coincident_oseen():
-    with pytest.raises(ConfigError) as e:
+    with kernel_error("hydrodynamics.mobility"):
         mob.mobility_matrix(np.zeros((2, 3)), "stokeslet")
-    assert e.value.key == "hydrodynamics.mobility"
     with pytest.raises(ValueError), np.errstate(invalid="ignore"):
         mob.oseen_tensor(np.zeros((2, 3)))
 

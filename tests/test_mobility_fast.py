@@ -20,7 +20,8 @@ from openmm_sedim.hydro import dispatch
 from openmm_sedim.hydro import fmm
 from openmm_sedim.hydro import lanczos
 from openmm_sedim.hydro import numba_kernels as nk
-from openmm_sedim.errors import ConfigError, MobilityError
+from helpers import kernel_error
+from openmm_sedim.errors import MobilityError
 
 RTOL = 1e-12
 
@@ -188,9 +189,8 @@ def test_non_contiguous_and_integer_input(rng):
 def test_errors_name_the_argument(call, key, rng):
     pos = filaments(rng, 1, 5)
     f = rng.normal(size=pos.shape)
-    with pytest.raises(ConfigError) as info:
+    with kernel_error(key):
         call(pos, f)
-    assert info.value.key == key
 
 
 # --------------------------------------------------------------------------- dispatcher
@@ -284,9 +284,8 @@ def test_fmm_coincident_beads(rng):
 def test_fmm_bad_eps(rng):
     pytest.importorskip("fmm3dpy")
     pos = filaments(rng, 1, 5)
-    with pytest.raises(ConfigError) as info:
+    with kernel_error("eps"):
         fmm.rpy_apply_fmm(pos, pos, eps=2.0)
-    assert info.value.key == "eps"
 
 
 def test_fmm_missing_gives_install_hint(monkeypatch, rng):
@@ -386,15 +385,12 @@ def test_lanczos_exact_in_small_krylov_space():
 def test_lanczos_zero_vector_and_errors():
     y, n_iter, err = lanczos.lanczos_sqrt_apply(lambda v: v, np.zeros((3, 3)))
     assert np.all(y == 0) and n_iter == 0
-    with pytest.raises(ConfigError) as info:
+    with kernel_error("tol"):
         lanczos.lanczos_sqrt_apply(lambda v: v, np.ones(3), tol=0.0)
-    assert info.value.key == "tol"
-    with pytest.raises(ConfigError) as info:
+    with kernel_error("max_iter"):
         lanczos.lanczos_sqrt_apply(lambda v: v, np.ones(3), max_iter=0)
-    assert info.value.key == "max_iter"
-    with pytest.raises(ConfigError) as info:
+    with kernel_error("matvec"):
         lanczos.lanczos_sqrt_apply(lambda v: v[:-1], np.ones(3))
-    assert info.value.key == "matvec"
 
 
 def test_lanczos_indefinite_raises():

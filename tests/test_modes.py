@@ -9,8 +9,7 @@ import pytest
 from scipy.integrate import quad
 
 from openmm_sedim.model import modes
-from helpers import readonly
-from openmm_sedim.errors import ConfigError
+from helpers import kernel_error, readonly
 
 N = 31
 L = 30.0
@@ -23,7 +22,7 @@ def test_free_free_roots_values():
         x = modes.free_free_root(n)
         assert abs(math.cos(x) * math.cosh(x) - 1.0) < 1e-9 * math.cosh(x)
         assert abs(x - (2 * n - 1) * math.pi / 2) < 0.02
-    with pytest.raises(ConfigError):
+    with kernel_error():
         modes.free_free_root(1)
 
 
@@ -52,12 +51,11 @@ def test_continuum_eigenfunctions_orthogonal_and_parity():
 
 
 def test_eigenfunction_rejects_bad_input():
-    with pytest.raises(ConfigError) as e:
+    with kernel_error("s"):
         modes.eigenfunction(2, np.array([20.0]), L)
-    assert e.value.key == "s"
-    with pytest.raises(ConfigError):
+    with kernel_error():
         modes.eigenfunction(-1, np.array([0.0]), L)
-    with pytest.raises(ConfigError):
+    with kernel_error():
         modes.eigenfunction(2, np.array([0.0]), -1.0)
 
 
@@ -179,12 +177,10 @@ def test_slow_twin_agrees():
 
 
 def test_mode_amplitudes_rejects_bad_shapes():
-    with pytest.raises(ConfigError) as e:
+    with kernel_error("beads_per_filament"):
         modes.mode_amplitudes(np.zeros((30, 3)), N)
-    assert e.value.key == "beads_per_filament"
-    with pytest.raises(ConfigError) as e:
+    with kernel_error("positions"):
         modes.mode_amplitudes(np.zeros((N, 2)), N)
-    assert e.value.key == "positions"
 
 
 def test_chi_perp():
@@ -194,5 +190,5 @@ def test_chi_perp():
     chi[:, 4, 0] = 5.0
     np.testing.assert_allclose(modes.chi_perp(readonly(chi)), [1 + 2j, 3 - 1j])
     np.testing.assert_allclose(modes.chi_perp(chi, 4), [5.0, 5.0])
-    with pytest.raises(ConfigError):
+    with kernel_error():
         modes.chi_perp(chi, 7)

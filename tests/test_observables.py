@@ -12,8 +12,7 @@ from openmm_sedim.analysis import bundles as bundleobs
 from openmm_sedim.analysis import filament as filobs
 from openmm_sedim.analysis import pairs as pairobs
 from openmm_sedim.analysis import timeseries as ts
-from helpers import readonly
-from openmm_sedim.errors import ConfigError
+from helpers import kernel_error, readonly
 
 N = 31
 
@@ -232,7 +231,7 @@ def test_bundles():
     labels, nb = bundleobs.bundles(readonly(com), threshold=1.5)
     np.testing.assert_array_equal(labels, [[0, 0, 0, 3], [0, 1, 2, 3]])
     np.testing.assert_array_equal(nb, [2, 4])
-    with pytest.raises(ConfigError):
+    with kernel_error():
         bundleobs.bundles(com, threshold=0.0)
 
 
@@ -256,9 +255,7 @@ def test_inputs_not_modified_and_errors_name_argument():
     filobs.com_positions(pos, N)
     pairobs.plane_normals(pos, N)
     pairobs.z_extent(pos, N)
-    with pytest.raises(ConfigError) as e:
+    with kernel_error("beads_per_filament"):
         filobs.com_positions(pos, 7)
-    assert e.value.key == "beads_per_filament"
-    with pytest.raises(ConfigError) as e:
+    with kernel_error("time"):
         filobs.com_velocities_fd(np.array([0.0, 0.0, 1.0]), np.zeros((3, 1, 3)))
-    assert e.value.key == "time"

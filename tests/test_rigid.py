@@ -4,8 +4,7 @@ import numpy as np
 import pytest
 
 from openmm_sedim.theory.continuum import fit_power_law
-from helpers import readonly
-from openmm_sedim.errors import ConfigError
+from helpers import kernel_error, readonly
 from openmm_sedim.model.kernels import bending_forces, field_forces
 from openmm_sedim.hydro.tensors import mobility_matrix
 from openmm_sedim.engine.rigid import constrained_rigid_velocities, frozen_velocities, pair_delta_v, rigid_body_fit
@@ -179,6 +178,5 @@ def test_inputs_are_validated():
         frozen_velocities(pos, F, np.eye(12), [np.arange(5)])
     with pytest.raises(ValueError, match="forces"):
         constrained_rigid_velocities(pos, F[:4], H, [np.arange(5)])
-    with pytest.raises(ConfigError) as err:
+    with kernel_error("mode"):
         pair_delta_v(N, 60.0, 1.0, mode="wobbly")
-    assert err.value.key == "mode"

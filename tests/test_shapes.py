@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from openmm_sedim.errors import ConfigError
+from helpers import kernel_error
 from openmm_sedim.model.modes import beam_modes, mode_amplitudes
 from openmm_sedim.model.shapes import imposed_shape, stacked_pair
 
@@ -61,12 +61,10 @@ def test_stacked_pair_centroids():
     ],
 )
 def test_bad_input_names_the_key(kwargs, key):
-    with pytest.raises(ConfigError) as err:
+    with kernel_error(key):
         imposed_shape(**kwargs)
-    assert err.value.key == key
 
 
 def test_stacked_pair_rejects_nonpositive_d():
-    with pytest.raises(ConfigError) as err:
+    with kernel_error("d"):
         stacked_pair(N, 0.0)
-    assert err.value.key == "d"

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from openmm_sedim.errors import ConfigError
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -14,11 +13,11 @@ def _as_array(x, name: str, ndim: tuple[int, ...] | None = None, last: int | Non
     try:
         a = np.asarray(x, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise ConfigError(key=name, message=f"must be a numeric array ({exc})") from None
+        raise ValueError(f"{name}: must be a numeric array ({exc})") from None
     if ndim is not None and a.ndim not in ndim:
-        raise ConfigError(key=name, message=f"expected {' or '.join(map(str, ndim))} dimensions, got shape {a.shape}")
+        raise ValueError(f"{name}: expected {' or '.join(map(str, ndim))} dimensions, got shape {a.shape}")
     if last is not None and (a.ndim == 0 or a.shape[-1] != last):
-        raise ConfigError(key=name, message=f"last axis must have length {last}, got shape {a.shape}")
+        raise ValueError(f"{name}: last axis must have length {last}, got shape {a.shape}")
     return a
 
 
@@ -26,20 +25,20 @@ def _split_filaments(positions, beads_per_filament: int, name: str = "positions"
     """(..., n_beads, 3) -> (..., F, N, 3) view."""
     pos = _as_array(positions, name, last=3)
     if pos.ndim < 2:
-        raise ConfigError(key=name, message=f"expected shape (..., n_beads, 3), got {pos.shape}")
+        raise ValueError(f"{name}: expected shape (..., n_beads, 3), got {pos.shape}")
     N = beads_per_filament
     if isinstance(N, bool) or not isinstance(N, (int, np.integer)) or N < 2:
-        raise ConfigError(key="beads_per_filament", message=f"must be an integer >= 2, got {N!r}")
+        raise ValueError(f"beads_per_filament: must be an integer >= 2, got {N!r}")
     n = pos.shape[-2]
     if n == 0 or n % N:
-        raise ConfigError(key="beads_per_filament", message=f"{n} beads are not a whole number of filaments of {N} beads")
+        raise ValueError(f"beads_per_filament: {n} beads are not a whole number of filaments of {N} beads")
     return pos.reshape(pos.shape[:-2] + (n // N, int(N), 3))
 
 
 def _time(time, frames: int, name: str = "time") -> np.ndarray:
     t = _as_array(time, name, ndim=(1,))
     if len(t) != frames:
-        raise ConfigError(key=name, message=f"has {len(t)} entries but the data has {frames} frames")
+        raise ValueError(f"{name}: has {len(t)} entries but the data has {frames} frames")
     if frames > 1 and not np.all(np.diff(t) > 0):
-        raise ConfigError(key=name, message="must be strictly increasing")
+        raise ValueError(f"{name}: must be strictly increasing")
     return t

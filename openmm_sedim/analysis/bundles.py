@@ -7,7 +7,6 @@ import math
 
 import numpy as np
 
-from openmm_sedim.errors import ConfigError
 from openmm_sedim.analysis.pairs import pairwise_distances
 
 
@@ -32,7 +31,7 @@ def bundles(com, threshold: float):
     """
     thr = float(threshold)
     if not thr > 0:
-        raise ConfigError(key="threshold", message=f"must be > 0, got {threshold!r}")
+        raise ValueError(f"threshold: must be > 0, got {threshold!r}")
     d = pairwise_distances(com)
     F = d.shape[-1]
     reach = (d < thr) | np.eye(F, dtype=bool)

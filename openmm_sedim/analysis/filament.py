@@ -16,7 +16,6 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import optimize
 
-from openmm_sedim.errors import ConfigError
 from openmm_sedim.analysis.arrays import _as_array, _split_filaments, _time
 from openmm_sedim.analysis.timeseries import _linfit
 
@@ -40,7 +39,7 @@ def com_velocities_fd(time, com) -> np.ndarray:
     com = _as_array(com, "com", ndim=(3,), last=3)
     t = _time(time, com.shape[0])
     if len(t) < 2:
-        raise ConfigError(key="time", message="finite differences need at least 2 frames")
+        raise ValueError("time: finite differences need at least 2 frames")
     return np.gradient(com, t, axis=0, edge_order=1)
 
 
@@ -130,7 +129,7 @@ def fit_helix(time, path) -> HelixFit:
     p = _as_array(path, "path", ndim=(2,), last=3)
     t = _time(time, p.shape[0])
     if len(t) < 6:
-        raise ConfigError(key="path", message=f"a helix fit needs at least 6 points, got {len(t)}")
+        raise ValueError(f"path: a helix fit needs at least 6 points, got {len(t)}")
     x, y, z = p[:, 0], p[:, 1], p[:, 2]
     # Kåsa circle fit: x² + y² = 2 a x + 2 b y + c.
     A = np.column_stack([2 * x, 2 * y, np.ones_like(x)])
@@ -267,7 +266,7 @@ def settling_plane_axis(chi0) -> np.ndarray:
     """
     c = _as_array(chi0, "chi0", ndim=(3,), last=3)
     if c.shape[1] < 2:
-        raise ConfigError(key="chi0", message="needs at least modes 0 and 1")
+        raise ValueError("chi0: needs at least modes 0 and 1")
     h = c[:, 1, :].copy()
     h[:, 2] = 0.0
     norm = np.linalg.norm(h, axis=1)
@@ -298,7 +297,7 @@ def plane_components(chi, e_par):
     c = _as_array(chi, "chi", last=3)
     e = _as_array(e_par, "e_par", ndim=(2,), last=3)
     if c.ndim < 3 or c.shape[-3] != e.shape[0]:
-        raise ConfigError(key="e_par", message=f"needs one vector per filament ({c.shape[-3:-2]}), got {e.shape}")
+        raise ValueError(f"e_par: needs one vector per filament ({c.shape[-3:-2]}), got {e.shape}")
     e_perp = np.cross(np.array([0.0, 0.0, 1.0]), e)
     return (
         np.einsum("...fmc,fc->...fm", c, e),
@@ -332,9 +331,9 @@ def rotation_frequency(time, chi, n: int = 2, start: int = 0):
     c = _as_array(chi, "chi", ndim=(4,), last=3)
     t = _time(time, c.shape[0])
     if not 0 <= n < c.shape[2]:
-        raise ConfigError(key="n", message=f"mode index must be in [0, {c.shape[2]}), got {n!r}")
+        raise ValueError(f"n: mode index must be in [0, {c.shape[2]}), got {n!r}")
     if not 0 <= start <= len(t) - 2:
-        raise ConfigError(key="start", message=f"need at least 2 frames after start, got start={start} of {len(t)}")
+        raise ValueError(f"start: need at least 2 frames after start, got start={start} of {len(t)}")
     phase = np.unwrap(np.arctan2(c[start:, :, n, 1], c[start:, :, n, 0]), axis=0)
     k, _, se = _linfit(t[start:], phase)
     return k, se

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from openmm_sedim.errors import ConfigError
 from openmm_sedim.analysis.arrays import _as_array, _split_filaments
 
 
@@ -36,7 +35,7 @@ def delta_v(com, vcom, i: int = 0, j: int = 1) -> np.ndarray:
     c = _as_array(com, "com", ndim=(3,), last=3)
     v = _as_array(vcom, "vcom", ndim=(3,), last=3)
     if c.shape != v.shape:
-        raise ConfigError(key="vcom", message=f"shape {v.shape} differs from com {c.shape}")
+        raise ValueError(f"vcom: shape {v.shape} differs from com {c.shape}")
     up_i = c[:, i, 2] >= c[:, j, 2]
     dv = v[:, j, 2] - v[:, i, 2]  # lower − upper when i is the upper one
     return np.where(up_i, dv, -dv)

@@ -33,7 +33,6 @@ from openmm_sedim.analysis import bundles as bundleobs
 from openmm_sedim.analysis import filament as filobs
 from openmm_sedim.analysis import pairs as pairobs
 from openmm_sedim.analysis import timeseries as ts
-from openmm_sedim.errors import ConfigError
 from openmm_sedim.model.modes import mode_amplitudes
 from openmm_sedim.analysis.writers import COLUMN_DOC, N_MODES, _write_columns_csv, _write_h5_observables, _write_modes_csv
 from openmm_sedim.io.rundir import RunData, _run_dir, load_run
@@ -211,7 +210,7 @@ def analyze_run(run_dir, plots: bool = True) -> AnalysisResult:
                 period = per
                 try:
                     phase = ts.phase_shifts(t[half:], chi[half:, :, 2, 2], float(np.mean(per)))
-                except ConfigError as exc:
+                except ValueError as exc:
                     notes.append(f"phase shifts: {exc}")
 
     files: list[Path] = []

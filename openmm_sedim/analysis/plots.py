@@ -15,7 +15,6 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from openmm_sedim.errors import ConfigError  # noqa: E402
 from openmm_sedim.analysis.figure import save_figure as _save  # noqa: E402
 
 __all__ = ["save_figure", "plot_amplitudes", "plot_snapshots", "plot_com_projections", "plot_dv_vs_d"]
@@ -35,7 +34,7 @@ def plot_amplitudes(time, chi, path) -> Path:
     t = np.asarray(time, dtype=float)
     c = np.asarray(chi, dtype=float)
     if c.ndim != 4 or c.shape[0] != len(t) or c.shape[2] < 5:
-        raise ConfigError(key="chi", message=f"expected (T, F, M>=5, 3) with T = {len(t)}, got {c.shape}")
+        raise ValueError(f"chi: expected (T, F, M>=5, 3) with T = {len(t)}, got {c.shape}")
     fig, ax = plt.subplots(figsize=(7, 4.2))
     styles = ["-", "--", ":", "-."]
     series = [

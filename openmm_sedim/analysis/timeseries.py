@@ -8,7 +8,6 @@ import math
 import numpy as np
 from scipy import stats
 
-from openmm_sedim.errors import ConfigError
 from openmm_sedim.analysis.arrays import _as_array, _time
 
 
@@ -53,7 +52,7 @@ def stationary_start(series, window: int, rtol: float = 0.02, atol: float = 1e-6
         x = x[:, None]
     T = x.shape[0]
     if isinstance(window, bool) or not isinstance(window, (int, np.integer)) or window < 1:
-        raise ConfigError(key="window", message=f"must be an integer >= 1, got {window!r}")
+        raise ValueError(f"window: must be an integer >= 1, got {window!r}")
     if T < min_windows * window:
         return None
     cs = np.concatenate([np.zeros((1, x.shape[1])), np.cumsum(x, axis=0)])
@@ -88,9 +87,9 @@ def stationary_mean(series, start: int = 0, n_blocks: int = 10, confidence: floa
     x = _as_array(series, "series", ndim=(1, 2))
     seg = x[start:]
     if not 2 <= n_blocks:
-        raise ConfigError(key="n_blocks", message=f"must be >= 2, got {n_blocks!r}")
+        raise ValueError(f"n_blocks: must be >= 2, got {n_blocks!r}")
     if not 0.0 < confidence < 1.0:
-        raise ConfigError(key="confidence", message=f"must be in (0, 1), got {confidence!r}")
+        raise ValueError(f"confidence: must be in (0, 1), got {confidence!r}")
     nb = n_blocks if len(seg) >= n_blocks else len(seg)
     if nb < 2:
         m = seg.mean(axis=0) if len(seg) else np.full(x.shape[1:], np.nan)
@@ -135,10 +134,10 @@ def period_autocorr(time, series, min_corr: float = 0.3, refine: bool = True):
     t = _time(time, x.shape[0])
     T = len(t)
     if T < 8:
-        raise ConfigError(key="series", message=f"need at least 8 frames, got {T}")
+        raise ValueError(f"series: need at least 8 frames, got {T}")
     dt = np.diff(t)
     if np.max(np.abs(dt - dt.mean())) > 1e-6 * dt.mean():
-        raise ConfigError(key="time", message="period detection needs uniformly spaced frames")
+        raise ValueError("time: period detection needs uniformly spaced frames")
     h = dt.mean()
     y = x - x.mean(axis=0)
     nfft = 1 << int(math.ceil(math.log2(2 * T)))
@@ -202,11 +201,11 @@ def phase_shifts(time, series, period: float) -> np.ndarray:
     t = _time(time, x.shape[0])
     P = float(period)
     if not (np.isfinite(P) and P > 0):
-        raise ConfigError(key="period", message=f"must be finite and > 0, got {period!r}")
+        raise ValueError(f"period: must be finite and > 0, got {period!r}")
     span = t[-1] - t[0]
     n_per = math.floor(span / P)
     if n_per < 1:
-        raise ConfigError(key="period", message=f"data span {span:g} is shorter than one period {P:g}")
+        raise ValueError(f"period: data span {span:g} is shorter than one period {P:g}")
     sel = t >= t[-1] - n_per * P
     ts, xs = t[sel], x[sel]
     xs = xs - xs.mean(axis=0)

@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from openmm_sedim.errors import ConfigError
 from openmm_sedim.model.kernels import bending_forces, field_forces
 from openmm_sedim.hydro.tensors import mobility_matrix
 from openmm_sedim.model.shapes import stacked_pair
@@ -336,7 +335,7 @@ def pair_delta_v(
         Δv [κ/(γ₀ b²)].
     """
     if mode not in PAIR_MODES:
-        raise ConfigError("mode", f"unknown kinematics {mode!r}; allowed: {', '.join(PAIR_MODES)}")
+        raise ValueError(f"mode: unknown kinematics {mode!r}; allowed: {', '.join(PAIR_MODES)}")
     pos = stacked_pair(beads, d, chi2z, chi4z, rotation_deg, b)
     N = int(beads)
     L = contour_length(N, b)

@@ -9,7 +9,6 @@ import numpy as np
 from openmm_sedim.analysis import bundles as bundleobs
 from openmm_sedim.analysis import pairs as pairobs
 from openmm_sedim.analysis import timeseries as ts
-from openmm_sedim.errors import ConfigError
 from openmm_sedim.config.params import load_config, preset_path
 from openmm_sedim.experiments.trajectory import Trajectory, simulate
 
@@ -78,7 +77,7 @@ def analyze_bundle(traj: Trajectory, threshold: float | None = None, start: floa
         if np.all(np.isfinite(per)):
             try:
                 ph = ts.phase_shifts(t2, c2, float(np.mean(per)))
-            except ConfigError:
+            except ValueError:
                 ph = None
     amp = 0.5 * (c2.max(axis=0) - c2.min(axis=0)) if len(t2) else np.full(F, np.nan)
     return Bundle(time=traj.time, positions=traj.positions, beads=N, com=com, chi2z=chi2z, distances=dist,

@@ -67,7 +67,6 @@ from __future__ import annotations
 import numpy as np
 
 from openmm_sedim.hydro import tensors as _dense
-from openmm_sedim.errors import ConfigError
 from openmm_sedim.units import BEAD_RADIUS, GAMMA0
 from openmm_sedim.hydro.fmm import FMM_EPS, oseen_apply_fmm, rpy_apply_fmm
 from openmm_sedim.hydro import numba_kernels as nk
@@ -122,9 +121,9 @@ def mobility_apply(
         Bead velocities [κ/(γ₀b²)].
     """
     if kind not in _dense.MOBILITIES:
-        raise ConfigError("hydrodynamics.mobility", f"unknown mobility {kind!r}; allowed: {', '.join(_dense.MOBILITIES)}")
+        raise ValueError(f"hydrodynamics.mobility: unknown mobility {kind!r}; allowed: {', '.join(_dense.MOBILITIES)}")
     if method not in METHODS:
-        raise ConfigError("method", f"unknown mobility method {method!r}; allowed: {', '.join(METHODS)}")
+        raise ValueError(f"method: unknown mobility method {method!r}; allowed: {', '.join(METHODS)}")
     if kind == "free":
         p, f = nk._check_pair(pos, forces)
         return f / GAMMA0

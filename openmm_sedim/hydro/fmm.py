@@ -7,7 +7,7 @@ import functools
 import math
 
 import numpy as np
-from openmm_sedim.errors import ConfigError, MobilityError
+from openmm_sedim.errors import MobilityError
 from openmm_sedim.units import BEAD_RADIUS, BOND_LENGTH, GAMMA0, VISCOSITY
 from openmm_sedim.hydro.numba_kernels import _check_pair, _check_positive
 
@@ -77,7 +77,7 @@ def _fmm_dipole(fmm3dpy, src_T: np.ndarray, f_T: np.ndarray, eps: float) -> np.n
 def _check_eps(eps: float) -> float:
     e = _check_positive(eps, "eps")
     if not (1e-15 <= e < 1.0):
-        raise ConfigError("eps", f"FMM precision must lie in [1e-15, 1), got {eps!r}")
+        raise ValueError(f"eps: FMM precision must lie in [1e-15, 1), got {eps!r}")
     return e
 
 

@@ -7,7 +7,7 @@ import warnings
 from typing import Callable
 
 import numpy as np
-from openmm_sedim.errors import ConfigError, MobilityError
+from openmm_sedim.errors import MobilityError
 from openmm_sedim.hydro.numba_kernels import _check_positive
 
 
@@ -80,12 +80,12 @@ def lanczos_sqrt_apply(
     """
     tol = _check_positive(tol, "tol")
     if isinstance(max_iter, bool) or not isinstance(max_iter, (int, np.integer)) or max_iter < 1:
-        raise ConfigError("max_iter", f"must be an integer >= 1, got {max_iter!r}")
+        raise ValueError(f"max_iter: must be an integer >= 1, got {max_iter!r}")
     z = np.array(z, dtype=np.float64, copy=True)
     if z.size == 0:
-        raise ConfigError("z", "must not be empty")
+        raise ValueError("z: must not be empty")
     if not np.all(np.isfinite(z)):
-        raise ConfigError("z", "contains NaN or inf")
+        raise ValueError("z: contains NaN or inf")
     shape = z.shape
     zf = z.reshape(-1)
     dim = zf.size
@@ -103,7 +103,7 @@ def lanczos_sqrt_apply(
     for k in range(m_max):
         w = np.asarray(matvec(V[k].reshape(shape).copy()), dtype=np.float64).reshape(-1)
         if w.size != dim:
-            raise ConfigError("matvec", f"returned {w.size} values for an input of {dim}")
+            raise ValueError(f"matvec: returned {w.size} values for an input of {dim}")
         m = k + 1
         alpha[k] = float(V[k] @ w)
         w = w - alpha[k] * V[k]

@@ -12,7 +12,6 @@ import warnings
 import numpy as np
 
 from openmm_sedim.hydro import tensors as _dense
-from openmm_sedim.errors import ConfigError
 from openmm_sedim.units import BEAD_RADIUS, BOND_LENGTH, GAMMA0, VISCOSITY
 
 try:  # numba is a hard dependency, but keep the package importable without it
@@ -42,11 +41,11 @@ def _as_array_n3(x, name: str) -> np.ndarray:
     try:
         arr = np.array(x, dtype=np.float64, order="C", copy=True)
     except (TypeError, ValueError) as exc:
-        raise ConfigError(name, f"must be a real array of shape (n, 3): {exc}") from None
+        raise ValueError(f"{name}: must be a real array of shape (n, 3): {exc}") from None
     if arr.ndim != 2 or arr.shape[1] != 3:
-        raise ConfigError(name, f"must have shape (n, 3), got {arr.shape}")
+        raise ValueError(f"{name}: must have shape (n, 3), got {arr.shape}")
     if not np.all(np.isfinite(arr)):
-        raise ConfigError(name, "contains NaN or inf")
+        raise ValueError(f"{name}: contains NaN or inf")
     return arr
 
 
@@ -54,7 +53,7 @@ def _check_pair(pos, forces) -> tuple[np.ndarray, np.ndarray]:
     p = _as_array_n3(pos, "pos")
     f = _as_array_n3(forces, "forces")
     if f.shape != p.shape:
-        raise ConfigError("forces", f"shape {f.shape} does not match pos shape {p.shape}")
+        raise ValueError(f"forces: shape {f.shape} does not match pos shape {p.shape}")
     return p, f
 
 
@@ -62,9 +61,9 @@ def _check_positive(value: float, name: str) -> float:
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise ConfigError(name, f"must be a positive number, got {value!r}") from None
+        raise ValueError(f"{name}: must be a positive number, got {value!r}") from None
     if not (v > 0.0 and math.isfinite(v)):
-        raise ConfigError(name, f"must be a positive finite number, got {value!r}")
+        raise ValueError(f"{name}: must be a positive finite number, got {value!r}")
     return v
 
 
@@ -515,7 +514,7 @@ def rpy_blocks(pos: np.ndarray, a: float = BEAD_RADIUS, eta: float = VISCOSITY) 
     """
     X = np.ascontiguousarray(pos, dtype=np.float64)
     if X.ndim != 3 or X.shape[-1] != 3:
-        raise ConfigError("pos", f"must have shape (m, n, 3), got {X.shape}")
+        raise ValueError(f"pos: must have shape (m, n, 3), got {X.shape}")
     a = _check_positive(a, "a")
     eta = _check_positive(eta, "eta")
     if not HAVE_NUMBA:

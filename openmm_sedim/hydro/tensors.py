@@ -31,7 +31,6 @@ import math
 
 import numpy as np
 
-from openmm_sedim.errors import ConfigError
 from openmm_sedim.units import BEAD_RADIUS, BOND_LENGTH, GAMMA0, VISCOSITY
 
 #: Names accepted by :func:`mobility_matrix`.
@@ -131,7 +130,7 @@ def mobility_matrix(pos: np.ndarray, kind: str = "rpy", radius: float = BEAD_RAD
         return oseen_tensor(pos, gamma0=g, b=b)
     if kind == "free":
         return free_draining_tensor(pos)
-    raise ConfigError("hydrodynamics.mobility", f"unknown mobility {kind!r}; allowed: {', '.join(MOBILITIES)}")
+    raise ValueError(f"hydrodynamics.mobility: unknown mobility {kind!r}; allowed: {', '.join(MOBILITIES)}")
 
 
 def chain_band_blocks(pos: np.ndarray, beads: int, kind: str = "rpy", reach: int = 1,

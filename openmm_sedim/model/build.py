@@ -12,6 +12,7 @@ import numpy as np
 import openmm
 import openmm.app as app
 
+from openmm_sedim.errors import ConfigError
 from openmm_sedim.model import forces
 from openmm_sedim.model.initial import initial_positions
 from openmm_sedim.units import contour_length
@@ -75,10 +76,20 @@ def build_topology(n_filaments: int, beads: int) -> app.Topology:
 
 
 def build_model(config) -> Model:
-    """Build the System (one force group per term), Topology and initial positions."""
+    """Build the System (one force group per term), Topology and initial positions.
+
+    Raises :class:`ConfigError` naming ``initial.positions`` when the ``.npy``
+    file it names is missing or unusable (the only input not checked when the
+    configuration was loaded).
+    """
     m = config.model
     N, nf = m.beads, m.filaments
-    pos = initial_positions(config)
+    try:
+        pos = initial_positions(config)
+    except (ValueError, OSError) as exc:
+        if config.filament or config.initial.layout != "file":
+            raise
+        raise ConfigError("initial.positions", str(exc)) from None
     system = openmm.System()
     for _ in range(N * nf):
         system.addParticle(1.0)

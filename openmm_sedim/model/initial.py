@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from openmm_sedim.errors import ConfigError
 
 
 def straight_filament(beads: int, b: float = 1.0) -> np.ndarray:
@@ -46,17 +45,21 @@ def filament_rotations(rotation: tuple, n_filaments: int) -> np.ndarray:
 
 
 def load_positions(path: str, n_beads: int) -> np.ndarray:
-    """Positions from a ``.npy`` file, validated to shape (n_beads, 3) and finite."""
+    """Positions from a ``.npy`` file, validated to shape (n_beads, 3) and finite.
+
+    Raises ``FileNotFoundError`` when ``path`` does not exist and ``ValueError``
+    when it is not a ``.npy`` array of finite numbers of that shape.
+    """
     try:
         pos = np.load(path, allow_pickle=False)
     except FileNotFoundError:
-        raise ConfigError("initial.positions", f"file not found: {path}") from None
+        raise FileNotFoundError(f"file not found: {path}") from None
     except (ValueError, OSError) as exc:
-        raise ConfigError("initial.positions", f"cannot read {path} as a .npy array: {exc}") from None
+        raise ValueError(f"cannot read {path} as a .npy array: {exc}") from None
     if pos.shape != (n_beads, 3):
-        raise ConfigError("initial.positions", f"array in {path} has shape {pos.shape}; needs ({n_beads}, 3) = (filaments·beads, 3)")
+        raise ValueError(f"array in {path} has shape {pos.shape}; needs ({n_beads}, 3) = (filaments·beads, 3)")
     if not np.issubdtype(pos.dtype, np.number) or not np.all(np.isfinite(pos)):
-        raise ConfigError("initial.positions", f"array in {path} must hold finite numbers")
+        raise ValueError(f"array in {path} must hold finite numbers")
     return pos.astype(np.float64)
 
 

@@ -33,7 +33,6 @@ import math
 import numpy as np
 from scipy.optimize import brentq
 
-from openmm_sedim.errors import ConfigError
 
 __all__ = [
     "FREE_FREE_ROOTS",
@@ -55,7 +54,7 @@ def free_free_root(n: int) -> float:
     (2n − 1)π/2, where |f| ≥ sin 0.3 − 1/cosh 4.4 > 0 with opposite signs.
     """
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 2:
-        raise ConfigError(key="n", message=f"free-free roots exist for integer n >= 2, got {n!r}")
+        raise ValueError(f"n: free-free roots exist for integer n >= 2, got {n!r}")
     x0 = (2 * int(n) - 1) * math.pi / 2.0
     f = lambda x: math.cos(x) - 1.0 / math.cosh(x)  # noqa: E731
     return float(brentq(f, x0 - 0.3, x0 + 0.3, xtol=1e-15, rtol=4 * np.finfo(float).eps, maxiter=200))
@@ -80,7 +79,7 @@ def _sinh_ratio(k: np.ndarray | float, s: np.ndarray, half: float) -> np.ndarray
 def _check_length(L: float, name: str = "L") -> float:
     L = float(L)
     if not np.isfinite(L) or L <= 0.0:
-        raise ConfigError(key=name, message=f"contour length must be finite and > 0, got {L!r}")
+        raise ValueError(f"{name}: contour length must be finite and > 0, got {L!r}")
     return L
 
 
@@ -103,12 +102,12 @@ def eigenfunction(n: int, s: np.ndarray, L: float) -> np.ndarray:
         φₙ(s), with ∫ φₙ² ds = 1 (analytic normalisation, see module docstring).
     """
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
-        raise ConfigError(key="n", message=f"mode index must be an integer >= 0, got {n!r}")
+        raise ValueError(f"n: mode index must be an integer >= 0, got {n!r}")
     L = _check_length(L)
     s = np.asarray(s, dtype=np.float64)
     half = 0.5 * L
     if np.any(np.abs(s) > half * (1.0 + 1e-12)):
-        raise ConfigError(key="s", message=f"arc length must lie in [-L/2, L/2] = [{-half}, {half}]")
+        raise ValueError(f"s: arc length must lie in [-L/2, L/2] = [{-half}, {half}]")
     if n == 0:
         return np.full(s.shape, 1.0 / math.sqrt(L))
     if n == 1:
@@ -123,14 +122,14 @@ def eigenfunction(n: int, s: np.ndarray, L: float) -> np.ndarray:
 
 def _check_beads(beads, name: str = "beads") -> int:
     if isinstance(beads, bool) or not isinstance(beads, (int, np.integer)) or beads < 2:
-        raise ConfigError(key=name, message=f"a filament needs an integer number of beads >= 2, got {beads!r}")
+        raise ValueError(f"{name}: a filament needs an integer number of beads >= 2, got {beads!r}")
     return int(beads)
 
 
 def _check_b(b: float) -> float:
     b = float(b)
     if not np.isfinite(b) or b <= 0.0:
-        raise ConfigError(key="b", message=f"bond length must be finite and > 0, got {b!r}")
+        raise ValueError(f"b: bond length must be finite and > 0, got {b!r}")
     return b
 
 
@@ -175,7 +174,7 @@ def beam_modes(beads: int, n_modes: int = 7, b: float = 1.0) -> np.ndarray:
     beads = _check_beads(beads)
     b = _check_b(b)
     if isinstance(n_modes, bool) or not isinstance(n_modes, (int, np.integer)) or n_modes < 1:
-        raise ConfigError(key="n_modes", message=f"number of modes must be an integer >= 1, got {n_modes!r}")
+        raise ValueError(f"n_modes: number of modes must be an integer >= 1, got {n_modes!r}")
     return _beam_modes_cached(beads, int(n_modes), b).copy()
 
 
@@ -205,13 +204,10 @@ def mode_amplitudes(positions: np.ndarray, beads_per_filament: int, n_modes: int
     N = _check_beads(beads_per_filament, "beads_per_filament")
     pos = np.asarray(positions, dtype=np.float64)
     if pos.ndim not in (2, 3) or pos.shape[-1] != 3:
-        raise ConfigError(key="positions", message=f"expected shape (n_beads, 3) or (n_frames, n_beads, 3), got {pos.shape}")
+        raise ValueError(f"positions: expected shape (n_beads, 3) or (n_frames, n_beads, 3), got {pos.shape}")
     n_beads = pos.shape[-2]
     if n_beads == 0 or n_beads % N != 0:
-        raise ConfigError(
-            key="beads_per_filament",
-            message=f"{n_beads} beads are not a whole number of filaments of {N} beads",
-        )
+        raise ValueError(f"beads_per_filament: {n_beads} beads are not a whole number of filaments of {N} beads")
     phi = beam_modes(N, n_modes, b)  # (M, N)
     w = trapezoid_weights(N, b)  # (N,)
     r = pos.reshape(pos.shape[:-2] + (n_beads // N, N, 3))  # view, read only use
@@ -241,7 +237,7 @@ def chi_perp(chi: np.ndarray, n: int = 2) -> np.ndarray:
     """
     chi = np.asarray(chi)
     if chi.ndim < 2 or chi.shape[-1] != 3:
-        raise ConfigError(key="chi", message=f"expected shape (..., n_modes, 3), got {chi.shape}")
+        raise ValueError(f"chi: expected shape (..., n_modes, 3), got {chi.shape}")
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or not 0 <= n < chi.shape[-2]:
-        raise ConfigError(key="n", message=f"mode index must be in [0, {chi.shape[-2]}), got {n!r}")
+        raise ValueError(f"n: mode index must be in [0, {chi.shape[-2]}), got {n!r}")
     return chi[..., n, 0].astype(np.float64) + 1j * chi[..., n, 1].astype(np.float64)

@@ -23,7 +23,6 @@ import math
 
 import numpy as np
 
-from openmm_sedim.errors import ConfigError
 from openmm_sedim.model.modes import beam_modes
 
 __all__ = ["imposed_shape", "stacked_pair"]
@@ -33,9 +32,9 @@ def _finite(value, key: str) -> float:
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise ConfigError(key, f"must be a real number, got {value!r}") from None
+        raise ValueError(f"{key}: must be a real number, got {value!r}") from None
     if not math.isfinite(v):
-        raise ConfigError(key, f"must be finite, got {value!r}")
+        raise ValueError(f"{key}: must be finite, got {value!r}")
     return v
 
 
@@ -43,9 +42,9 @@ def _vector3(value, key: str) -> np.ndarray:
     try:
         v = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
-        raise ConfigError(key, f"must be three real numbers [x, y, z], got {value!r}") from None
+        raise ValueError(f"{key}: must be three real numbers [x, y, z], got {value!r}") from None
     if v.shape != (3,) or not np.all(np.isfinite(v)):
-        raise ConfigError(key, f"must be three finite numbers [x, y, z], got {value!r}")
+        raise ValueError(f"{key}: must be three finite numbers [x, y, z], got {value!r}")
     return v
 
 
@@ -79,13 +78,13 @@ def imposed_shape(
     ndarray, shape (beads, 3), float64 [b]
     """
     if isinstance(beads, bool) or not isinstance(beads, (int, np.integer)) or beads < 3:
-        raise ConfigError("beads", f"an imposed shape needs an integer number of beads >= 3, got {beads!r}")
+        raise ValueError(f"beads: an imposed shape needs an integer number of beads >= 3, got {beads!r}")
     chi2z = _finite(chi2z, "chi2z")
     chi4z = _finite(chi4z, "chi4z")
     theta = math.radians(_finite(rotation_deg, "rotation"))
     b = _finite(b, "b")
     if b <= 0.0:
-        raise ConfigError("b", f"bond length must be > 0, got {b!r}")
+        raise ValueError(f"b: bond length must be > 0, got {b!r}")
     c = _vector3(center, "center")
     beads = int(beads)
     phi = beam_modes(beads, n_modes=5, b=b)  # (5, N)
@@ -123,7 +122,7 @@ def stacked_pair(
     """
     d = _finite(d, "d")
     if d <= 0.0:
-        raise ConfigError("d", f"separation must be > 0, got {d!r}")
+        raise ValueError(f"d: separation must be > 0, got {d!r}")
     lower = imposed_shape(beads, chi2z, chi4z, (0.0, 0.0, -0.5 * d), rotation_deg, b)
     upper = imposed_shape(beads, chi2z, chi4z, (0.0, 0.0, 0.5 * d), rotation_deg, b)
     return np.concatenate([lower, upper])

@@ -49,7 +49,6 @@ import math
 
 import numpy as np
 
-from openmm_sedim.errors import ConfigError
 from openmm_sedim.model.modes import eigenfunction, free_free_root
 from openmm_sedim.units import BOND_LENGTH, KAPPA, VISCOSITY
 
@@ -78,15 +77,15 @@ def _positive(value, key: str) -> float:
     try:
         v = float(value)
     except (TypeError, ValueError):
-        raise ConfigError(key, f"must be a real number, got {value!r}") from None
+        raise ValueError(f"{key}: must be a real number, got {value!r}") from None
     if not math.isfinite(v) or v <= 0.0:
-        raise ConfigError(key, f"must be finite and > 0, got {value!r}")
+        raise ValueError(f"{key}: must be finite and > 0, got {value!r}")
     return v
 
 
 def _kernel(kernel: str) -> str:
     if kernel not in KERNELS:
-        raise ConfigError("kernel", f"unknown continuum kernel {kernel!r}; allowed: {', '.join(KERNELS)}")
+        raise ValueError(f"kernel: unknown continuum kernel {kernel!r}; allowed: {', '.join(KERNELS)}")
     return kernel
 
 
@@ -98,7 +97,7 @@ def bending_rates(n_modes: int, L: float, kappa: float = KAPPA) -> np.ndarray:
     L = _positive(L, "L")
     kappa = _positive(kappa, "kappa")
     if isinstance(n_modes, bool) or not isinstance(n_modes, (int, np.integer)) or n_modes < 1:
-        raise ConfigError("n_modes", f"must be an integer >= 1, got {n_modes!r}")
+        raise ValueError(f"n_modes: must be an integer >= 1, got {n_modes!r}")
     rates = np.zeros(int(n_modes))
     for n in range(2, int(n_modes)):
         rates[n] = kappa * (free_free_root(n) / L) ** 4
@@ -117,7 +116,7 @@ def shape_amplitudes(L: float, chi2z: float = 0.0, chi4z: float = 0.0, center=(0
     L = _positive(L, "L")
     c = np.asarray(center, dtype=np.float64)
     if c.shape != (3,) or not np.all(np.isfinite(c)):
-        raise ConfigError("center", f"must be three finite numbers, got {center!r}")
+        raise ValueError(f"center: must be three finite numbers, got {center!r}")
     chi = np.zeros((5, 3))
     chi[0] = math.sqrt(L) * c
     chi[1, 0] = math.sqrt(L**3 / 12.0)
@@ -128,7 +127,7 @@ def shape_amplitudes(L: float, chi2z: float = 0.0, chi4z: float = 0.0, center=(0
 
 def _quadrature(L: float, n_quad: int):
     if isinstance(n_quad, bool) or not isinstance(n_quad, (int, np.integer)) or n_quad < 4:
-        raise ConfigError("n_quad", f"must be an integer >= 4, got {n_quad!r}")
+        raise ValueError(f"n_quad: must be an integer >= 4, got {n_quad!r}")
     x, w = np.polynomial.legendre.leggauss(int(n_quad))
     return 0.5 * L * x, 0.5 * L * w
 
@@ -142,7 +141,7 @@ def _curve(chi: np.ndarray, s: np.ndarray, L: float) -> np.ndarray:
 def _chi(chi, key: str) -> np.ndarray:
     a = np.asarray(chi, dtype=np.float64)
     if a.ndim != 2 or a.shape[1] != 3 or a.shape[0] < 1 or not np.all(np.isfinite(a)):
-        raise ConfigError(key, f"expected finite mode amplitudes of shape (n_modes, 3), got shape {a.shape}")
+        raise ValueError(f"{key}: expected finite mode amplitudes of shape (n_modes, 3), got shape {a.shape}")
     return a
 
 
@@ -197,7 +196,7 @@ def mode_mobility(
     a = _chi(chi_nu, "chi_nu")
     c = _chi(chi_mu, "chi_mu")
     if isinstance(n_modes, bool) or not isinstance(n_modes, (int, np.integer)) or n_modes < 1:
-        raise ConfigError("n_modes", f"must be an integer >= 1, got {n_modes!r}")
+        raise ValueError(f"n_modes: must be an integer >= 1, got {n_modes!r}")
     s, w = _quadrature(L, n_quad)
     R = _curve(a, s, L)[:, None, :] - _curve(c, s, L)[None, :, :]  # (q, p, 3)
     r = np.sqrt(np.einsum("qpk,qpk->qp", R, R))
@@ -243,7 +242,7 @@ def delta_v_far_field(chi2z, d, L: float, chi4z=0.0, *, kernel: str = "oseen", k
     eta = _positive(eta, "eta")
     d = np.asarray(d, dtype=np.float64)
     if np.any(~np.isfinite(d)) or np.any(d <= 0.0):
-        raise ConfigError("d", "separations must be finite and > 0")
+        raise ValueError("d: separations must be finite and > 0")
     rates = bending_rates(5, L, kappa)
     chi2z = np.asarray(chi2z, dtype=np.float64)
     chi4z = np.asarray(chi4z, dtype=np.float64)
@@ -313,11 +312,11 @@ def fit_power_law(x, y, x_min: float | None = None):
     x = np.asarray(x, dtype=np.float64)
     y = np.abs(np.asarray(y, dtype=np.float64))
     if x.shape != y.shape or x.ndim != 1:
-        raise ConfigError("x", f"x and y must be 1-d of equal length, got {x.shape} and {y.shape}")
+        raise ValueError(f"x: x and y must be 1-d of equal length, got {x.shape} and {y.shape}")
     sel = np.ones(x.shape, dtype=bool) if x_min is None else x >= x_min
     sel &= (x > 0) & (y > 0)
     if sel.sum() < 2:
-        raise ConfigError("x_min", f"fewer than two usable points with x >= {x_min}")
+        raise ValueError(f"x_min: fewer than two usable points with x >= {x_min}")
     p, lnA = np.polyfit(np.log(x[sel]), np.log(y[sel]), 1)
     return float(p), float(math.exp(lnA))
 
@@ -336,10 +335,10 @@ def common_prefactor(simulated, theory) -> float:
     s = np.asarray(simulated, dtype=np.float64)
     t = np.asarray(theory, dtype=np.float64)
     if s.shape != t.shape or s.size == 0:
-        raise ConfigError("theory", f"needs the shape of simulated {s.shape}, got {t.shape}")
+        raise ValueError(f"theory: needs the shape of simulated {s.shape}, got {t.shape}")
     ratio = s / t
     if np.any(~np.isfinite(ratio)) or np.any(ratio <= 0.0):
-        raise ConfigError("simulated", "simulated and theory must be non-zero with the same sign")
+        raise ValueError("simulated: simulated and theory must be non-zero with the same sign")
     return float(np.exp(np.mean(np.log(ratio))))
 
 
@@ -395,9 +394,9 @@ def fixed_shape_table(
     chis = np.atleast_1d(np.asarray(chi2z, dtype=np.float64))
     xs = np.atleast_1d(np.asarray(d_over_L, dtype=np.float64))
     if chis.ndim != 1 or chis.size == 0 or np.any(~np.isfinite(chis)) or np.any(chis == 0.0):
-        raise ConfigError("chi2z", "needs one or more finite, non-zero amplitudes")
+        raise ValueError("chi2z: needs one or more finite, non-zero amplitudes")
     if xs.ndim != 1 or xs.size == 0 or np.any(~np.isfinite(xs)) or np.any(xs <= 0.0):
-        raise ConfigError("d_over_L", "needs one or more finite separations > 0")
+        raise ValueError("d_over_L: needs one or more finite separations > 0")
     L = float(int(beads) - 1)
     rows = []
     for chi in chis:
@@ -434,7 +433,7 @@ def fixed_shape_summary(table: dict[str, np.ndarray], d_min_over_L: float = 5.0)
     chi = np.asarray(table["chi2z"])
     sel = x >= d_min_over_L
     if sel.sum() < 2:
-        raise ConfigError("d_min_over_L", f"fewer than two separations with d/L >= {d_min_over_L}")
+        raise ValueError(f"d_min_over_L: fewer than two separations with d/L >= {d_min_over_L}")
     out = {}
     for key, col in (("exponent_frozen", "dv_frozen"), ("exponent_rigid", "dv_rigid"), ("exponent_full", "dv_full_oseen")):
         y = np.asarray(table[col])[sel] / chi[sel] ** 2
