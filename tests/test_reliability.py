@@ -351,8 +351,8 @@ def test_oseen_blows_up_with_exit_3_and_resumes_with_rpy(tmp_path, capsys):
     np.testing.assert_allclose(t, np.arange(31.0), atol=1e-9)  # each frame once
 
 
-def test_nan_blowup_names_the_filament(tmp_path, capsys, monkeypatch):
-    """A force that turns NaN on filament 1 (injected) stops the run naming filament 1."""
+def _inject_nan_forces(monkeypatch, after: int, bead: int) -> None:
+    """``Dynamics.forces`` returns NaN on ``bead`` from its ``after``-th call on."""
     from openmm_sedim.engine.dynamics import Dynamics
 
     orig, calls = Dynamics.forces, []
@@ -360,16 +360,53 @@ def test_nan_blowup_names_the_filament(tmp_path, capsys, monkeypatch):
     def forces(self, pos):
         F = orig(self, pos)
         calls.append(1)
-        if len(calls) > 30:
-            F[15] = np.nan  # bead 4 of filament 1
+        if len(calls) > after:
+            F[bead] = np.nan
         return F
 
     monkeypatch.setattr(Dynamics, "forces", forces)
-    d = {"model": {"beads": 11, "filaments": 2}, "hydrodynamics": {"mobility": "free"}, "initial": {"separation": 20.0},
-         "integrator": {"method": "euler", "dt": 0.002}, "run": {"time": 1.0, "report_interval": 0.01}}
+
+
+NAN_PATHS = [("free", "auto"), ("rpy", "dense"), ("rpy", "numba"), ("oseen", "dense"), ("oseen", "numba")]
+
+
+@pytest.mark.parametrize("integrator", ["euler", "rosenbrock"])
+@pytest.mark.parametrize("mobility, method", NAN_PATHS[1:])
+def test_nan_forces_raise_blowup_in_the_engine(monkeypatch, mobility, method, integrator):
+    """NaN forces on filament 1 (injected) of a two-filament run: ``BlowUpError("nan")`` naming
+    filament 1 and the time of the last good state, on the dense and the numba product (once a
+    ConfigError from the numba input check, or a misleading dt_min / filament 0 on the dense path)."""
+    from openmm_sedim.engine.simulation import SedimentationSimulation
+    from openmm_sedim.errors import BlowUpError
+    from openmm_sedim.model.build import build_model
+
+    _inject_nan_forces(monkeypatch, 30, 15)  # bead 4 of filament 1
+    cfg = params.config_from_dict({
+        "model": {"beads": 11, "filaments": 2}, "hydrodynamics": {"mobility": mobility, "method": method},
+        "initial": {"separation": 20.0}, "integrator": {"method": integrator, "dt": 0.002}})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # Oseen: not positive definite for a straight chain of 11 beads
+        sim = SedimentationSimulation(build_model(cfg))
+        assert sim.dynamics._dense == (method == "dense")
+        with pytest.raises(BlowUpError) as info:
+            sim.run_until(10.0)
+    exc, good = info.value, sim.last_good
+    assert exc.cause == "nan" and exc.filament == 1 and "forces of bead 15" in str(exc), exc
+    assert exc.time == good["time"] and 0 < good["step"] <= 30 and np.all(np.isfinite(good["positions"]))
+
+
+@pytest.mark.parametrize("mobility, method", NAN_PATHS)
+def test_nan_blowup_names_the_filament(tmp_path, capsys, monkeypatch, mobility, method):
+    """A force that turns NaN on filament 1 (injected) stops the run with exit 3, naming filament 1,
+    with the last good state in the checkpoint (RPY and Oseen on the dense and the numba paths)."""
+    _inject_nan_forces(monkeypatch, 30, 15)  # bead 4 of filament 1
+    d = {"model": {"beads": 11, "filaments": 2}, "hydrodynamics": {"mobility": mobility, "method": method},
+         "initial": {"separation": 20.0}, "integrator": {"method": "euler", "dt": 0.002},
+         "run": {"time": 1.0, "report_interval": 0.01}}
     rc, err, out = _run_cli(tmp_path, d, capsys)
     ck = _assert_blowup(rc, err, out, "nan")
     assert "filament 1)" in err and ck["blowup"]["filament"] == 1 and 0 < ck["step"] < 30
+    assert "forces of bead 15" in err
 
 
 def test_dt_min_blowup_names_a_filament(tmp_path, capsys):

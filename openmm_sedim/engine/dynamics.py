@@ -11,12 +11,14 @@ constrained rigid bodies coupled to everything through H.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import openmm
 
 from openmm_sedim.model import kernels
 from openmm_sedim.hydro import tensors as mob
-from openmm_sedim.errors import ConfigError
+from openmm_sedim.errors import BlowUpError, ConfigError
 
 
 #: Beads per filament from which nothing builds a dense 3N×3N matrix for it: ``method =
@@ -231,9 +233,33 @@ class Dynamics:
 
         return mobility_apply(pos, F, kind=self.mobility, method=self.method, radius=self.radius)
 
+    def _check_finite(self, values: np.ndarray, what: str) -> None:
+        """Raise ``BlowUpError("nan")`` naming the first filament with a non-finite entry.
+
+        The driver does not know the time here: the error carries ``time = nan`` and
+        :class:`~openmm_sedim.engine.simulation.SedimentationSimulation` replaces it
+        with the time of the last good state.
+        """
+        ok = np.isfinite(values)
+        if ok.all():
+            return
+        bead = int(np.flatnonzero(~ok.all(axis=1))[0])
+        k = int(self.model.filament_index[bead])
+        raise BlowUpError("nan", f"the {what} of bead {bead} are NaN or infinite", math.nan, k)
+
     def velocity(self, pos: np.ndarray) -> np.ndarray:
-        """Bead velocities dr/dt, (n, 3) float64 [b/(γ₀b³/κ)]."""
+        """Bead velocities dr/dt, (n, 3) float64 [b/(γ₀b³/κ)].
+
+        Non-finite forces or velocities raise :class:`BlowUpError` (cause ``"nan"``)
+        naming the filament, on every mobility path (dense, numba, FMM).
+        """
         F = self.forces(pos)
+        self._check_finite(F, "forces")
+        v = self._velocity(pos, F)
+        self._check_finite(v, "velocities")
+        return v
+
+    def _velocity(self, pos: np.ndarray, F: np.ndarray) -> np.ndarray:
         if not (self.frozen or self.rigid):
             return self.apply_mobility(pos, F)
         from openmm_sedim.engine import rigid

@@ -160,7 +160,12 @@ class SedimentationSimulation:
     def velocities(self) -> np.ndarray:
         """Deterministic bead velocities H·F at the current positions, (n, 3) float64."""
         if self._velocity_cache is None or self._velocity_cache[0] != (self.currentStep, self.time):
-            v = self.dynamics.velocity(self.positions)
+            try:
+                v = self.dynamics.velocity(self.positions)
+            except BlowUpError as exc:  # non-finite forces or velocities at the current state
+                if math.isfinite(exc.time):
+                    raise
+                raise BlowUpError(exc.cause, blowup_message(exc), self.time, exc.filament) from None
             self._velocity_cache = ((self.currentStep, self.time), v)
         return self._velocity_cache[1]
 
@@ -235,14 +240,16 @@ class SedimentationSimulation:
         self.check_state()
 
     def _guarded_step(self, dt_limit: float) -> None:
-        """One step; on a blow-up, name the filament if the raiser could not."""
+        """One step; on a blow-up, name the time and the filament if the raiser could not."""
         self.last_good = self.capture_state()
         try:
             self._one_step(dt_limit)
         except BlowUpError as exc:
-            if exc.filament is not None:
+            if exc.filament is not None and math.isfinite(exc.time):
                 raise
-            raise BlowUpError(exc.cause, blowup_message(exc), exc.time, self._blame(exc.cause)) from None
+            time = exc.time if math.isfinite(exc.time) else self.last_good["time"]
+            filament = exc.filament if exc.filament is not None else self._blame(exc.cause)
+            raise BlowUpError(exc.cause, blowup_message(exc), time, filament) from None
 
     def _blame(self, cause: str):
         """The filament most likely responsible for a blow-up raised without one, or None.
