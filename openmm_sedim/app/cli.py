@@ -15,6 +15,7 @@ import signal
 import sys
 import warnings
 
+from openmm_sedim._version import __version__
 from openmm_sedim.errors import BlowUpError, ConfigError
 
 EXIT_OK, EXIT_IO, EXIT_USAGE, EXIT_BLOWUP = 0, 1, 2, 3
@@ -28,6 +29,7 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="openmm-sedim", description="Sedimenting semiflexible filaments with hydrodynamic interactions (OpenMM).")
+    p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = p.add_subparsers(dest="command", parser_class=_Parser)
     r = sub.add_parser("run", help="run a simulation (built-in default: one filament at B = 1000)")
     r.add_argument("config", nargs="?", help="TOML configuration (default: the built-in default preset)")
