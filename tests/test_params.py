@@ -54,7 +54,6 @@ WITH_FILAMENTS = {
         {"shape": "frozen", "chi2z": 3.5, "center": [0, 0, 0]},
         {"shape": "flexible", "chi4z": -1.0, "center": [1, 2, -30], "rotation": 45.0},
     ],
-    "initial": {"rotation": 15.0},
 }
 
 
@@ -125,7 +124,7 @@ def test_bad_value_names_key_and_allowed(section, key, value):
 
 # (section, key, value at the boundary that is allowed)
 EDGE_OK = [
-    ("model", "beads", 3), ("model", "field", 0.0), ("model", "bending", 0.0), ("noise", "seed", 0),
+    ("model", "beads", 3), ("model", "field", 0.0), ("noise", "seed", 0),
     ("integrator", "tolerance", 1.0), ("model", "beads", 31.0),  # an integral float is an integer
 ]
 
@@ -134,6 +133,11 @@ EDGE_OK = [
 def test_boundaries_allowed(section, key, value):
     cfg = config_from_dict({section: {key: value}})
     assert getattr(getattr(cfg, section), key) == value
+
+
+def test_zero_bending_allowed_without_field():
+    """κ = 0 is allowed only without the field (B is defined with κ; see test_inputs)."""
+    assert config_from_dict({"model": {"bending": 0.0, "field": 0.0}}).model.bending == 0.0
 
 
 @pytest.mark.parametrize("d,key", [

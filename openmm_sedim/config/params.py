@@ -60,7 +60,7 @@ class HydroParams:
     """``[hydrodynamics]``: the mobility tensor."""
 
     mobility: str = _p("rpy", "mobility tensor", choices=("rpy", "oseen", "free"))
-    method: str = _p("auto", "mobility product: dense matrix, matrix-free numba, or FMM", choices=("auto", "dense", "numba", "fmm"))
+    method: str = _p("auto", "mobility product: dense matrix, matrix-free numba, or FMM (needs fmm3dpy); auto: dense for one filament of ≤ 128 beads, numba otherwise, never a dense matrix above 128 beads (frozen/rigid filaments need one: they override numba/fmm with a warning and need method = \"dense\" above 128 beads)", choices=("auto", "dense", "numba", "fmm"))
     radius: float = _p(0.5, "hydrodynamic bead radius a [b] of rpy and oseen: self mobility 1/(6πηa) at the fixed viscosity η = γ₀/(3πb), so the bead friction is 6πηa = (2a/b) γ₀ and the far field 1/(8πηr) does not change; oseen becomes eq. 6 with the bead diameter 2a in place of b; a = b/2 gives the self term 1/γ₀. Not used by mobility = \"free\"", 0.0, 10.0, lo_open=True)
 
 
@@ -143,11 +143,19 @@ class Config:
 
     # ------------------------------------------------------------------ helpers
     def to_dict(self) -> dict:
-        """Plain nested dict (TOML-serialisable) of every resolved value."""
+        """Plain nested dict (TOML-serialisable) of every resolved value that takes effect:
+        no ``[initial]`` section when ``[[filament]]`` tables place the filaments, no
+        ``initial.positions`` for the straight layout, no straight-layout keys for a file."""
         out = {}
         for name in SECTIONS:
+            if name == "initial" and self.filament:
+                continue  # the [[filament]] tables place the filaments; [initial] has no effect
             sec = getattr(self, name)
             out[name] = {f.name: _plain(getattr(sec, f.name)) for f in fields(sec)}
+        if "initial" in out:
+            drop = ("separation", "rotation", "offset") if self.initial.layout == "file" else ("positions",)
+            for k in drop:
+                del out["initial"][k]
         if self.filament:
             out["filament"] = [{f.name: _plain(getattr(s, f.name)) for f in fields(s)} for s in self.filament]
         return out
@@ -241,8 +249,11 @@ def _check_value(key: str, value: Any, f: dataclasses.Field):
     if f.type in ("str", str):
         if not isinstance(value, str):
             raise ConfigError(key, f"must be a string, got {value!r}; allowed: {_range_text(meta) if meta['choices'] else 'a string'}")
-        if meta["choices"] and value not in meta["choices"]:
-            raise ConfigError(key, f"{value!r} is not allowed; allowed: {_range_text(meta)}")
+        if meta["choices"]:
+            canonical = {c.lower(): c for c in meta["choices"]}
+            if value.lower() not in canonical:
+                raise ConfigError(key, f"{value!r} is not allowed; allowed: {_range_text(meta)} (any letter case)")
+            return canonical[value.lower()]
         return value
     raise TypeError(f"unhandled parameter type for {key}")  # programming error
 
@@ -276,16 +287,30 @@ def config_from_dict(d: dict) -> Config:
             raise ConfigError("model.filaments", f"is {model.filaments} but {len(filament)} [[filament]] tables are given; drop the key or make them agree")
         model = dataclasses.replace(model, filaments=len(filament))
         secs["model"] = model
-        if secs["initial"].layout == "file":
-            raise ConfigError("initial.layout", "\"file\" cannot be combined with [[filament]] tables (they place the filaments)")
+        for k in d.get("initial", {}):
+            raise ConfigError(f"initial.{k}", "has no effect with [[filament]] tables (each table places its filament "
+                              "with filament.center and filament.rotation); drop one of the two")
     ini = secs["initial"]
     n = model.filaments
     if len(ini.rotation) not in (0, 1, n):
-        raise ConfigError("initial.rotation", f"needs one number or {n} numbers (one per filament), got {len(ini.rotation)}")
+        want = "one number" if n == 1 else f"one number or {n} numbers (one per filament)"
+        raise ConfigError("initial.rotation", f"needs {want}, got {len(ini.rotation)}")
     if len(ini.offset) not in (0, n):
         raise ConfigError("initial.offset", f"needs {n} [x, y] pairs (one per filament), got {len(ini.offset)}")
     if ini.layout == "file" and not ini.positions:
         raise ConfigError("initial.positions", "layout = \"file\" needs a path to a .npy file")
+    if ini.positions and ini.layout != "file":
+        raise ConfigError("initial.positions", f"has no effect with initial.layout = {ini.layout!r}; "
+                          "set initial.layout = \"file\" to start from the file, or drop initial.positions")
+    if ini.layout == "file":
+        for k in ("separation", "rotation", "offset"):
+            if k in d.get("initial", {}):
+                raise ConfigError(f"initial.{k}", "has no effect with initial.layout = \"file\" (the file holds every "
+                                  "position); drop one of the two")
+    if model.field > 0 and model.bending == 0:
+        raise ConfigError("model.bending", f"0 with model.field = {model.field:g} > 0: B = N f L²/κ is defined with κ, "
+                          "so the per-bead force B κ/(N L²) would vanish; use a small κ (e.g. 1e-6) for a nearly "
+                          "floppy chain, or model.field = 0")
     run, integ = secs["run"], secs["integrator"]
     if run.report_interval > run.time:
         raise ConfigError("run.report_interval", f"{run.report_interval:g} exceeds run.time = {run.time:g}")
