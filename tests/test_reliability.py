@@ -417,7 +417,7 @@ def test_dt_min_blowup_names_a_filament(tmp_path, capsys):
 
 
 def test_overlap_blowup(tmp_path, capsys):
-    d = {"model": {"beads": 11, "filaments": 2, "yukawa_strength": 0.0}, "initial": {"separation": 0.8},
+    d = {"model": {"beads": 11, "filaments": 2, "yukawa_strength": 0.0}, "initial": {"separation": 1.0},
          "run": {"time": 10.0, "report_interval": 1.0, "min_distance": 0.9}}
     rc, err, out = _run_cli(tmp_path, d, capsys)
     _assert_blowup(rc, err, out, "overlap")

@@ -33,6 +33,7 @@ import warnings
 import numpy as np
 
 from openmm_sedim.hydro import tensors as mob
+from openmm_sedim.model import kernels
 from openmm_sedim.engine.dynamics import Dynamics, make_context
 from openmm_sedim.errors import BlowUpError
 from openmm_sedim.engine.integrators import make_integrator
@@ -121,9 +122,7 @@ class SedimentationSimulation:
         if not np.all(np.isfinite(pos)):
             bad = int(self.model.filament_index[np.where(~np.isfinite(pos).all(axis=1))[0][0]])
             raise BlowUpError("nan", "positions are NaN or infinite" + oseen, self.time, bad)
-        N = self.model.beads
-        x = pos.reshape(-1, N, 3)
-        strain = np.abs(np.linalg.norm(np.diff(x, axis=1), axis=2) - 1.0)
+        strain = kernels.bond_strains(pos, self.model.beads)
         k, i = np.unravel_index(np.argmax(strain), strain.shape)
         if strain[k, i] > run.max_bond_strain:
             raise BlowUpError(
@@ -133,23 +132,17 @@ class SedimentationSimulation:
                 int(k),
             )
         if self.model.n_filaments > 1 and run.min_distance > 0:
-            from scipy.spatial import cKDTree
-
-            tree = cKDTree(pos)
-            pairs = tree.query_pairs(run.min_distance, output_type="ndarray")
             fi = self.model.filament_index
-            if len(pairs):
-                cross = pairs[fi[pairs[:, 0]] != fi[pairs[:, 1]]]
-                if len(cross):
-                    a, b = cross[0]
-                    d = float(np.linalg.norm(pos[a] - pos[b]))
-                    raise BlowUpError(
-                        "overlap",
-                        f"beads {a} and {b} of filaments {fi[a]} and {fi[b]} are {d:.3g} b apart "
-                        f"(< run.min_distance = {run.min_distance:g})",
-                        self.time,
-                        int(fi[a]),
-                    )
+            hit = kernels.closest_cross_pair(pos, fi, run.min_distance)
+            if hit is not None:
+                a, b, d = hit
+                raise BlowUpError(
+                    "overlap",
+                    f"beads {a} and {b} of filaments {fi[a]} and {fi[b]} are {d:.3g} b apart "
+                    f"(< run.min_distance = {run.min_distance:g})",
+                    self.time,
+                    int(fi[a]),
+                )
 
     # ------------------------------------------------------------------ state access
     def set_field(self, B: float) -> None:

@@ -160,3 +160,33 @@ def bond_hessian_blocks(pos: np.ndarray, beads: int, k_bond: float, b: float = 1
     uu = u[:, :, None] * u[:, None, :]
     eye = np.eye(3)[None]
     return k_bond * (uu + (1.0 - b / l)[:, None, None] * (eye - uu))
+
+
+# --------------------------------------------------------------------------- state checks
+def bond_strains(pos: np.ndarray, beads: int, b: float = 1.0) -> np.ndarray:
+    """Bond strains |l − b|/b of every filament, shape (filaments, beads − 1)."""
+    x = _as_chains(pos, beads)
+    return np.abs(np.linalg.norm(np.diff(x, axis=1), axis=2) - b) / b
+
+
+def closest_cross_pair(pos: np.ndarray, filament_index: np.ndarray, cutoff: float):
+    """The closest pair of beads of *different* filaments closer than ``cutoff``.
+
+    Returns ``(i, j, distance)`` with bead indices i < j (of equally close pairs the one with
+    the lowest indices), or None when no such pair exists.
+    """
+    from scipy.spatial import cKDTree
+
+    pos = np.asarray(pos, dtype=np.float64)
+    fi = np.asarray(filament_index)
+    pairs = cKDTree(pos).query_pairs(cutoff, output_type="ndarray")
+    if len(pairs) == 0:
+        return None
+    cross = pairs[fi[pairs[:, 0]] != fi[pairs[:, 1]]]
+    if len(cross) == 0:
+        return None
+    cross = np.sort(cross, axis=1)
+    d = np.linalg.norm(pos[cross[:, 0]] - pos[cross[:, 1]], axis=1)
+    tie = np.flatnonzero(d <= d.min() * (1 + 1e-9) + 1e-12)  # ties: the lowest bead indices
+    k = tie[np.lexsort((cross[tie, 1], cross[tie, 0]))[0]]
+    return int(cross[k, 0]), int(cross[k, 1]), float(d[k])
