@@ -12,6 +12,7 @@ constrained rigid bodies coupled to everything through H.
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import openmm
@@ -125,6 +126,50 @@ def bonded_hessian_sparse(pos: np.ndarray, beads: int, k_bond: float, kappa: flo
     return K.tocsr()
 
 
+def choose_product(method: str, n_beads: int, n_filaments: int, bodies: bool) -> bool:
+    """Whether the product H·F uses the dense matrix (True) or :func:`~openmm_sedim.hydro.dispatch.mobility_apply`.
+
+    ``"auto"`` never builds a dense matrix of :data:`LONG_FILAMENT_BEADS` beads or more:
+
+    * frozen/rigid bodies (``bodies``) need the matrix of all ``n_beads``: an explicit
+      ``"numba"``/``"fmm"`` is overridden with a warning, and ``"auto"`` refuses from
+      :data:`LONG_FILAMENT_BEADS` beads on (a :class:`ConfigError`: ask for ``method = "dense"``
+      to accept the cost);
+    * ``"auto"`` for one filament: dense below :data:`LONG_FILAMENT_BEADS` beads (the implicit
+      integrator's direct solve reuses the matrix), matrix-free from there;
+    * otherwise the method is passed on (``"auto"`` lets ``mobility_apply`` choose).
+    """
+    if method == "dense":
+        return True
+    if bodies:
+        if method != "auto":
+            warnings.warn(
+                f"hydrodynamics.method = {method!r} is overridden by \"dense\": frozen and rigid filaments "
+                f"need the full mobility matrix", RuntimeWarning, stacklevel=4)
+        elif n_beads >= LONG_FILAMENT_BEADS:
+            mb = (3 * n_beads) ** 2 * 8 / 1e6
+            raise ConfigError(
+                "hydrodynamics.method",
+                f"\"auto\" builds no dense mobility of {LONG_FILAMENT_BEADS} beads or more, but frozen and rigid "
+                f"filaments need it ({n_beads} beads: a {3 * n_beads}×{3 * n_beads} matrix of {mb:.0f} MB, built every "
+                f"step); set hydrodynamics.method = \"dense\" to accept that, or use flexible filaments")
+        return True
+    if method == "auto":
+        return n_filaments == 1 and n_beads < LONG_FILAMENT_BEADS
+    return False
+
+
+def check_method_available(method: str, mobility: str) -> None:
+    """Refuse an explicit mobility method whose optional dependency is missing (before any output)."""
+    if method == "fmm" and mobility != "free":
+        from openmm_sedim.hydro.fmm import import_fmm3dpy
+
+        try:
+            import_fmm3dpy()
+        except ImportError as exc:
+            raise ConfigError("hydrodynamics.method", f"\"fmm\" is not available: {exc}; or use method = \"numba\"") from None
+
+
 class Dynamics:
     """Right-hand side of the equation of motion for one model.
 
@@ -142,6 +187,7 @@ class Dynamics:
     def __init__(self, model, context: openmm.Context, mobility: str = "rpy", method: str = "auto"):
         if mobility not in mob.MOBILITIES:
             raise ConfigError("hydrodynamics.mobility", f"unknown mobility {mobility!r}; allowed: {', '.join(mob.MOBILITIES)}")
+        check_method_available(method, mobility)
         self.model = model
         self.context = context
         self.mobility = mobility
@@ -182,15 +228,8 @@ class Dynamics:
 
     # ------------------------------------------------------------------ pieces
     def _use_dense(self) -> bool:
-        """Dense H for the product?  Frozen/rigid bodies need the matrix; a single
-        filament below :data:`LONG_FILAMENT_BEADS` beads reuses the H that the implicit
-        integrator's direct solve needs anyway; otherwise ``"auto"`` leaves the choice to :func:`mobility_fast.mobility_apply`
-        (matrix-free numba from 64 beads, about 8× faster than dense at 100 beads)."""
-        if self.method == "dense" or self.frozen or self.rigid:
-            return True
-        if self.method == "auto":
-            return self.model.n_filaments == 1 and self.model.beads < LONG_FILAMENT_BEADS
-        return False
+        """Dense H for the product?  See :func:`choose_product`."""
+        return choose_product(self.method, self.model.n_beads, self.model.n_filaments, bool(self.frozen or self.rigid))
 
     @property
     def matrix_free(self) -> bool:

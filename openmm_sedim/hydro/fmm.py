@@ -18,7 +18,8 @@ FMM_EPS = 1e-6
 # --------------------------------------------------------------------------- #
 # FMM products
 # --------------------------------------------------------------------------- #
-def _import_fmm3dpy():
+def import_fmm3dpy():
+    """The ``fmm3dpy`` module, or an ImportError saying how to install it."""
     try:
         import fmm3dpy
     except ImportError as exc:
@@ -37,7 +38,7 @@ def _fmm_normalisation() -> tuple[float, float]:
     (I − 3r̂r̂)/r³ · μ.  Measured on two beads, so the code works whether the
     installed fmm3dpy includes 1/(8π), 1/(4π) or neither.
     """
-    fmm3dpy = _import_fmm3dpy()
+    fmm3dpy = import_fmm3dpy()
     src = np.array([[0.0, 1.3], [0.0, 0.4], [0.0, -0.7]])  # (3, 2)
     d = src[:, 0] - src[:, 1]
     r = float(np.linalg.norm(d))
@@ -120,7 +121,7 @@ def rpy_apply_fmm(
     a = _check_positive(a, "a")
     eta = _check_positive(eta, "eta")
     eps = _check_eps(eps)
-    fmm3dpy = _import_fmm3dpy()
+    fmm3dpy = import_fmm3dpy()
     n = len(p)
     c_self = 1.0 / (6.0 * math.pi * eta * a)
     if n == 1:
@@ -206,7 +207,7 @@ def oseen_apply_fmm(
     gamma0 = _check_positive(gamma0, "gamma0")
     b = _check_positive(b, "b")
     eps = _check_eps(eps)
-    fmm3dpy = _import_fmm3dpy()
+    fmm3dpy = import_fmm3dpy()
     if len(p) > 1 and len(np.unique(p, axis=0)) < len(p):
         raise ValueError("oseen_apply_fmm: two beads coincide (r = 0); the Oseen tensor diverges there")
     vel = f / gamma0
