@@ -40,10 +40,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--resume", metavar="DIR", help="continue the run in DIR from its checkpoint.npz "
                    "(with DIR/config.toml; --set may change settings, e.g. a smaller dt after a blow-up)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
-    r.add_argument("--no-plot", action="store_true", help="skip shape.png")
+    r.add_argument("--no-plots", "--no-plot", dest="no_plots", action="store_true", help="skip shape.png (--no-plot is an alias)")
     a = sub.add_parser("analyze", help="mode amplitudes and observables of a run directory")
     a.add_argument("run_dir", help="directory with trajectory.h5md, or trajectory.dcd + topology.pdb")
-    a.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    a.add_argument("--no-plots", "--no-plot", dest="no_plots", action="store_true", help="skip the PNG figures (--no-plot is an alias)")
     sub.add_parser("presets", help="list the built-in configurations")
     return p
 
@@ -87,9 +87,9 @@ def cmd_run(args) -> int:
         warnings.simplefilter("always")
         warnings.showwarning = lambda msg, cat, *a, **k: print(f"warning: {msg}", file=sys.stderr)
         if args.resume is not None:
-            result = resume_job(args.resume, overrides, progress=not args.no_progress, plot=not args.no_plot)
+            result = resume_job(args.resume, overrides, progress=not args.no_progress, plot=not args.no_plots)
         else:
-            result = run_job(config, out, progress=not args.no_progress, force=args.force, plot=not args.no_plot)
+            result = run_job(config, out, progress=not args.no_progress, force=args.force, plot=not args.no_plots)
     chi = ", ".join(f"{c:.4g}" for c in final_chi2z(result))
     print(f"{result.out_dir}: t = {result.sim_time:g}, {result.steps} steps, {result.frames} frames, "
           f"final chi2z = [{chi}], {result.wall_time:.2f} s")

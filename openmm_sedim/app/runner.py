@@ -39,10 +39,11 @@ from openmm_sedim.io.fileio import atomic_path, write_text_atomic
 from openmm_sedim.model.build import build_model
 from openmm_sedim.io.h5md import LEGACY_NAMES, TRAJECTORY_NAME
 from openmm_sedim.io.reporters import DCDTimeReporter, H5MDReporter, ProgressBar
+from openmm_sedim.io.runlock import run_directory_lock
 
 RUN_MARKERS = ("config.toml", TRAJECTORY_NAME, *LEGACY_NAMES, "trajectory.dcd", CHECKPOINT_NAME)
-# keys that fix the shape of the state or the frame grid: a resume cannot change them
-FROZEN_ON_RESUME = ("model.beads", "model.filaments", "run.report_interval")
+# keys a resume cannot honour (see check_resume_changes); nor [initial] and [[filament]]
+FROZEN_ON_RESUME = ("model.beads", "model.filaments", "run.report_interval", "noise.seed")
 
 
 @dataclass
@@ -119,33 +120,33 @@ def run_job(config, out_dir: str, progress: bool = True, force: bool = False, pl
     """
     log = log or (lambda msg: print(msg, file=sys.stderr))
     check_output_dir(out_dir, force)
-    model = build_model(config)  # may raise ConfigError (e.g. initial.positions)
-    sim = SedimentationSimulation(model)
+    model = build_model(config)  # may raise ConfigError (initial positions, overlaps)
+    sim = SedimentationSimulation(model)  # may raise ConfigError (platform, mobility method)
     try:
         os.makedirs(out_dir, exist_ok=True)
-    except OSError as exc:
-        raise ConfigError("--out", f"cannot create the run directory {out_dir}: {exc.strerror}") from None
-    for name in RUN_MARKERS + ("shape.png", "topology.pdb"):
-        p = os.path.join(out_dir, name)
-        if os.path.exists(p):
-            os.unlink(p)
-    _remove_stale_temporaries(out_dir)
-    write_text_atomic(os.path.join(out_dir, "config.toml"), config.to_toml())
-    with atomic_path(os.path.join(out_dir, "topology.pdb")) as tmp:
-        with open(tmp, "w") as fh:
-            app.PDBFile.writeFile(model.topology, model.positions * u.nanometers, fh)
-    dt_rep = config.run.report_interval
-    h5 = H5MDReporter(os.path.join(out_dir, TRAJECTORY_NAME), dt_rep, sim, parameters_attrs(config, model))
-    dcd = DCDTimeReporter(os.path.join(out_dir, "trajectory.dcd"), dt_rep, model.topology)
-    sim.reporters += [h5, dcd]
-    return _execute(sim, config, out_dir, progress, plot, log, initial_report=True)
+    except OSError as exc:  # an I/O error of the system (exit code 1), not bad input
+        raise OSError(exc.errno, f"cannot create the run directory --out {out_dir}: {exc.strerror}") from None
+    with run_directory_lock(out_dir, "--out"):
+        check_output_dir(out_dir, force)  # again, now that no other writer can start
+        for name in RUN_MARKERS + ("shape.png", "topology.pdb"):
+            p = os.path.join(out_dir, name)
+            if os.path.exists(p):
+                os.unlink(p)
+        _remove_stale_temporaries(out_dir)
+        write_text_atomic(os.path.join(out_dir, "config.toml"), config.to_toml())
+        with atomic_path(os.path.join(out_dir, "topology.pdb")) as tmp:
+            with open(tmp, "w") as fh:
+                app.PDBFile.writeFile(model.topology, model.positions * u.nanometers, fh)
+        dt_rep = config.run.report_interval
+        h5 = H5MDReporter(os.path.join(out_dir, TRAJECTORY_NAME), dt_rep, sim, parameters_attrs(config, model))
+        dcd = DCDTimeReporter(os.path.join(out_dir, "trajectory.dcd"), dt_rep, model.topology)
+        sim.reporters += [h5, dcd]
+        return _execute(sim, config, out_dir, progress, plot, log, initial_report=True)
 
 
 def _load_resume(run_dir: str, overrides: dict | None):
     from openmm_sedim.config import params
 
-    if not os.path.isdir(run_dir):
-        raise ConfigError("--resume", f"{run_dir} is not a run directory")
     cfg_path = os.path.join(run_dir, "config.toml")
     if not os.path.isfile(cfg_path):
         raise ConfigError("--resume", f"{run_dir} holds no config.toml, so it is not a run directory")
@@ -153,14 +154,12 @@ def _load_resume(run_dir: str, overrides: dict | None):
         ckpt = load_checkpoint(os.path.join(run_dir, CHECKPOINT_NAME))
     except CheckpointError as exc:
         raise ConfigError("--resume", f"{exc}; a run writes one every run.checkpoint_interval steps") from None
-    old = params.config_from_dict(params.tomllib.loads(ckpt["config_toml"]))
+    try:
+        old = params.config_from_dict(params.tomllib.loads(ckpt["config_toml"]))
+    except (params.tomllib.TOMLDecodeError, ConfigError) as exc:
+        raise ConfigError("--resume", f"the configuration stored in {CHECKPOINT_NAME} is unusable: {exc}") from None
     config = params.load_config(cfg_path, overrides or {})
-    for key in FROZEN_ON_RESUME:
-        sec, name = key.split(".")
-        if getattr(getattr(config, sec), name) != getattr(getattr(old, sec), name):
-            raise ConfigError(key, f"cannot change on resume (the checkpoint has {getattr(getattr(old, sec), name)!r}); start a new run instead")
-    if config.filament_kinds != old.filament_kinds:
-        raise ConfigError("filament", "the [[filament]] shapes cannot change on resume; start a new run instead")
+    check_resume_changes(old, config, float(ckpt["time"]))
     for name in (_h5md_name(ckpt), "trajectory.dcd"):
         if name not in ckpt["frames"]:
             raise ConfigError("--resume", f"the checkpoint does not count the frames of {name}")
@@ -177,6 +176,35 @@ def _h5md_name(ckpt: dict) -> str:
     return TRAJECTORY_NAME
 
 
+def check_resume_changes(old, new, time: float) -> None:
+    """Refuse a resumed configuration that changes what a resume cannot honour.
+
+    ``FROZEN_ON_RESUME`` fix the shape of the state or the frame grid, or are already
+    consumed by the checkpoint's state (``noise.seed``: the random generator's state is
+    restored and continues the old stream; ``[initial]`` and ``[[filament]]``: the
+    positions come from the checkpoint).  ``run.time`` may not end before the checkpoint.
+    So ``config.toml`` never says something the run did not do.
+    """
+    for key in FROZEN_ON_RESUME:
+        sec, name = key.split(".")
+        was, now = getattr(getattr(old, sec), name), getattr(getattr(new, sec), name)
+        if now != was:
+            why = {"noise.seed": "the checkpoint holds the random generator's state, which continues the stream of the "
+                                 "original seed"}.get(key, "it fixes the size of the state or the frame grid")
+            raise ConfigError(key, f"cannot change on resume ({why}; the checkpoint has {was!r}); start a new run instead")
+    old_d, new_d = old.to_dict(), new.to_dict()
+    for k in sorted(set(old_d.get("initial", {})) | set(new_d.get("initial", {}))):
+        if old_d.get("initial", {}).get(k) != new_d.get("initial", {}).get(k):
+            raise ConfigError(f"initial.{k}", "cannot change on resume (the positions come from the checkpoint, not "
+                              "from the initial configuration); start a new run instead")
+    if new.filament != old.filament:
+        raise ConfigError("filament", "the [[filament]] tables cannot change on resume (the shapes and placements of "
+                          "the checkpoint's state come from them); start a new run instead")
+    if new.run.time < time:
+        raise ConfigError("run.time", f"{new.run.time:g} ends before the checkpoint's t = {time:g}; a resume can only "
+                          "continue a run")
+
+
 def resume_job(run_dir: str, overrides: dict | None = None, progress: bool = True, plot: bool = True, log=None) -> RunResult:
     """Continue the run in ``run_dir`` from its ``checkpoint.npz``.
 
@@ -189,35 +217,38 @@ def resume_job(run_dir: str, overrides: dict | None = None, progress: bool = Tru
     back to the frames the checkpoint counted.
     """
     log = log or (lambda msg: print(msg, file=sys.stderr))
-    config, old, ckpt = _load_resume(run_dir, overrides)
-    model = build_model(config)
-    sim = SedimentationSimulation(model)
-    _remove_stale_temporaries(run_dir)
-    attrs = parameters_attrs(config, model)
-    frames = ckpt["frames"]
-    try:
-        h5_name = _h5md_name(ckpt)
-        h5 = H5MDReporter(os.path.join(run_dir, h5_name), config.run.report_interval, sim, attrs,
-                          resume_frames=int(frames[h5_name]))
+    if not os.path.isdir(run_dir):
+        raise ConfigError("--resume", f"{run_dir} is not a run directory")
+    with run_directory_lock(run_dir, "--resume"):  # no other writer: its SWMR flags stay untouched
+        config, old, ckpt = _load_resume(run_dir, overrides)
+        model = build_model(config)
+        sim = SedimentationSimulation(model)
+        _remove_stale_temporaries(run_dir)
+        attrs = parameters_attrs(config, model)
+        frames = ckpt["frames"]
         try:
-            dcd = DCDTimeReporter(os.path.join(run_dir, "trajectory.dcd"), config.run.report_interval, model.topology,
-                                  resume_frames=int(frames["trajectory.dcd"]))
-        except Exception:
-            h5.close()
-            raise
-    except (OSError, ValueError) as exc:
-        raise ConfigError("--resume", f"cannot continue the outputs in {run_dir}: {exc}") from None
-    sim.reporters += [h5, dcd]
-    state = dict(ckpt)
-    state["field"] = config.model.field
-    same_integrator = config.integrator == old.integrator and ckpt.get("integrator_name") == sim.integrator.name
-    sim.restore_state(state, integrator=same_integrator)
-    if config != old:
-        write_text_atomic(os.path.join(run_dir, "config.toml"), config.to_toml())
-    log(f"resuming {run_dir} at t = {sim.time:g}, step {sim.currentStep} (checkpoint: {ckpt['reason']}"
-        + ("" if same_integrator else "; integrator settings changed, its trial step restarts from integrator.dt") + ")")
-    initial = sim.currentStep == 0 and h5.n_frames == 0
-    return _execute(sim, config, run_dir, progress, plot, log, initial_report=initial)
+            h5_name = _h5md_name(ckpt)
+            h5 = H5MDReporter(os.path.join(run_dir, h5_name), config.run.report_interval, sim, attrs,
+                              resume_frames=int(frames[h5_name]))
+            try:
+                dcd = DCDTimeReporter(os.path.join(run_dir, "trajectory.dcd"), config.run.report_interval, model.topology,
+                                      resume_frames=int(frames["trajectory.dcd"]))
+            except Exception:
+                h5.close()
+                raise
+        except (OSError, ValueError) as exc:
+            raise ConfigError("--resume", f"cannot continue the outputs in {run_dir}: {exc}") from None
+        sim.reporters += [h5, dcd]
+        state = dict(ckpt)
+        state["field"] = config.model.field
+        same_integrator = config.integrator == old.integrator and ckpt.get("integrator_name") == sim.integrator.name
+        sim.restore_state(state, integrator=same_integrator)
+        if config != old:
+            write_text_atomic(os.path.join(run_dir, "config.toml"), config.to_toml())
+        log(f"resuming {run_dir} at t = {sim.time:g}, step {sim.currentStep} (checkpoint: {ckpt['reason']}"
+            + ("" if same_integrator else "; integrator settings changed, its trial step restarts from integrator.dt") + ")")
+        initial = sim.currentStep == 0 and h5.n_frames == 0
+        return _execute(sim, config, run_dir, progress, plot, log, initial_report=initial)
 
 
 def _execute(sim, config, out_dir: str, progress: bool, plot: bool, log, initial_report: bool) -> RunResult:

@@ -27,6 +27,8 @@ from __future__ import annotations
 
 import json
 import os
+import zipfile
+import zlib
 
 import numpy as np
 
@@ -36,6 +38,8 @@ from openmm_sedim.io.fileio import atomic_path
 CHECKPOINT_NAME = "checkpoint.npz"
 FORMAT = "openmm_sedim-checkpoint-1"
 REASONS = ("periodic", "end", "interrupt", "blowup")
+#: entries every checkpoint holds (``load_checkpoint`` refuses one without them)
+REQUIRED = ("time", "step", "integrator", "rng", "frames", "reason")
 
 
 def save_checkpoint(path: str, state: dict, config_toml: str, reason: str = "periodic",
@@ -70,15 +74,20 @@ def load_checkpoint(path: str) -> dict:
     try:
         with np.load(path, allow_pickle=False) as d:
             meta = json.loads(str(d["meta"]))
+            if not isinstance(meta, dict):
+                raise ValueError("its meta entry is not a JSON object")
             state = dict(meta)
             state["positions"] = np.array(d["positions"], dtype=np.float64)
             state["config_toml"] = str(d["config_toml"])
             if "bad_positions" in d:
                 state["bad_positions"] = np.array(d["bad_positions"])
-    except (OSError, ValueError, KeyError, EOFError) as exc:
-        raise CheckpointError(f"cannot read checkpoint {path}: {exc}") from None
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as exc:
+        raise CheckpointError(f"cannot read checkpoint {path} (truncated or corrupt?): {type(exc).__name__}: {exc}") from None
     if state.get("format") != FORMAT:
         raise CheckpointError(f"{path} is not an openmm_sedim checkpoint (format {state.get('format')!r})")
+    missing = [k for k in REQUIRED if k not in state]
+    if missing:
+        raise CheckpointError(f"checkpoint {path} is incomplete: no {', '.join(missing)}")
     return state
 
 

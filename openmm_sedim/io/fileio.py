@@ -4,13 +4,31 @@ from __future__ import annotations
 
 import contextlib
 import os
-import tempfile
+import secrets
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
+def fsync_directory(path: str) -> None:
+    """fsync a directory, so that a rename (or a new file) in it survives a power cut."""
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def _create_temporary(d: str, base: str, ext: str) -> str:
+    """Create an empty, new file ``.<base>.<random>.tmp<ext>`` in ``d`` with mode 0666 & ~umask.
+
+    (``os.open`` applies the umask itself: no need to read it by changing it.)
+    """
+    for _ in range(100):
+        tmp = os.path.join(d, f".{base}.{secrets.token_hex(4)}.tmp{ext}")
+        try:
+            os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
+        except FileExistsError:
+            continue
+        return tmp
+    raise FileExistsError(f"cannot create a temporary file next to {os.path.join(d, base)}")  # pragma: no cover
 
 
 @contextlib.contextmanager
@@ -19,16 +37,16 @@ def atomic_path(path: str):
 
     On an exception the temporary file is removed and ``path`` is untouched, so a
     reader never sees a half-written file.  The result gets the usual permissions
-    (0666 & ~umask), not mkstemp's 0600.
+    (0666 & ~umask, applied by the kernel; the process umask is never changed), and
+    the directory is fsync'ed after the rename, so the new name survives a crash.
     """
     d = os.path.dirname(os.path.abspath(path))
     base = os.path.basename(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{base}.", suffix=".tmp" + os.path.splitext(path)[1], dir=d)
-    os.close(fd)
+    tmp = _create_temporary(d, base, os.path.splitext(path)[1])
     try:
         yield tmp
-        os.chmod(tmp, 0o666 & ~_umask())
         os.replace(tmp, path)
+        fsync_directory(d)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
