@@ -14,12 +14,14 @@ Contract under test:
 from __future__ import annotations
 
 import builtins
+import dataclasses
 import math
 import os
 import shutil
 import tempfile
 import warnings
 
+import numpy as np
 import pytest
 import tomli_w
 from hypothesis import HealthCheck, event, given, settings
@@ -107,8 +109,8 @@ def _keys_of(d, prefix=""):
                     out |= _keys_of(x, f"{name}[{i}].")
                 elif isinstance(x, list):
                     out |= {f"{name}[{i}][{j}]" for j in range(len(x))}
-    for sec, keys in VALID.items():  # cross-key checks may name a key that took its default
-        out |= {f"{sec}.{k}" for k in keys}
+    for sec, cls in params.SECTIONS.items():  # cross-key checks may name a key that took its default
+        out |= {f"{sec}.{fl.name}" for fl in dataclasses.fields(cls)}
     return out
 
 
@@ -350,3 +352,176 @@ def test_huge_integer_is_a_config_error():
     """tomllib parses integers beyond float range; math.isfinite(int) used to overflow."""
     with pytest.raises(ConfigError):
         params.config_from_dict({"model": {"field": 10**400}})
+
+
+# ---------------------------------------------------------------------- initial layouts, [[filament]], overlaps
+def _min_cross_distance(pos, beads):
+    """Independent brute-force smallest distance between beads of different filaments (inf for one)."""
+    fil = np.arange(len(pos)) // beads
+    d = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=2)
+    d[fil[:, None] == fil[None, :]] = np.inf
+    return float(d.min())
+
+
+@st.composite
+def layouts(draw):
+    """A config of the initial state and the file it may name; returns (dict, expected outcome).
+
+    The expected outcome is ``None`` (valid) or the set of keys one of which the refusal must name.
+    """
+    N, n = draw(st.integers(3, 8)), draw(st.integers(1, 3))
+    d = {"model": {"beads": N, "filaments": n}, "run": {"min_distance": draw(st.sampled_from([0.0, 0.5, 2.0]))}}
+    ini = {}
+    layout = draw(st.sampled_from([None, "straight", "file", "FILE"]))
+    if layout is not None:
+        ini["layout"] = layout
+    file_kind = draw(st.sampled_from([None, "valid", "stretched", "overlapping", "wrong_shape", "missing"]))
+    if file_kind is not None:
+        pos = np.concatenate([np.c_[np.arange(N) - (N - 1) / 2, np.zeros(N), np.full(N, -7.0 * k)] for k in range(n)])
+        if file_kind == "stretched":
+            pos[N // 2:] += [draw(st.floats(0.6, 3.0)), 0, 0]
+        elif file_kind == "overlapping" and n > 1:
+            pos[N:2 * N] = pos[:N] + [0, 0, draw(st.floats(0.0, 1.9))]
+        elif file_kind == "wrong_shape":
+            pos = pos[1:]
+        path = os.path.join(_TMP, f"init-{N}-{n}-{file_kind}-{abs(hash(pos.tobytes()))}.npy")
+        if file_kind != "missing":
+            np.save(path, pos)
+        ini["positions"] = path
+    for key, strat in (("separation", f(0.0, 20.0)), ("rotation", st.one_of(f(-90, 90), st.lists(f(-90, 90), min_size=n, max_size=n))),
+                       ("offset", st.lists(st.lists(f(-3, 3), min_size=2, max_size=2), min_size=n, max_size=n))):
+        if draw(st.integers(0, 3)) == 0:
+            ini[key] = draw(strat)
+    tables = draw(st.integers(0, 3)) == 0
+    if tables:
+        gap = draw(st.sampled_from([0.0, 1.0, 3.0, 30.0]))
+        d["filament"] = [{"shape": draw(st.sampled_from(["flexible", "frozen", "rigid"])), "center": [gap * k, 0.0, 0.0]}
+                         for k in range(n)]
+        d["model"].pop("filaments")
+    if ini:
+        d["initial"] = ini
+    is_file = str(layout).lower() == "file"
+    if tables and ini:
+        return d, {f"initial.{k}" for k in ini}
+    if "positions" in ini and not is_file:
+        return d, {"initial.positions"}
+    if is_file and "positions" not in ini:
+        return d, {"initial.positions"}
+    if is_file and set(ini) & {"separation", "rotation", "offset"}:
+        return d, {f"initial.{k}" for k in ("separation", "rotation", "offset")}
+    return d, "check the state"
+
+
+@settings(max_examples=300, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.too_slow])
+@given(layouts())
+def test_initial_layouts_refused_or_used(case):
+    """Each initial-state key either takes effect or is refused naming it; overlaps and stretched
+    bonds are refused before anything runs (checked against a brute-force distance)."""
+    d, expected = case
+    try:
+        config = params.config_from_dict(d)
+        model = build_model(config)
+    except ConfigError as exc:
+        _check_error(exc, d)
+        if expected != "check the state":
+            assert exc.key in expected, (exc, expected)
+        else:
+            assert exc.key in ("initial.positions", "initial.separation", "initial.rotation", "initial.offset") \
+                or exc.key.startswith("filament["), exc
+        event(f"refused: {exc.key}")
+        return
+    assert expected == "check the state", (d, expected)
+    N, pos = model.beads, model.positions
+    if config.run.min_distance > 0:
+        assert _min_cross_distance(pos, N) >= config.run.min_distance
+    if "positions" in d.get("initial", {}):
+        assert np.array_equal(pos, np.load(d["initial"]["positions"]))  # the file is used
+        strain = np.abs(np.linalg.norm(np.diff(pos.reshape(-1, N, 3), axis=1), axis=2) - 1.0)
+        assert strain.max() <= config.run.max_bond_strain
+    again = params.config_from_dict(params.tomllib.loads(config.to_toml()))
+    assert again == config  # config.toml holds exactly the keys that took effect
+    event("valid")
+
+
+# ---------------------------------------------------------------------- resume with changed keys
+RESUME_BASE = {"model": {"beads": 5, "filaments": 2}, "initial": {"separation": 6.0},
+               "noise": {"amplitude": 1e-6, "seed": 5},
+               "run": {"time": 0.1, "report_interval": 0.05, "checkpoint_interval": 2}}
+# key → (values to try, honoured by a resume?)
+RESUME_KEYS = {
+    "noise.seed": (st.sampled_from([5, 6]), False), "initial.separation": (st.sampled_from([6.0, 8.0]), False),
+    "initial.rotation": (st.sampled_from([[], [0.0, 10.0]]), False), "model.beads": (st.sampled_from([5, 6]), False),
+    "run.report_interval": (st.sampled_from([0.05, 0.025]), False), "run.time": (st.sampled_from([0.05, 0.1, 0.15]), None),
+    "noise.amplitude": (st.sampled_from([1e-6, 2e-6]), True), "model.field": (st.sampled_from([1000.0, 500.0]), True),
+    "integrator.tolerance": (st.sampled_from([1e-4, 1e-5]), True), "hydrodynamics.mobility": (st.sampled_from(["rpy", "free"]), True),
+}
+_RESUME_RUN = None
+
+
+@settings(max_examples=40, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(st.sampled_from(sorted(RESUME_KEYS)).flatmap(lambda k: st.tuples(st.just(k), RESUME_KEYS[k][0])))
+def test_resume_with_changed_keys(capsys, change):
+    """A resume honours a change (config.toml records it) or refuses it naming the key (config.toml untouched)."""
+    global _RESUME_RUN
+    key, value = change
+    if _RESUME_RUN is None:
+        _RESUME_RUN = os.path.join(_TMP, "resume_base")
+        path = _file("resume_base.toml", tomli_w.dumps(RESUME_BASE).encode())
+        assert cli.main(["run", path, "--out", _RESUME_RUN, "--no-progress", "--no-plots"]) == 0
+    work = tempfile.mkdtemp(dir=_TMP)
+    run = os.path.join(work, "run")
+    shutil.copytree(_RESUME_RUN, run)
+    try:
+        before = open(os.path.join(run, "config.toml")).read()
+        old = params.load_config(os.path.join(run, "config.toml"))
+        sec, name = key.split(".")
+        unchanged = params._plain(getattr(getattr(old, sec), name)) == value
+        rc, err = _cli(capsys, "run", "--resume", run, "--set", f"{key}={tomli_w.dumps({'v': value})[4:].strip()}",
+                       "--no-progress", "--no-plots")
+        assert "Traceback" not in err
+        honoured = RESUME_KEYS[key][1]
+        if honoured is None:  # run.time: anything not before the checkpoint
+            honoured = value >= old.run.time
+        if unchanged or honoured:
+            assert rc in (0, 3), err
+            now = params.load_config(os.path.join(run, "config.toml"))
+            assert params._plain(getattr(getattr(now, sec), name)) == value
+            event("honoured")
+        else:
+            assert rc == 2 and f"error: {key}:" in err and "resume" in err, err
+            assert open(os.path.join(run, "config.toml")).read() == before
+            event("refused")
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+# ---------------------------------------------------------------------- corrupt checkpoints
+@settings(max_examples=40, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture])
+@given(st.sampled_from(["truncate", "flip", "zero_tail"]), st.floats(0.0, 1.0), st.integers(1, 255))
+def test_corrupt_checkpoint_never_tracebacks(capsys, how, where, byte):
+    """A damaged checkpoint.npz: the resume works (the damage missed what it reads) or exits 2 naming it."""
+    work = tempfile.mkdtemp(dir=_TMP)
+    run = os.path.join(work, "run")
+    shutil.copytree(_existing_run(), run)
+    try:
+        path = os.path.join(run, "checkpoint.npz")
+        data = bytearray(open(path, "rb").read())
+        k = int(where * (len(data) - 1))
+        if how == "truncate":
+            data = data[:k]
+        elif how == "flip":
+            data[k] ^= byte
+        else:
+            data[k:] = bytes(len(data) - k)
+        open(path, "wb").write(bytes(data))
+        rc, err = _cli(capsys, "run", "--resume", run, "--no-progress", "--no-plots")
+        assert "Traceback" not in err
+        assert rc in (0, 2), err
+        if rc == 2:
+            assert "--resume" in err and "checkpoint" in err, err
+        event(f"exit {rc}")
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
