@@ -249,7 +249,7 @@ def test_crash_during_checkpoint_write_keeps_the_previous(finished_run, monkeypa
 
 # ------------------------------------------------------------------ 9. one writer per run directory
 def test_second_writer_is_refused(finished_run, capsys):
-    h5 = os.path.join(finished_run, "trajectory.h5")
+    h5 = os.path.join(finished_run, "trajectory.h5md")
     head = open(h5, "rb").read(64)
     with run_directory_lock(finished_run):
         rc, err = _main(capsys, "run", "--resume", finished_run, "--set", "run.time=0.4", *QUIET)
