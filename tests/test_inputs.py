@@ -5,6 +5,7 @@ the run directory (corrupt checkpoints, a second writer, crash-safe renames)."""
 from __future__ import annotations
 
 import builtins
+import dataclasses
 import os
 import stat
 import warnings
@@ -140,7 +141,7 @@ def test_zero_bending_with_field_is_refused(tmp_path, capsys):
 # ------------------------------------------------------------------ 5. the mobility method
 def test_auto_never_builds_a_dense_matrix_for_a_long_filament(monkeypatch):
     """A single filament above the limit uses the matrix-free product under ``auto``."""
-    n = dynamics.AUTO_DENSE_MAX_BEADS + 1
+    n = dynamics.LONG_FILAMENT_BEADS
     assert dynamics.choose_product("auto", 31, 1, False) is True
     assert dynamics.choose_product("auto", n, 1, False) is False
     cfg = config_from_dict({"model": {"beads": n}, "integrator": {"method": "euler", "dt": 1e-3},
@@ -166,7 +167,7 @@ def test_explicit_method_overridden_for_bodies_warns():
 
 
 def test_auto_refuses_a_large_dense_matrix_for_bodies(tmp_path, capsys):
-    n = dynamics.AUTO_DENSE_MAX_BEADS + 1
+    n = dynamics.LONG_FILAMENT_BEADS
     err = _refused(capsys, tmp_path, {"model": {"beads": n}, "filament": [{"shape": "rigid"}],
                                       "run": {"time": 0.01, "report_interval": 0.01}}, "hydrodynamics.method", "dense")
     assert "MB" in err
@@ -337,3 +338,9 @@ def test_uncreatable_out_is_an_io_error(tmp_path, capsys):
     rc, err = _main(capsys, "run", _toml(tmp_path, TINY), "--out", tmp_path / "file" / "run", *QUIET)
     assert rc == cli.EXIT_IO == 1, err
     assert "--out" in err and "I/O error" in err
+
+
+def test_method_doc_states_the_limit():
+    """The generated reference quotes the engine's limit (config cannot import the engine)."""
+    doc = {f.name: f.metadata["doc"] for f in dataclasses.fields(params.HydroParams)}
+    assert f"{dynamics.LONG_FILAMENT_BEADS} beads" in doc["method"]
