@@ -12,6 +12,7 @@ import pytest
 
 from openmm_sedim.config import params
 from openmm_sedim.app.cli import main
+from openmm_sedim.model.modes import mode_amplitudes
 
 FAST = ["--set", "run.time=1", "--set", "run.report_interval=0.5", "--no-progress", "--no-plot"]
 
@@ -45,7 +46,9 @@ def test_default_run_short(cli, tmp_path):
 
 def test_true_builtin_default(cli, tmp_path, monkeypatch):
     """``openmm-sedim run`` with nothing else (≈ 2–4 s): runs/default, 101 frames to
-    t = 3000, shape.png, and the filament bends into the U (χ₂,z ≈ 21, measured 21.41)."""
+    t = 3000, shape.png, and the filament bends into the stationary planar U: its final χ₂,z is
+    that of the relaxed U at B = 1000, 21.405848 (``stability.relax_planar(1000.0)``, velocities
+    rigid to 1e-7; the run at t = 3000 measured 21.405847), to 1e-4."""
     monkeypatch.chdir(tmp_path)
     code, stdout, err = cli("run", "--no-progress")
     assert code == 0, err
@@ -55,7 +58,10 @@ def test_true_builtin_default(cli, tmp_path, monkeypatch):
     t = _frames(run)
     assert len(t) == 101 and t[-1] == 3000.0
     chi = float(stdout.split("final chi2z = [")[1].split("]")[0])
-    assert 18.0 < chi < 25.0
+    assert chi == pytest.approx(21.41, abs=0.005)  # printed with 4 digits
+    with h5py.File(run / "trajectory.h5md", "r") as f:
+        last = f["particles/all/position/value"][-1]
+    assert float(mode_amplitudes(last, 31)[0, 2, 2]) == pytest.approx(21.405848, abs=1e-4)
     assert params.load_config(run / "config.toml") == params.Config()
 
 

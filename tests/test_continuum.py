@@ -50,10 +50,14 @@ def test_full_tends_to_far_field_and_oseen_doubles_scalar():
     for kernel in ("oseen", "scalar"):
         far = delta_v_far_field(1.0, 50 * L, L, kernel=kernel)
         assert delta_v_full(1.0, 50 * L, L, kernel=kernel) == pytest.approx(far, rel=1e-3)
-    assert delta_v_far_field(1.0, 5 * L, L, kernel="oseen") == pytest.approx(
-        2 * delta_v_far_field(1.0, 5 * L, L, kernel="scalar"), rel=1e-14
-    )
-    # explicit value: α/(4πη d²) κ ζ₂⁴ χ², α = 2 (Oseen)
+    # α = 2 for Oseen: along the line of centres (R ∥ z) its zz entry (1/8πη)(1/R + z²/R³) is twice
+    # the scalar kernel's 1/(8πηR).  The quadrature of the two kernels (delta_v_full, no α in it)
+    # shows the factor far away; closer, the dyadic term's lateral part makes it differ from 2.
+    ratio = delta_v_full(1.0, 50 * L, L, kernel="oseen") / delta_v_full(1.0, 50 * L, L, kernel="scalar")
+    assert ratio == pytest.approx(2.0, rel=1e-3)
+    near = delta_v_full(1.0, 1.5 * L, L, kernel="oseen") / delta_v_full(1.0, 1.5 * L, L, kernel="scalar")
+    assert near == pytest.approx(1.774, abs=1e-3)  # measured 1.7742 at d = 1.5 L
+    # explicit value: α/(4πη d²) κ ζ₂⁴ χ², α = 2 (Oseen), ζ₂ = 4.7300408/L
     assert delta_v_far_field(1.0, 3 * L, L) == pytest.approx(2 / (4 * math.pi * VISCOSITY * 90.0**2) * (4.7300408 / L) ** 4)
 
 

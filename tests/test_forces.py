@@ -92,8 +92,19 @@ def test_yukawa_reference_force_shifted():
     assert U == 0.0 and np.all(F == 0.0)
 
 
-def test_force_groups_table():
-    assert FORCE_GROUPS == {"bond": 0, "bending": 1, "field": 2, "yukawa": 3}
+def test_force_groups_partition_the_system(case):
+    """Every force of the System sits in its own group of FORCE_GROUPS, and the groups' forces add
+    up to the total force: no term lies outside the table, none is counted twice."""
+    model, pos, params = case
+    assert len(set(FORCE_GROUPS.values())) == len(FORCE_GROUPS)
+    groups = [f.getForceGroup() for f in model.system.getForces()]
+    assert len(groups) == len(set(groups)) and set(groups) <= set(FORCE_GROUPS.values())
+    assert len(groups) == len(FORCE_GROUPS) - (params[0] == 1)  # no Yukawa force for one filament
+    ctx = make_context(model.system, "Reference", 1)
+    ctx.setPositions(pos)
+    total = np.array(ctx.getState(getForces=True).getForces(asNumpy=True)._value)
+    summed = sum(_group_state(ctx, g)[1] for g in FORCE_GROUPS.values())
+    assert _rel(summed, total) < 1e-14
 
 
 @pytest.mark.parametrize("platform", PLATFORMS)

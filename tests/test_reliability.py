@@ -272,7 +272,8 @@ def test_sigterm_saves_state_and_resume_continues(tmp_path):
     assert proc.returncode == 128 + signal.SIGTERM, err.decode()
     assert b"SIGTERM" in err and b"Traceback" not in err
     ck = load_checkpoint(os.path.join(out, "checkpoint.npz"))
-    assert ck["reason"] == "interrupt" and ck["step"] % 20 != 0 or ck["reason"] == "interrupt"
+    # the SIGTERM handler replaced the periodic checkpoint (step 20, waited for above) by the state at the signal
+    assert ck["reason"] == "interrupt" and ck["step"] >= 20
     with h5py.File(os.path.join(out, "trajectory.h5md"), "r") as f:  # closed cleanly on SIGTERM
         assert len(f["particles/all/position/time"]) == ck["frames"]["trajectory.h5md"]
     resume_job(out, progress=False, plot=False, log=_quiet)
