@@ -252,7 +252,10 @@ def test_analyze_three_filaments_periodic_bundle(tmp_path):
 
 
 def test_transient_then_steady_is_detected(tmp_path):
-    """χ_{2,z} relaxing as 1 − e^{−t/τ}: the stationary start lies where it is within 5 %."""
+    """χ_{2,z} = 2(1 − e^{−t/τ}), τ = 20, 300 frames: the running means (window 30) are within 1 % of
+    the end value plus 1 % of the amplitude (STATIONARY_RTOL, tolerance 0.04) from t = τ ln(2·0.518/0.04)
+    ≈ 65, where the mean of the rest is still 6.5e-3 low; the drift test then moves the start on to
+    t = 156, where the two halves agree within its floor (1 % of the tolerance): the mean is within 2e-4 of 2."""
     P = modes.beam_modes(N)
     s = modes.bead_arclength(N)
     t = np.arange(300) * 1.0
@@ -265,10 +268,9 @@ def test_transient_then_steady_is_detected(tmp_path):
     res = pipeline.analyze_run(tmp_path, plots=False)
     k = res.stationary_start[0]
     assert k is not None
-    # Running means (window 30) within 5 % of the end value from t ≈ τ ln 20 ≈ 60 minus the window.
-    assert 30.0 <= t[k] <= 70.0
+    assert 150.0 <= t[k] <= 160.0
     m, hw = res.stationary[0]["chi2z"]
-    assert abs(m - 2.0) < 0.1
+    assert abs(m - 2.0) < 2e-4
 
 
 def test_helix_fit_disagreeing_with_the_rotation_is_rejected(tmp_path):

@@ -118,6 +118,30 @@ def test_combine_helix_fits_includes_the_seed_spread():
         filobs.combine_helix_fits([])
 
 
+def _series(T, perp, c2z=20.0, c4z=-2.0):
+    chi = np.zeros((len(T), 7, 3))
+    chi[:, 2, 2] = c2z
+    chi[:, 4, 2] = c4z
+    chi[:, 2, 1] = perp
+    return chi
+
+
+def test_shape_stationary_start_rejects_slow_out_of_plane_growth():
+    """The B sweep's windows (1000 and 4000 time units at frames of 10): a |χ₂,⊥| that grows from the
+    noise floor (a metastable planar shape) is never stationary, a flat one is from the start, and a
+    saturating one once it has levelled off."""
+    t = np.arange(0.0, 10000.0, 10.0)
+    floor = 0.04
+    windows = [(100, 5), (400, 3)]
+    grow = _series(t, 0.04 * np.exp(5e-4 * t))  # e^5 over the run, still ≪ χ₂,z
+    flat = _series(t, 0.04 + 0.01 * np.sin(t / 300.0))
+    sat = _series(t, 13.0 * np.tanh(t / 1000.0))
+    assert filobs.shape_stationary_start(grow, floor, windows) is None
+    assert filobs.shape_stationary_start(flat, floor, windows) == 0
+    s = filobs.shape_stationary_start(sat, floor, windows)
+    assert s is not None and 1000 < t[s] < 6000
+
+
 def test_settling_plane_and_components():
     """A V-shape in a plane at angle β to x: all χ₂ weight in-plane; a y-bend of it is out-of-plane."""
     beta = 0.6
@@ -161,15 +185,43 @@ def test_stationarity_and_block_mean():
     x = 1.0 - np.exp(-t / 5.0) + 0.001 * rng.normal(size=t.size)
     k = ts.stationary_start(readonly(x), window=50, rtol=0.01)
     assert k is not None
-    # 1 − e^{−t/5} is within 1 % of 1 (± noise, ± window smoothing) from t ≈ 5 ln 100 ≈ 23.
-    assert 15.0 < t[k] < 30.0
+    # 1 − e^{−t/5} is within 1 % of 1 (± noise, ± window smoothing) from t ≈ 5 ln 100 ≈ 23 (measured
+    # 20.9, where the rest is still 4.1e-4 low, as much as its interval); the drift test waits two windows
+    # more (measured 30.9), where the bias, 3.5e-5, is inside the interval (5.9e-5).
+    assert 25.0 < t[k] < 35.0
     assert ts.stationary_start(t, window=50) is None  # a ramp is never steady
     m, hw, se = ts.stationary_mean(readonly(x), start=k, n_blocks=10)
-    assert abs(m - 1.0) < 0.005
-    assert 0 < se < 0.01 and hw > se * 0.9
+    assert abs(m - 1.0) < hw
+    assert 0 < se < 1e-4 and hw > se * 0.9
     const = np.full(100, 2.5)
     m, hw, se = ts.stationary_mean(const)
     assert m == 2.5 and hw == 0.0
+
+
+def test_stationary_start_waits_for_a_slow_relaxation_to_level_off():
+    """x = 1 − e^{−t/τ} (τ = 1000, frames of 10, window 1000): the running means are within
+    1 % from t ≈ 3460, where the mean of the rest is still 1.9e-3 low, more than its own 66 %
+    interval (1.5e-3).  The drift test moves the start on until the two halves agree within its
+    floor (STATIONARY_DRIFT_FLOOR of the tolerance, 2e-4): the mean of the rest is then within 1e-4 of 1."""
+    t = np.arange(0.0, 20000.0, 10.0)
+    x = readonly(1.0 - np.exp(-t / 1000.0))
+    kw = dict(window=100, rtol=0.01, atol=0.01, min_windows=5)
+    k0 = ts.stationary_start(x, drift_z=None, **kw)
+    assert 3000.0 < t[k0] < 4000.0
+    assert 1.0 - x[k0:].mean() > ts.stationary_mean(x, start=k0)[1]  # the old answer: bias beyond its interval
+    k = ts.stationary_start(x, **kw)
+    assert k > k0 and 1.0 - x[k:].mean() < 1e-4
+    assert ts.STATIONARY_DRIFT_FLOOR * (0.01 + 0.01) == pytest.approx(2e-4)
+
+
+def test_stationary_start_keeps_stationary_white_noise():
+    """White noise around 5 (σ = 1, 1000 frames, window 100, tolerance 0.5 + 1 %): the drift test
+    (z = 2 with the later half's 5-block error, ≈ 12 % false alarms per try) keeps frame 0 in
+    ≈ 90 % of 400 series (measured 90.5 %; ±4 binomial σ = ±0.06) and rejects no series outright."""
+    rng = np.random.default_rng(11)
+    res = [ts.stationary_start(rng.normal(size=1000) + 5.0, window=100, rtol=0.01, atol=0.5) for _ in range(400)]
+    assert all(r is not None for r in res)
+    assert abs(np.mean([r == 0 for r in res]) - 0.9) < 4 * math.sqrt(0.9 * 0.1 / 400)
 
 
 def test_stationary_mean_ci_covers_truth():

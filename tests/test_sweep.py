@@ -11,7 +11,7 @@ from openmm_sedim.experiments import stability
 from openmm_sedim.experiments import single_filament as sw
 from openmm_sedim.engine.simulation import SedimentationSimulation
 from openmm_sedim.model.build import build_model
-from openmm_sedim.model.modes import beam_modes
+from openmm_sedim.model.modes import mode_amplitudes
 
 
 # ----------------------------------------------------------------------------- fast
@@ -53,26 +53,6 @@ def test_central_curvature_sign_on_synthetic_shapes():
     assert w[0] == pytest.approx(-0.02 * L, rel=1e-10)
     assert w[1] > 0
     assert w[2] == pytest.approx(0.0, abs=1e-12)
-
-
-def _series(T, perp, c2z=20.0, c4z=-2.0):
-    chi = np.zeros((len(T), 7, 3))
-    chi[:, 2, 2] = c2z
-    chi[:, 4, 2] = c4z
-    chi[:, 2, 1] = perp
-    return chi
-
-
-def test_stationary_window_rejects_slow_out_of_plane_growth():
-    t = np.arange(0.0, 10000.0, 10.0)
-    floor = 0.04
-    grow = _series(t, 0.04 * np.exp(5e-4 * t))  # e^5 over the run, still ≪ χ₂,z
-    flat = _series(t, 0.04 + 0.01 * np.sin(t / 300.0))
-    sat = _series(t, 13.0 * np.tanh(t / 1000.0))
-    assert sw.stationary_window(t, grow, floor) is None
-    assert sw.stationary_window(t, flat, floor) == 0
-    s = sw.stationary_window(t, sat, floor)
-    assert s is not None and 1000 < t[s] < 6000
 
 
 def test_thresholds_combination():
@@ -147,3 +127,29 @@ def test_perturbation_growth_matches_sigma():
     assert g.sigma == pytest.approx(1.44e-3, rel=0.02)
     assert g.rate == pytest.approx(g.sigma, rel=0.02)
     assert g.thickness[-1] < 1e-2  # still linear
+
+
+@pytest.mark.validate
+def test_noisy_stationary_chi2z_at_195_agrees_with_the_relaxed_shape():
+    """Issue 9: the sweep called the V at B = 195 stationary from t = 3490 while it still relaxed
+    (τ ≈ 2000), χ₂,z = 12.84 ± 0.15 against 13.390 for the relaxed shape.  The shared test
+    (filament.shape_stationary_start: 1 % running means, then no drift between the halves) runs on
+    to t = 20000 (measured 13.403 ± 0.009 from t = 12120).  The relaxed value must lie within 3
+    half-widths of the 66 % interval (≈ 3 σ; the noise D = 1e-6 shifts the mean only at O(D)), ~60 s."""
+    pos, _ = stability.relax_planar(195.0)
+    want = float(mode_amplitudes(pos, 31)[0, 2, 2])
+    assert want == pytest.approx(13.390, abs=1e-3)
+    r = sw.noisy_point(195.0)
+    assert r.stationary and not r.out_of_plane
+    m, hw = r.chi2z
+    assert abs(m - want) <= 3 * hw
+
+
+@pytest.mark.validate
+def test_noisy_run_at_10000_rejects_the_helix_of_an_irregular_path():
+    """Issue 9: at B = 10⁴ the shape rotates (|ω| ≈ 1.4 ω₂ over the stationary part) but its COM path
+    is no clean helix; the sweep kept a fit of R = 833 b over 0.065 turns.  The shared acceptance
+    (filament.accepted_helix) drops it because its ω disagrees with the χ₂,⊥ rotation, ~40 s."""
+    r = sw.noisy_point(10000.0)
+    assert r.rotating
+    assert r.helix is None and r.helix_note.startswith("rejected: its omega")

@@ -17,6 +17,7 @@ import numpy as np
 from scipy import optimize
 
 from openmm_sedim.analysis.arrays import _as_array, _split_filaments, _time
+from openmm_sedim.analysis import timeseries as ts
 from openmm_sedim.analysis.timeseries import _linfit
 
 
@@ -252,6 +253,53 @@ def combine_helix_fits(fits) -> HelixFit:
         vz=vz, vz_err=svz, centre=(math.nan, math.nan), turns=float(min(f.turns for f in fits)),
         rms_residual=float(max(f.rms_residual for f in fits)),
     )
+
+
+# ----------------------------------------------------------------------------- stationarity
+def default_windows(frames: int) -> tuple:
+    """The default ``windows`` of :func:`shape_stationary_start`: ((max(5, T // 10), 2),)."""
+    return ((max(5, int(frames) // 10), 2),)
+
+
+def shape_stationary_start(chi, noise_floor: float = 0.0, windows=None, rtol: float = ts.STATIONARY_RTOL):
+    """First frame from which one filament's shape is stationary, or None.
+
+    The one stationarity test of a filament (``analyze`` and the B sweep): χ₂,z, χ₄,z and
+    |χ₂,⊥| pass :func:`openmm_sedim.analysis.timeseries.stationary_start` (running means
+    within rtol·|m| + atol of the last window's, then no drift between the two halves),
+    with atol = rtol·(largest |χ₂,z|, |χ₄,z|, |χ₂,⊥| of the run) for all three and, for |χ₂,⊥|,
+    2 a_D more (a_D = ``noise_floor``, the r.m.s. amplitude the noise gives a mode).  For
+    each (window, min_windows) of ``windows`` in turn the first that succeeds is used:
+    a long window lets a state that oscillates (the flipping cycle above B₂*, period
+    ~2000) count as statistically stationary.
+
+    Parameters
+    ----------
+    chi : array_like (T, M ≥ 5, 3), mode amplitudes of one filament [b^(3/2)]
+    noise_floor : float ≥ 0 [b^(3/2)]
+    windows : sequence of (int, int), frames and least number of windows; default
+        :func:`default_windows` (T)
+    rtol : float, default :data:`openmm_sedim.analysis.timeseries.STATIONARY_RTOL`
+
+    Returns
+    -------
+    int or None
+    """
+    c = _as_array(chi, "chi", ndim=(3,), last=3)
+    T = c.shape[0]
+    if c.shape[1] < 5:
+        raise ConfigError(key="chi", message=f"needs modes 0 … 4, got {c.shape[1]}")
+    if T < 2:
+        return None
+    amps = np.stack([c[:, 2, 2], c[:, 4, 2], np.hypot(c[:, 2, 0], c[:, 2, 1])], axis=1)
+    scale = float(np.max(np.abs(amps)))
+    base = rtol * scale + 1e-12
+    atol = np.array([base, base, base + 2.0 * float(noise_floor)])
+    for w, mw in (default_windows(T) if windows is None else windows):
+        s = ts.stationary_start(amps, window=max(2, int(w)), rtol=rtol, atol=atol, min_windows=int(mw))
+        if s is not None:
+            return s
+    return None
 
 
 # ----------------------------------------------------------------------------- settling plane

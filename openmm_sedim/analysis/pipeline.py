@@ -13,12 +13,15 @@ Writes, each atomically (temporary name in RUN_DIR, then :func:`os.replace`):
   group is first written under a temporary name and then moved into place;
 * PNG plots (:mod:`openmm_sedim.analysis.plots`).
 
-Method choices (also in :func:`summary_text`): stationarity by running means
-(:func:`observables.stationary_start`) of χ_{2,z}, |χ_{2,⊥}| and χ_{4,z} over
-windows of max(5, T/10) frames, every running mean within 1 % of the final one plus
-1 % of the largest of the three amplitudes (:data:`STATIONARY_RTOL`; 5 % + 5 % called the
-default run's still-growing U stationary at t = 450 of 3000, mean χ₂,z 21.32 vs 21.41); stationary means with 66 % block-averaging intervals (10 blocks,
-Student t); ω from the unwrapped phase of χ_{2,⊥} over the stationary part.
+Method choices: stationarity of each filament by
+:func:`openmm_sedim.analysis.filament.shape_stationary_start` (the test the B sweep uses
+too) over windows of max(5, T/10) frames: every running mean of χ_{2,z}, |χ_{2,⊥}| and
+χ_{4,z} within 1 % of the final one plus 1 % of the largest of the three amplitudes
+(:data:`openmm_sedim.analysis.timeseries.STATIONARY_RTOL`), and the two halves of the
+stationary part agreeing within 2 standard errors (else it starts one window later);
+stationary means with 66 % block-averaging intervals (10 blocks, Student t); ω from the
+unwrapped phase of χ_{2,⊥} over the stationary part; the helix fit accepted by
+:func:`openmm_sedim.analysis.filament.accepted_helix`.
 """
 
 from __future__ import annotations
@@ -36,9 +39,6 @@ from openmm_sedim.analysis import timeseries as ts
 from openmm_sedim.model.modes import mode_amplitudes
 from openmm_sedim.analysis.writers import COLUMN_DOC, N_MODES, _write_columns_csv, _write_h5_observables, _write_modes_csv
 from openmm_sedim.io.rundir import RunData, _run_dir, load_run
-
-#: Relative tolerance of the stationarity test of :func:`analyze_run` (see module docstring).
-STATIONARY_RTOL = 0.01
 
 
 @dataclass(frozen=True)
@@ -169,12 +169,9 @@ def analyze_run(run_dir, plots: bool = True) -> AnalysisResult:
         cols["n_bundles"] = n_bundles.astype(np.float64)
 
     # Stationarity and stationary values per filament.
-    window = max(5, T // 10)
     starts, stat = [], []
     for k in range(F):
-        amps = np.stack([chi[:, k, 2, 2], chi2perp_abs[:, k], chi[:, k, 4, 2]], axis=1)
-        scale = float(np.max(np.abs(amps))) if amps.size else 0.0
-        s = ts.stationary_start(amps, window=window, rtol=STATIONARY_RTOL, atol=STATIONARY_RTOL * scale + 1e-12) if T >= 2 * window else None
+        s = filobs.shape_stationary_start(chi[:, k])
         starts.append(s)
         stat.append(_stationary_summary(
             {"chi2z": chi[:, k, 2, 2], "chi2perp_abs": chi2perp_abs[:, k], "chi4z": chi[:, k, 4, 2],

@@ -30,18 +30,63 @@ def _linfit(t: np.ndarray, y: np.ndarray):
 
 
 # ----------------------------------------------------------------------------- stationarity
-def stationary_start(series, window: int, rtol: float = 0.02, atol: float = 1e-6, min_windows: int = 2):
+#: Default relative tolerance of the running means of :func:`stationary_start` (used by
+#: ``analyze`` and the B sweep alike): 5 % called the default run's still-growing U
+#: stationary at t = 450 of 3000, and the B sweep's relaxing V at B = 195 stationary from
+#: t = 3490, with a mean χ₂,z 12.84 ± 0.15 against 13.39 for the relaxed shape.
+STATIONARY_RTOL = 0.01
+
+#: Default z of the drift test of :func:`stationary_start`: the means of the two halves of
+#: the stationary part may differ by at most this many standard errors of their
+#: difference (≈ 95 % two-sided for a stationary series).
+STATIONARY_DRIFT_Z = 2.0
+
+#: Absolute floor of the drift test, as a fraction of the running-mean tolerance
+#: ``atol + rtol·|m_end|``, so that a deterministic run whose tail still relaxes at
+#: round-off (or 1e-6) level counts as stationary.
+STATIONARY_DRIFT_FLOOR = 0.01
+
+
+def _drifts(x: np.ndarray, k: int, z: float, floor: np.ndarray) -> bool:
+    """True when the means of the two halves of ``x[k:]`` (T, K) differ beyond z σ + floor for any signal."""
+    y = x[k:]
+    h = len(y) // 2
+    a, b = y[:h], y[h:]
+    nb = min(5, h)
+    if nb < 2:
+        return False
+    _, _, se_b = stationary_mean(b, n_blocks=nb)  # the later half's error for both: a trend in
+    diff = np.abs(b.mean(axis=0) - a.mean(axis=0))  # the first half must not widen its own test
+    return bool(np.any(diff > z * math.sqrt(2.0) * se_b + floor))
+
+
+def stationary_start(series, window: int, rtol: float = STATIONARY_RTOL, atol=1e-6, min_windows: int = 2,
+                     drift_z: float | None = STATIONARY_DRIFT_Z):
     """First frame from which a signal is steady, or None.
 
-    The series is steady from frame k when every running mean over ``window``
-    frames starting at k' ≥ k lies within ``atol + rtol·|m_end|`` of m_end, the mean
-    of the last window, and at least ``min_windows·window`` frames remain.
+    Two tests, both on every signal:
+
+    1. *running means*: every running mean over ``window`` frames starting at k' ≥ k
+       lies within ``atol + rtol·|m_end|`` of m_end, the mean of the last window;
+    2. *no drift* (unless ``drift_z`` is None): the means of the first and second half
+       of frames k … T − 1 differ by at most ``drift_z`` standard errors of their
+       difference (5-block standard errors of each half) plus
+       :data:`STATIONARY_DRIFT_FLOOR` times the tolerance of test 1.  A slow relaxation
+       passes test 1 long before its tail is flat; its mean over the tail is then biased
+       by about half that difference, more than the block interval admits.  While
+       test 2 fails, k moves one window later.
+
+    At least ``min_windows·window`` frames must remain after k.
 
     Parameters
     ----------
     series : array_like (T,) or (T, K)
         K signals are tested together (the latest start of them is returned).
     window : int ≥ 1, frames.
+    rtol : float, relative tolerance of test 1 (default :data:`STATIONARY_RTOL`)
+    atol : float or array_like (K,), absolute tolerance of test 1 (per signal)
+    min_windows : int
+    drift_z : float or None (default :data:`STATIONARY_DRIFT_Z`)
 
     Returns
     -------
@@ -58,13 +103,16 @@ def stationary_start(series, window: int, rtol: float = 0.02, atol: float = 1e-6
     cs = np.concatenate([np.zeros((1, x.shape[1])), np.cumsum(x, axis=0)])
     run = (cs[window:] - cs[:-window]) / window  # (T - window + 1, K)
     m_end = run[-1]
-    ok = np.all(np.abs(run - m_end) <= atol + rtol * np.abs(m_end), axis=1)
+    tol = np.asarray(atol, dtype=np.float64) + rtol * np.abs(m_end)
+    ok = np.all(np.abs(run - m_end) <= tol, axis=1)
     # First k such that ok[k:] all True.
     bad = np.flatnonzero(~ok)
     k = 0 if len(bad) == 0 else int(bad[-1]) + 1
-    if T - k < min_windows * window:
-        return None
-    return k
+    while T - k >= min_windows * window:
+        if drift_z is None or not _drifts(x, k, float(drift_z), STATIONARY_DRIFT_FLOOR * tol):
+            return k
+        k += window
+    return None
 
 
 def stationary_mean(series, start: int = 0, n_blocks: int = 10, confidence: float = 0.66):

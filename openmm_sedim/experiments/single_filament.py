@@ -16,7 +16,7 @@ addendum figure), each a pure function of B and a few settings:
   zero crossing; it is reported, not used for B₂*.)
 * :func:`noisy_point` — a run with weak isotropic noise D (paper: symmetry breaking
   only), continued in chunks until the shape is stationary (see
-  :func:`stationary_window`) or ``t_max``: stationary χ₂,z, |χ₂,⊥|, χ₄,z with 66 %
+  :func:`openmm_sedim.analysis.filament.shape_stationary_start`) or ``t_max``: stationary χ₂,z, |χ₂,⊥|, χ₄,z with 66 %
   block intervals, the transient max χ₄,z (the paper's black crosses), ω from the
   χ₂,⊥ phase, sideways drift and, for rotating shapes, the helix fit of the COM path.
 
@@ -60,7 +60,6 @@ __all__ = [
     "central_curvature",
     "TransientPoint",
     "transient_point",
-    "stationary_window",
     "NoisyPoint",
     "noisy_point",
     "GrowthCheck",
@@ -211,53 +210,13 @@ def transient_point(B: float, T: float = 1500.0, frames: int = 300, beads: int =
 
 
 # ----------------------------------------------------------------------------- (c) noisy runs
-def stationary_window(time, chi, noise_floor: float, window_times=(1000.0, 4000.0), min_windows=(5, 3),
-                      rtol: float = 0.05):
-    """First frame of the stationary part of a single-filament run, or None.
-
-    For each window length (tried in order; the first that succeeds is used) two
-    tests with :func:`observables.stationary_start`, at least ``min_windows`` windows
-    long: (i) χ₂,z and χ₄,z with tolerance rtol·|m| + 0.05·(largest |χ₂,z|, |χ₄,z|),
-    as in ``analyze``; (ii) |χ₂,⊥| on its own with tolerance rtol·|m| + 2 a_D
-    (a_D = ``noise_floor``), so that a slowly growing out-of-plane amplitude (a
-    metastable planar shape) is *not* stationary while it is still far below the
-    planar amplitudes.  The long window lets states that oscillate (the flipping
-    cycle above B₂*, period ~2000) count as statistically stationary.
-
-    Parameters
-    ----------
-    time : (T,), uniform frames [γ₀b³/κ]
-    chi : (T, M ≥ 5, 3) mode amplitudes of one filament [b^(3/2)]
-    noise_floor : float [b^(3/2)]
-    window_times : sequence of float [γ₀b³/κ]
-    min_windows : sequence of int, one per window
-
-    Returns
-    -------
-    int or None
-    """
-    t = np.asarray(time, dtype=np.float64)
-    c = np.asarray(chi, dtype=np.float64)
-    if len(t) < 2:
-        return None
-    planar = np.stack([c[:, 2, 2], c[:, 4, 2]], axis=1)
-    scale = float(np.max(np.abs(planar)))
-    perp = np.hypot(c[:, 2, 0], c[:, 2, 1])
-    for wt, mw in zip(window_times, min_windows):
-        w = max(2, int(round(wt / (t[1] - t[0]))))
-        s1 = ts.stationary_start(planar, window=w, rtol=rtol, atol=0.05 * scale + 1e-12, min_windows=mw)
-        s2 = ts.stationary_start(perp, window=w, rtol=rtol, atol=2.0 * noise_floor + 1e-12, min_windows=mw)
-        if s1 is not None and s2 is not None:
-            return max(s1, s2)
-    return None
-
-
 @dataclass(frozen=True)
 class NoisyPoint:
     """A noisy single-filament run at one B, summarised.
 
     Stationary values are (mean, 66 % half-width) over the stationary part from
-    :func:`stationary_window`, or over the second half when ``stationary`` is False.
+    :func:`openmm_sedim.analysis.filament.shape_stationary_start`, or over the second half
+    when ``stationary`` is False.
 
     Attributes
     ----------
@@ -326,8 +285,10 @@ def noisy_point(B: float, D: float = 1e-6, seed: int | None = None, base_seed: i
                 mobility: str = "rpy") -> NoisyPoint:
     """Noisy run from straight at field B, continued in chunks until stationary (or ``t_max``).
 
-    After ``t_min``, and then after every ``chunk``, :func:`stationary_window` is
-    applied to all frames so far; the run stops when a stationary part exists and,
+    After ``t_min``, and then after every ``chunk``,
+    :func:`openmm_sedim.analysis.filament.shape_stationary_start` (the test ``analyze``
+    uses, with windows of ``window_times``) is applied to all frames so far; the run
+    stops when a stationary part exists and,
     if the shape rotates, covers at least ``min_turns`` turns (for the helix fit).
 
     Parameters
@@ -336,7 +297,9 @@ def noisy_point(B: float, D: float = 1e-6, seed: int | None = None, base_seed: i
     D : float  noise diffusion constant (config ``noise.amplitude``) [b²/time]
     seed : int, optional  default :func:`seed_for` (B, base_seed)
     t_min, t_max, chunk, frame_dt : float [γ₀b³/κ]
-    window_times, min_windows : see :func:`stationary_window`
+    window_times, min_windows : windows [γ₀b³/κ] tried in turn and the least number of
+        each (see :func:`openmm_sedim.analysis.filament.shape_stationary_start`); the long
+        window lets the flipping cycle above B₂* (period ~2000) count as stationary
     tolerance : float  Rosenbrock local error tolerance [b]
 
     Returns
@@ -363,7 +326,8 @@ def noisy_point(B: float, D: float = 1e-6, seed: int | None = None, base_seed: i
             T.append(sim.time)
         time = np.asarray(T)
         chi = mode_amplitudes(np.asarray(P), beads)[:, 0]
-        s0 = stationary_window(time, chi, floor, window_times, min_windows)
+        dt = time[1] - time[0]
+        s0 = filobs.shape_stationary_start(chi, floor, [(int(round(wt / dt)), mw) for wt, mw in zip(window_times, min_windows)])
         done = s0 is not None
         if done:
             perp = np.hypot(chi[s0:, 2, 0], chi[s0:, 2, 1])
