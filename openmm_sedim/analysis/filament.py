@@ -288,7 +288,7 @@ def shape_stationary_start(chi, noise_floor: float = 0.0, windows=None, rtol: fl
     c = _as_array(chi, "chi", ndim=(3,), last=3)
     T = c.shape[0]
     if c.shape[1] < 5:
-        raise ConfigError(key="chi", message=f"needs modes 0 … 4, got {c.shape[1]}")
+        raise ValueError(f"chi: needs modes 0 … 4, got {c.shape[1]}")
     if T < 2:
         return None
     amps = np.stack([c[:, 2, 2], c[:, 4, 2], np.hypot(c[:, 2, 0], c[:, 2, 1])], axis=1)

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from openmm_sedim.errors import ConfigError
+
 
 
 def straight_filament(beads: int, b: float = 1.0) -> np.ndarray:
