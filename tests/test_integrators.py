@@ -71,7 +71,9 @@ def test_order_of_convergence(bent_relaxation, mobility, name, factory, steps, o
     """Global error at T = 0.2 against Radau; order = log2 of successive error ratios.
 
     Measured (rpy): Euler 1.002, 1.001; ROS2 1.90, 1.95, 1.97 (the stiff bond
-    modes, |λ|h up to 0.4, delay the asymptotic regime of ROS2 a little).
+    modes, |λ|h up to 0.4, delay the asymptotic regime of ROS2 a little);
+    ROS34PW2 2.96, 2.98, 2.99 (free draining 2.87, 2.93, 2.97), with W = −H_kk K_k
+    which omits ∂H/∂r: it is order 3 as a W-method.
     """
     dyn, p0 = bent_relaxation(mobility)
     T = 0.2
@@ -232,3 +234,13 @@ def test_implicit_and_explicit_agree_long(simulation_factory):
         chi.append(mode_amplitudes(sim.positions, 31)[..., 2, 2])
     assert abs(chi[0][0]) > 1.0
     np.testing.assert_allclose(chi[1], chi[0], rtol=5e-3)
+
+
+def test_scheme_key_is_refused_without_rosenbrock():
+    from openmm_sedim.errors import ConfigError
+    from openmm_sedim.config.params import config_from_dict
+
+    with pytest.raises(ConfigError) as e:
+        config_from_dict({"integrator": {"method": "euler", "scheme": "ros34pw2"}})
+    assert e.value.key == "integrator.scheme" and "integrator.method" in str(e.value)
+    assert make_integrator(IntegratorParams(scheme="ros34pw2")).tableau.name == "ros34pw2"

@@ -134,13 +134,26 @@ def test_oseen_coincident_beads_raise(rng):
         nk.oseen_apply(pos, f)
 
 
-def test_parallel_kernels_match_serial(rng):
+@pytest.mark.parametrize("threads", [0, 2, 3])
+def test_parallel_kernels_match_serial(rng, threads):
+    """The threaded kernels (one buffer per thread, zigzag rows) equal the serial ones
+    and the dense reference for any thread count (3 > cores: the partition, not the
+    machine, is tested)."""
     pos = cloud(rng, 90, 4.0)
     f = rng.normal(size=pos.shape)
-    assert rel_err(nk.rpy_apply(pos, f, parallel=True), nk.rpy_apply(pos, f)) < RTOL
+    par = nk.rpy_apply(pos, f, parallel=True, threads=threads)
+    assert rel_err(par, nk.rpy_apply(pos, f)) < RTOL
+    assert rel_err(par, dense.apply_mobility(pos, f, "rpy")) < RTOL
     pos = filaments(rng)
     f = rng.normal(size=pos.shape)
-    assert rel_err(nk.oseen_apply(pos, f, parallel=True), nk.oseen_apply(pos, f)) < RTOL
+    assert rel_err(nk.oseen_apply(pos, f, parallel=True, threads=threads), nk.oseen_apply(pos, f)) < RTOL
+
+
+def test_parallel_oseen_reports_coincident_beads(rng):
+    pos = cloud(rng, 40, 3.0)
+    pos[9] = pos[4]
+    with pytest.raises(ValueError, match="bead 4 coincides"):
+        nk.oseen_apply(pos, rng.normal(size=pos.shape), parallel=True, threads=3)
 
 
 def test_numba_is_linear_and_symmetric(rng):
@@ -420,3 +433,12 @@ def test_rpy_blocks_equal_dense_batch():
     np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-15)
     for k in range(4):  # batched NumPy path equals the single-set path
         np.testing.assert_allclose(want[k], rpy_tensor(X[k]), rtol=0, atol=1e-15)
+
+
+def test_dispatch_threads_select_the_parallel_kernel(rng):
+    """``mobility_apply(threads=2)`` (what ``run.threads = 2`` passes) agrees with one thread."""
+    pos = filaments(rng, n_fil=4)
+    f = rng.normal(size=pos.shape)
+    for kind in ("rpy", "oseen"):
+        one = dispatch.mobility_apply(pos, f, kind, "numba", threads=1)
+        assert rel_err(dispatch.mobility_apply(pos, f, kind, "numba", threads=2), one) < RTOL

@@ -82,6 +82,7 @@ class IntegratorParams:
     tolerance: float = _p(1e-4, "rosenbrock: local error tolerance per bead coordinate [b]", 0.0, 1.0, lo_open=True)
     dt_min: float = _p(1e-7, "rosenbrock: smallest step before the run is stopped [γ₀b³/κ]", 0.0, 1e6, lo_open=True)
     dt_max: float = _p(100.0, "rosenbrock: largest step [γ₀b³/κ]", 0.0, 1e6, lo_open=True)
+    scheme: str = _p("ros2", "rosenbrock: the Rosenbrock-W pair: ros2 (2 stages, order 2, embedded order 1) or ros34pw2 (4 stages, order 3 for any W, embedded order 2; Rang & Angermann 2005)", choices=("ros2", "ros34pw2"))
 
 
 @dataclass(frozen=True)
@@ -91,7 +92,7 @@ class RunParams:
     time: float = _p(3000.0, "simulated time [γ₀b³/κ]", 0.0, 1e9, lo_open=True)
     report_interval: float = _p(30.0, "time between output frames [γ₀b³/κ]", 0.0, 1e9, lo_open=True)
     platform: str = _p("Reference", "OpenMM platform for the forces (Reference is double precision)", choices=("Reference", "CPU", "CUDA", "OpenCL"))
-    threads: int = _p(1, "OpenMM CPU threads (0 = OpenMM's default)", 0, 1024)
+    threads: int = _p(1, "CPU threads of the OpenMM CPU platform and of the matrix-free mobility product (0 = their defaults: all cores)", 0, 1024)
     checkpoint_interval: int = _p(1000, "steps between checkpoints (0 = none)", 0, 10**9)
     max_bond_strain: float = _p(0.5, "stop the run when a bond strain |l−b|/b exceeds this", 0.0, 1e3, lo_open=True)
     min_distance: float = _p(0.5, "stop the run when beads of different filaments come closer than this [b]", 0.0, 1e3)
@@ -316,6 +317,10 @@ def config_from_dict(d: dict) -> Config:
         raise ConfigError("run.report_interval", f"{run.report_interval:g} exceeds run.time = {run.time:g}")
     if integ.dt_min > integ.dt_max:
         raise ConfigError("integrator.dt_min", f"{integ.dt_min:g} exceeds integrator.dt_max = {integ.dt_max:g}")
+    for key in ("scheme",):
+        if integ.method != "rosenbrock" and getattr(integ, key) != getattr(IntegratorParams, key):
+            raise ConfigError(f"integrator.{key}", f"has no effect with integrator.method = \"{integ.method}\" "
+                              "(it sets the adaptive Rosenbrock-W method); drop the key or use method = \"rosenbrock\"")
     if secs["noise"].kT > 0 and integ.method == "rosenbrock":
         raise ConfigError("integrator.method", "thermal noise (noise.kT > 0) needs method = \"theta\" (or \"euler\" with a small dt): "
                           "the adaptive step grows past the bond relaxation time and breaks equipartition")

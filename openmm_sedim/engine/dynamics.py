@@ -184,12 +184,13 @@ class Dynamics:
         :mod:`openmm_sedim.hydro`).
     """
 
-    def __init__(self, model, context: openmm.Context, mobility: str = "rpy", method: str = "auto"):
+    def __init__(self, model, context: openmm.Context, mobility: str = "rpy", method: str = "auto", threads: int = 1):
         if mobility not in mob.MOBILITIES:
             raise ConfigError("hydrodynamics.mobility", f"unknown mobility {mobility!r}; allowed: {', '.join(mob.MOBILITIES)}")
         check_method_available(method, mobility)
         self.model = model
         self.context = context
+        self.threads = int(threads)  # of the matrix-free numba product (0: numba's default)
         self.mobility = mobility
         self.method = method
         cfg = model.config.model
@@ -270,7 +271,7 @@ class Dynamics:
             return (self.mobility_matrix(pos) @ F.reshape(-1)).reshape(F.shape)
         from openmm_sedim.hydro.dispatch import mobility_apply
 
-        return mobility_apply(pos, F, kind=self.mobility, method=self.method, radius=self.radius)
+        return mobility_apply(pos, F, kind=self.mobility, method=self.method, radius=self.radius, threads=self.threads)
 
     def _check_finite(self, values: np.ndarray, what: str) -> None:
         """Raise ``BlowUpError("nan")`` naming the first filament with a non-finite entry.
@@ -325,21 +326,31 @@ class Dynamics:
         s = self.model.filament_slices()[k]
         return bonded_hessian(pos[s], self.model.beads, self.k_bond, self.kappa, self._harmonic_K_bend(), self.bending_form)
 
+    def flexible_mobility(self, pos: np.ndarray) -> np.ndarray:
+        """Self-mobility blocks H_kk of all flexible filaments, (n_flexible, 3N, 3N), batched."""
+        N = self.model.beads
+        x = np.asarray(pos, dtype=np.float64).reshape(self.model.n_filaments, N, 3)[self.flexible]
+        if self.model.n_filaments == 1:
+            return self.mobility_matrix(pos)[None]
+        if self.mobility == "rpy" and self.method != "dense":
+            from openmm_sedim.hydro.numba_kernels import rpy_blocks
+
+            return rpy_blocks(x, a=self.radius)
+        return mob.mobility_matrix(x, self.mobility, self.radius)
+
+    def flexible_stiffness_sparse(self, pos: np.ndarray):
+        """Bonded Hessians K_k of all flexible filaments as one block-diagonal CSR matrix."""
+        N = self.model.beads
+        x = np.asarray(pos, dtype=np.float64).reshape(self.model.n_filaments, N, 3)[self.flexible]
+        return bonded_hessian_sparse(x.reshape(-1, 3), N, self.k_bond, self.kappa, self.bending_form)
+
     def flexible_blocks(self, pos: np.ndarray):
-        """Self-mobility blocks H_kk and bonded Hessians K_k of all flexible filaments.
+        """Self-mobility blocks H_kk and dense bonded Hessians K_k of all flexible filaments.
 
         Returns two arrays of shape (n_flexible, 3N, 3N), computed batched (no loop
         over filaments).
         """
         N = self.model.beads
         x = np.asarray(pos, dtype=np.float64).reshape(self.model.n_filaments, N, 3)[self.flexible]
-        if self.model.n_filaments == 1:
-            H = self.mobility_matrix(pos)[None]
-        elif self.mobility == "rpy" and self.method != "dense":
-            from openmm_sedim.hydro.numba_kernels import rpy_blocks
-
-            H = rpy_blocks(x, a=self.radius)
-        else:
-            H = mob.mobility_matrix(x, self.mobility, self.radius)
         K = bonded_hessian(x.reshape(-1, 3), N, self.k_bond, self.kappa, self._harmonic_K_bend(), self.bending_form)
-        return H, K
+        return self.flexible_mobility(pos), K

@@ -294,4 +294,4 @@ def make_integrator(params):
         return ExplicitEuler(params.dt)
     if params.method == "theta":
         return ThetaMaruyama(params.dt)
-    return RosenbrockW(params.dt, params.tolerance, params.dt_min, params.dt_max)
+    return RosenbrockW(params.dt, params.tolerance, params.dt_min, params.dt_max, scheme=params.scheme)

@@ -8,8 +8,8 @@ a right-hand side of shape (n, 3).  The matrix is block-diagonal over the
 flexible filaments (H_kk the filament's self mobility, K_k the Hessian of its
 bond + bending energy); the rows of frozen and rigid filaments are the identity.
 
-* :class:`DirectSolver` — dense blocks, LU-factored (one filament) or inverted
-  in one batched call (several filaments): the reference.  Memory O(N²) per filament.
+* :class:`DirectSolver` — dense blocks, LU-factored in one batched call: the
+  reference.  Memory O(N²) per filament.
 * :class:`KrylovSolver` — matrix-free: restarted GMRES on the product
   x ↦ x + g H_kk (K_k x) with the package's mobility product (numba pair loop,
   O(N) memory) and the sparse K_k, right-preconditioned by the sparse LU of
@@ -58,7 +58,12 @@ def _flexible_index(dyn) -> np.ndarray:
 
 
 class DirectSolver:
-    """Dense per-filament blocks M_k = I + g H_kk K_k, factored once per :meth:`factor`."""
+    """Dense per-filament blocks M_k = I + g H_kk K_k, LU-factored once per :meth:`factor`.
+
+    K_k H_k = (H_k K_k)ᵀ is formed as one sparse × dense product (K is banded, so this
+    costs O(N²) per filament instead of the O(N³) dense product), and all blocks are
+    factored and solved in one batched LAPACK call each.
+    """
 
     name = "direct"
 
@@ -67,35 +72,30 @@ class DirectSolver:
         self.n_factor = 0
         self.n_solve = 0
         self.n_iterations = 0  # no iterations: kept for a uniform report
-        self._lus = None
-        self._inv = None
+        self._lu = None
 
     def factor(self, dyn, pos: np.ndarray, g: float) -> None:
         self.g = float(g)
         self.n_factor += 1
         self._idx = _flexible_index(dyn)
-        self._lus = self._inv = None
+        self._lu = None
         if not dyn.flexible:
             return
-        H, K = dyn.flexible_blocks(pos)
-        M = np.matmul(H, K)
-        M *= self.g
-        M += np.eye(M.shape[-1])
-        if len(M) == 1:
-            self._lus = sla.lu_factor(M[0], check_finite=False)
-        else:  # many small blocks: one batched inverse, then a batched product per solve
-            self._inv = np.linalg.inv(M)
+        H = dyn.flexible_mobility(pos)  # (m, 3N, 3N)
+        m, n3 = H.shape[0], H.shape[1]
+        KH = (dyn.flexible_stiffness_sparse(pos) @ H.reshape(m * n3, n3)).reshape(m, n3, n3)  # K_k H_k
+        M = np.swapaxes(KH, 1, 2) * self.g  # g H_k K_k (both symmetric)
+        M += np.eye(n3)
+        self._lu = sla.lu_factor(M, check_finite=False)
 
     def solve(self, rhs: np.ndarray, atol: float | None = None) -> np.ndarray:
         """x with M x = rhs (exact up to round-off; ``atol`` is ignored)."""
         self.n_solve += 1
         out = np.array(rhs, dtype=np.float64, copy=True)
-        if self._lus is not None:
-            out[self._idx] = sla.lu_solve(self._lus, rhs[self._idx].reshape(-1), check_finite=False).reshape(-1, 3)
-        elif self._inv is not None:
-            m, n3 = self._inv.shape[0], self._inv.shape[1]
+        if self._lu is not None:
+            m, n3 = self._lu[0].shape[0], self._lu[0].shape[1]
             b = rhs[self._idx].reshape(m, n3, 1)
-            out[self._idx] = np.matmul(self._inv, b).reshape(-1, 3)
+            out[self._idx] = sla.lu_solve(self._lu, b, check_finite=False).reshape(-1, 3)
         return out
 
 
@@ -157,7 +157,7 @@ class KrylovSolver:
         N = dyn.model.beads
         for j, s in enumerate(self._slices):
             part = slice(j * N, (j + 1) * N)
-            out[part] = F[part] if dyn.mobility == "free" else mobility_apply(self._pos[s], F[part], dyn.mobility, method, radius=dyn.radius)
+            out[part] = F[part] if dyn.mobility == "free" else mobility_apply(self._pos[s], F[part], dyn.mobility, method, radius=dyn.radius, threads=dyn.threads)
         return out
 
     def apply(self, x: np.ndarray) -> np.ndarray:

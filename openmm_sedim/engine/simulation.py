@@ -69,7 +69,8 @@ class SedimentationSimulation:
     platform : str, optional
         OpenMM platform (default ``model.config.run.platform``).
     threads : int, optional
-        CPU platform threads (default ``model.config.run.threads``).
+        CPU platform threads and threads of the matrix-free mobility product (default
+        ``model.config.run.threads``).
     """
 
     def __init__(self, model, integrator=None, platform: str | None = None, threads: int | None = None):
@@ -78,11 +79,10 @@ class SedimentationSimulation:
         self.config = cfg
         self.topology = model.topology
         self.system = model.system
-        self.context = make_context(
-            model.system, platform or cfg.run.platform, cfg.run.threads if threads is None else threads
-        )
+        threads = cfg.run.threads if threads is None else threads
+        self.context = make_context(model.system, platform or cfg.run.platform, threads)
         self.integrator = integrator if integrator is not None else make_integrator(cfg.integrator)
-        self.dynamics = Dynamics(model, self.context, cfg.hydrodynamics.mobility, cfg.hydrodynamics.method)
+        self.dynamics = Dynamics(model, self.context, cfg.hydrodynamics.mobility, cfg.hydrodynamics.method, threads)
         mask = np.repeat(np.array([k == "flexible" for k in model.kinds]), model.beads)
         self.noise = Noise(cfg.noise.amplitude, cfg.noise.kT, cfg.noise.seed, mask)
         self.positions = np.array(model.positions, dtype=np.float64)

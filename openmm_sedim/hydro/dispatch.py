@@ -94,6 +94,7 @@ def mobility_apply(
     method: str = "auto",
     eps: float = FMM_EPS,
     radius: float = BEAD_RADIUS,
+    threads: int = 1,
 ) -> np.ndarray:
     """Bead velocities H·F of the named mobility by the named method.
 
@@ -135,9 +136,9 @@ def mobility_apply(
         return _dense.apply_mobility(p, f, kind, radius)
     if kind == "rpy":
         if method == "numba":
-            return nk.rpy_apply(pos, forces, a=radius)
+            return nk.rpy_apply(pos, forces, a=radius, parallel=threads != 1, threads=threads)
         return rpy_apply_fmm(pos, forces, a=radius, eps=eps)
     g, b = _dense.oseen_parameters(radius)
     if method == "numba":
-        return nk.oseen_apply(pos, forces, gamma0=g, b=b)
+        return nk.oseen_apply(pos, forces, gamma0=g, b=b, parallel=threads != 1, threads=threads)
     return oseen_apply_fmm(pos, forces, gamma0=g, b=b, eps=eps)

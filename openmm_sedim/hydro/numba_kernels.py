@@ -265,77 +265,81 @@ def _oseen_kernel(P, Fc, gamma0, b, out, scratch):  # pragma: no cover - compile
 
 @functools.lru_cache(maxsize=None)
 def _parallel_kernels():
-    """Threaded row-wise kernels (each pair visited twice), compiled on first request."""
+    """Threaded twins of the serial kernels, compiled on first request.
 
-    @njit(cache=True, fastmath=False, parallel=True)
-    def rpy_rows(pos, forces, a, eta, out):  # pragma: no cover - compiled
-        n = pos.shape[0]
-        c_self = 1.0 / (6.0 * math.pi * eta * a)
-        c_far = 1.0 / (8.0 * math.pi * eta)
-        two_a = 2.0 * a
-        a2 = a * a
-        for i in prange(n):
-            ux = c_self * forces[i, 0]
-            uy = c_self * forces[i, 1]
-            uz = c_self * forces[i, 2]
-            for j in range(n):
-                if j == i:
+    Each pair is still visited once: ``prange`` runs over T threads, thread t takes the
+    rows i whose block ⌊i/T⌋ is even with i mod T = t, or odd with i mod T = T − 1 − t
+    (a zigzag that balances the triangular work), accumulates into its own (3, n)
+    buffer with the serial row kernels, and the T buffers are summed in a fixed order.
+    The result depends on T only through that order (≤ 1e-15 relative).
+    """
+
+    @njit(cache=True, fastmath=False, parallel=True, error_model="numpy")
+    def rpy_rows(P, Fc, a, eta, outs, scratch):  # pragma: no cover - compiled
+        T = outs.shape[0]
+        n = P.shape[1]
+        for t in prange(T):
+            out = outs[t]
+            sc = scratch[t]
+            out[:, :] = 0.0
+            for i in range(n - 1):
+                r = i % T
+                if (r if (i // T) % 2 == 0 else T - 1 - r) != t:
                     continue
-                dx = pos[i, 0] - pos[j, 0]
-                dy = pos[i, 1] - pos[j, 1]
-                dz = pos[i, 2] - pos[j, 2]
-                r = math.sqrt(dx * dx + dy * dy + dz * dz)
-                if r >= two_a:
-                    inv_r = 1.0 / r
-                    inv_r2 = inv_r * inv_r
-                    A = c_far * inv_r * (1.0 + (2.0 * a2 / 3.0) * inv_r2)
-                    Bd = c_far * inv_r * (1.0 - 2.0 * a2 * inv_r2) * inv_r2
-                else:
-                    A = c_self * (1.0 - 9.0 * r / (32.0 * a))
-                    Bd = c_self * 3.0 / (32.0 * a) / r if r > 0.0 else 0.0
-                df = Bd * (dx * forces[j, 0] + dy * forces[j, 1] + dz * forces[j, 2])
-                ux += A * forces[j, 0] + df * dx
-                uy += A * forces[j, 1] + df * dy
-                uz += A * forces[j, 2] + df * dz
-            out[i, 0] = ux
-            out[i, 1] = uy
-            out[i, 2] = uz
+                _rpy_row(P, Fc, out, sc, i, a, eta)
+                sx, sy, sz = _row_sum(sc, i)
+                out[0, i] += sx
+                out[1, i] += sy
+                out[2, i] += sz
         return 0
 
-    @njit(cache=True, fastmath=False, parallel=True)
-    def oseen_rows(pos, forces, gamma0, b, out):  # pragma: no cover - compiled
-        n = pos.shape[0]
-        c = 3.0 * b / (8.0 * gamma0)
-        bad = np.zeros(n, dtype=np.int64)
-        for i in prange(n):
-            ux = forces[i, 0] / gamma0
-            uy = forces[i, 1] / gamma0
-            uz = forces[i, 2] / gamma0
-            for j in range(n):
-                if j == i:
+    @njit(cache=True, fastmath=False, parallel=True, error_model="numpy")
+    def oseen_rows(P, Fc, gamma0, b, outs, scratch):  # pragma: no cover - compiled
+        T = outs.shape[0]
+        n = P.shape[1]
+        bad = np.full(T, -1, dtype=np.int64)
+        for t in prange(T):
+            out = outs[t]
+            sc = scratch[t]
+            out[:, :] = 0.0
+            for i in range(n - 1):
+                r = i % T
+                if (r if (i // T) % 2 == 0 else T - 1 - r) != t:
                     continue
-                dx = pos[i, 0] - pos[j, 0]
-                dy = pos[i, 1] - pos[j, 1]
-                dz = pos[i, 2] - pos[j, 2]
-                r2 = dx * dx + dy * dy + dz * dz
-                if r2 == 0.0:
-                    bad[i] = 1
+                if _oseen_row(P, Fc, out, sc, i, gamma0, b) > 0:
+                    if bad[t] < 0:
+                        bad[t] = i
                     continue
-                inv_r = 1.0 / math.sqrt(r2)
-                A = c * inv_r
-                df = A * inv_r * inv_r * (dx * forces[j, 0] + dy * forces[j, 1] + dz * forces[j, 2])
-                ux += A * forces[j, 0] + df * dx
-                uy += A * forces[j, 1] + df * dy
-                uz += A * forces[j, 2] + df * dz
-            out[i, 0] = ux
-            out[i, 1] = uy
-            out[i, 2] = uz
-        for i in range(n):
-            if bad[i]:
-                return i
-        return -1
+                sx, sy, sz = _row_sum(sc, i)
+                out[0, i] += sx
+                out[1, i] += sy
+                out[2, i] += sz
+        first = -1
+        for t in range(T):
+            if bad[t] >= 0 and (first < 0 or bad[t] < first):
+                first = bad[t]
+        return first
 
     return rpy_rows, oseen_rows
+
+
+def _threads(threads: int) -> int:
+    """Numba threads for a product: ``threads`` (0: numba's default), at most numba's maximum."""
+    top = _numba.config.NUMBA_NUM_THREADS
+    return top if threads <= 0 else min(int(threads), top)
+
+
+def _run_parallel(kernel, P, Fc, c1, c2, threads: int):
+    T = _threads(threads)
+    outs = np.empty((T,) + P.shape)
+    scratch = np.empty((T,) + P.shape)
+    prev = _numba.get_num_threads()
+    _numba.set_num_threads(T)
+    try:
+        flag = kernel(P, Fc, c1, c2, outs, scratch)
+    finally:
+        _numba.set_num_threads(prev)
+    return outs.sum(axis=0), flag
 
 
 # --------------------------------------------------------------------------- #
@@ -347,6 +351,7 @@ def rpy_apply(
     a: float = BEAD_RADIUS,
     eta: float = VISCOSITY,
     parallel: bool = False,
+    threads: int = 0,
 ) -> np.ndarray:
     """RPY bead velocities H·F, matrix-free (numba pair loop).
 
@@ -364,8 +369,10 @@ def rpy_apply(
     eta : float
         Viscosity [γ₀/b]; default γ₀/(3πb), so that the self mobility is 1/γ₀.
     parallel : bool
-        Use the threaded kernel (numba threads, each pair visited twice) instead
-        of the serial symmetric loop.  Default False (one core).
+        Use the threaded kernel (numba threads, each pair still visited once, one
+        output buffer per thread) instead of the serial loop.  Default False (one core).
+    threads : int
+        Threads of the parallel kernel (0: numba's default; 1: the serial kernel).
 
     Returns
     -------
@@ -378,11 +385,11 @@ def rpy_apply(
     if not HAVE_NUMBA:
         _fallback_warning()
         return (_dense.rpy_tensor(p, a=a, eta=eta) @ f.reshape(-1)).reshape(f.shape)
-    if parallel:
-        out = np.empty_like(f)
-        _parallel_kernels()[0](p, f, a, eta, out)
-        return out
     P, Fc = np.ascontiguousarray(p.T), np.ascontiguousarray(f.T)
+    if parallel and threads != 1:
+        out, _ = _run_parallel(_parallel_kernels()[0], P, Fc, a, eta, threads)
+        out += Fc / (6.0 * math.pi * eta * a)  # the self term
+        return out.T.copy()
     out = np.empty_like(P)
     _rpy_kernel(P, Fc, a, eta, out, np.empty_like(P))
     return out.T.copy()
@@ -394,6 +401,7 @@ def oseen_apply(
     gamma0: float = GAMMA0,
     b: float = BOND_LENGTH,
     parallel: bool = False,
+    threads: int = 0,
 ) -> np.ndarray:
     """The paper's Oseen bead velocities H·F (eq. 6), matrix-free (numba pair loop).
 
@@ -411,6 +419,8 @@ def oseen_apply(
         Bond length, which sets the Oseen prefactor 3b/(8γ₀r) [b]; default 1.
     parallel : bool
         Use the threaded kernel instead of the serial symmetric loop.
+    threads : int
+        Threads of the parallel kernel (0: numba's default; 1: the serial kernel).
 
     Returns
     -------
@@ -428,11 +438,12 @@ def oseen_apply(
     if not HAVE_NUMBA:
         _fallback_warning()
         return (_dense.oseen_tensor(p, gamma0=gamma0, b=b) @ f.reshape(-1)).reshape(f.shape)
-    if parallel:
-        out = np.empty_like(f)
-        bad = _parallel_kernels()[1](p, f, gamma0, b, out)
+    P, Fc = np.ascontiguousarray(p.T), np.ascontiguousarray(f.T)
+    if parallel and threads != 1:
+        out, bad = _run_parallel(_parallel_kernels()[1], P, Fc, gamma0, b, threads)
+        out += Fc / gamma0  # the self term
+        out = out.T.copy()
     else:
-        P, Fc = np.ascontiguousarray(p.T), np.ascontiguousarray(f.T)
         out = np.empty_like(P)
         bad = _oseen_kernel(P, Fc, gamma0, b, out, np.empty_like(P))
         out = out.T.copy()
