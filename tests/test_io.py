@@ -222,3 +222,45 @@ def test_dcd_header_records_the_frame_times(run_dir):
     u = mda.Universe(os.path.join(out, "topology.pdb"), p)
     assert u.trajectory.dt == pytest.approx(DT_REP, rel=1e-6)
     u.trajectory.close()
+
+
+def test_reporters_buffer_frames_until_flush_or_checkpoint(simulation_factory, tmp_path):
+    """Frames wait in memory until FLUSH_SECONDS of wall time pass, a checkpoint is
+    written (its flush hook runs first) or the reporter closes; the files then hold
+    exactly the frames the reporters count."""
+    from openmm_sedim.io.checkpoint import Checkpointer
+    from openmm_sedim.io.dcd import dcd_layout
+    from openmm_sedim.io.h5md import committed_frames, open_h5md
+    from openmm_sedim.io.reporters import H5MDReporter
+
+    sim = simulation_factory(model=dict(beads=5))
+    h5 = H5MDReporter(str(tmp_path / "t.h5md"), 0.1, sim, {}, flush_seconds=3600.0)
+    dcd = DCDTimeReporter(str(tmp_path / "t.dcd"), 0.1, sim.topology, flush_seconds=3600.0)
+
+    def on_disk():
+        with open_h5md(h5.writer.path) as f:
+            n_h5 = committed_frames(f)
+        with open(tmp_path / "t.dcd", "rb") as fh:
+            return n_h5, dcd_layout(fh)[1]
+
+    for r in (h5, dcd):
+        r.report(sim, None)
+        r.report(sim, None)
+    assert (h5.n_frames, dcd.n_frames) == (2, 2) and on_disk() == (0, 0)
+    ck = Checkpointer(str(tmp_path / "c.npz"), 0, "", flush=lambda: (h5.flush(), dcd.flush()))
+    ck.save(sim.capture_state(), "periodic")
+    assert on_disk() == (2, 2)
+    h5.report(sim, None)
+    dcd.report(sim, None)
+    assert on_disk() == (2, 2)
+    h5.close()
+    dcd.close()
+    with h5py.File(tmp_path / "t.h5md", "r") as f:
+        assert len(f["particles/all/position/time"]) == 3
+    with open(tmp_path / "t.dcd", "rb") as fh:
+        assert dcd_layout(fh)[1] == 3
+    quick = H5MDReporter(str(tmp_path / "q.h5md"), 0.1, sim, {}, flush_seconds=0.0)
+    quick.report(sim, None)  # flush_seconds = 0: written at once
+    with open_h5md(quick.writer.path) as f:
+        assert committed_frames(f) == 1
+    quick.close()

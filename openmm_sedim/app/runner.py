@@ -254,9 +254,14 @@ def resume_job(run_dir: str, overrides: dict | None = None, progress: bool = Tru
 def _execute(sim, config, out_dir: str, progress: bool, plot: bool, log, initial_report: bool) -> RunResult:
     """Run ``sim`` to ``config.run.time`` with checkpoints; save the state however it ends."""
     model = sim.model
-    ck = Checkpointer(os.path.join(out_dir, CHECKPOINT_NAME), config.run.checkpoint_interval, config.to_toml())
-    sim.checkpointer = ck
     h5, dcd = sim.reporters[0], sim.reporters[1]
+
+    def flush():
+        h5.flush()
+        dcd.flush()
+
+    ck = Checkpointer(os.path.join(out_dir, CHECKPOINT_NAME), config.run.checkpoint_interval, config.to_toml(), flush)
+    sim.checkpointer = ck
     bar = ProgressBar(sim.time, config.run.time, enabled=progress)
     t0 = _time.perf_counter()
     resume_hint = f"continue with: openmm-sedim run --resume {out_dir}"

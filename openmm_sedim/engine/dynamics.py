@@ -97,11 +97,19 @@ def block_sparse(rows: np.ndarray, cols: np.ndarray, blocks: np.ndarray, n_block
                          shape=(3 * n_blocks, 3 * n_blocks))
 
 
-def bonded_hessian_sparse(pos: np.ndarray, beads: int, k_bond: float, kappa: float, bending_form: str = "harmonic"):
-    """Sparse twin of :func:`bonded_hessian`: the block-diagonal Hessian of all filaments in ``pos``
-    (m·N, 3) as one (3mN, 3mN) CSR matrix (block bandwidth 2; memory O(mN))."""
+def harmonic_bending_sparse(m: int, beads: int, kappa: float):
+    """The constant harmonic bending Hessian of m filaments, block-diagonal kron(I_m, K, I₃), CSR."""
     import scipy.sparse as sp
 
+    return sp.kron(sp.kron(sp.identity(m, format="csr"), kernels.bending_matrix_sparse(beads, kappa)),
+                   sp.identity(3), format="csr")
+
+
+def bonded_hessian_sparse(pos: np.ndarray, beads: int, k_bond: float, kappa: float, bending_form: str = "harmonic",
+                          K_bend=None):
+    """Sparse twin of :func:`bonded_hessian`: the block-diagonal Hessian of all filaments in ``pos``
+    (m·N, 3) as one (3mN, 3mN) CSR matrix (block bandwidth 2; memory O(mN)).  ``K_bend`` is
+    the constant harmonic part :func:`harmonic_bending_sparse` (computed if not given)."""
     N = beads
     pos = np.asarray(pos, dtype=np.float64)
     m = len(pos) // N
@@ -122,7 +130,7 @@ def bonded_hessian_sparse(pos: np.ndarray, beads: int, k_bond: float, kappa: flo
         raise ValueError(f"bending_form must be 'harmonic' or 'cosine', got {bending_form!r}")
     K = block_sparse(np.concatenate(rows), np.concatenate(cols), np.concatenate(parts), m * N)
     if bending_form == "harmonic":
-        K = K + sp.kron(sp.kron(sp.identity(m, format="csr"), kernels.bending_matrix_sparse(N, kappa)), sp.identity(3))
+        K = K + (harmonic_bending_sparse(m, N, kappa) if K_bend is None else K_bend)
     return K.tocsr()
 
 
@@ -337,12 +345,6 @@ class Dynamics:
 
             return rpy_blocks(x, a=self.radius)
         return mob.mobility_matrix(x, self.mobility, self.radius)
-
-    def flexible_stiffness_sparse(self, pos: np.ndarray):
-        """Bonded Hessians K_k of all flexible filaments as one block-diagonal CSR matrix."""
-        N = self.model.beads
-        x = np.asarray(pos, dtype=np.float64).reshape(self.model.n_filaments, N, 3)[self.flexible]
-        return bonded_hessian_sparse(x.reshape(-1, 3), N, self.k_bond, self.kappa, self.bending_form)
 
     def flexible_blocks(self, pos: np.ndarray):
         """Self-mobility blocks H_kk and dense bonded Hessians K_k of all flexible filaments.

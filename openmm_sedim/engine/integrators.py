@@ -203,6 +203,35 @@ class RosenbrockW(_LinearlyImplicit):
         self.dt_min = float(dt_min)
         self.dt_max = float(dt_max)
         self.last_error = 0.0
+        self._last_step = None  # (r₀, v(r₀), r₁, h) of the last accepted step, for interpolate()
+        self._v_cache = None  # (positions, v): v(r₁) computed for the dense output serves the next step
+
+    def _velocity(self, dyn, pos: np.ndarray) -> np.ndarray:
+        """v(pos), from the cache when it holds the same dynamics, field and positions."""
+        c = self._v_cache
+        if c is not None and c[2] is dyn and c[3] == dyn.B and np.array_equal(c[0], pos):
+            return c[1]
+        v = dyn.velocity(pos)
+        self._v_cache = (np.array(pos, copy=True), v, dyn, dyn.B)
+        return v
+
+    def interpolate(self, dyn, theta: float) -> np.ndarray:
+        """Dense output: positions at t₀ + θh, 0 ≤ θ ≤ 1, inside the last accepted step.
+
+        Cubic Hermite interpolation of r₀, r₁ and the velocities v(r₀), v(r₁) (error
+        O(h⁴), below the local error of either scheme); v(r₁) is computed once and
+        reused as the next step's v(r₀).
+        """
+        r0, v0, r1, h = self._last_step
+        v1 = self._velocity(dyn, r1)
+        t = float(theta)
+        h00, h10 = 2 * t**3 - 3 * t**2 + 1, t**3 - 2 * t**2 + t
+        h01, h11 = -2 * t**3 + 3 * t**2, t**3 - t**2
+        return h00 * r0 + (h10 * h) * v0 + h01 * r1 + (h11 * h) * v1
+
+    def set_state(self, state: dict) -> None:
+        super().set_state(state)
+        self._last_step = self._v_cache = None
 
     def _stages(self, dyn, solver, pos: np.ndarray, v0: np.ndarray, h: float, atol: float):
         """The stage vectors w_i of one step of length h, or None when a stage is not finite."""
@@ -226,7 +255,7 @@ class RosenbrockW(_LinearlyImplicit):
     def advance(self, dyn, pos: np.ndarray, t: float, dt_limit: float = math.inf):
         tab = self.tableau
         solver = self._linear(dyn)
-        v0 = dyn.velocity(pos)
+        v0 = self._velocity(dyn, pos)
         expo = -1.0 / tab.order  # the embedded solution has order p − 1
         while True:
             h = min(self.dt, self.dt_max, dt_limit)
@@ -250,6 +279,7 @@ class RosenbrockW(_LinearlyImplicit):
                 self.n_accepted += 1
                 self.last_dt = h
                 self.last_error = en
+                self._last_step = (pos, v0, new, h)
                 return new, h
             self.n_rejected += 1
             fac = 0.25 if not math.isfinite(en) else max(0.2, 0.9 * en ** expo)

@@ -31,7 +31,7 @@ import math
 import numpy as np
 import scipy.linalg as sla
 
-from openmm_sedim.engine.dynamics import LONG_FILAMENT_BEADS, block_sparse, bonded_hessian_sparse
+from openmm_sedim.engine.dynamics import LONG_FILAMENT_BEADS, block_sparse, bonded_hessian_sparse, harmonic_bending_sparse
 from openmm_sedim.hydro import tensors as mob
 
 #: ``linear_solver`` values accepted by :func:`make_linear_solver`.
@@ -58,12 +58,7 @@ def _flexible_index(dyn) -> np.ndarray:
 
 
 class DirectSolver:
-    """Dense per-filament blocks M_k = I + g H_kk K_k, LU-factored once per :meth:`factor`.
-
-    K_k H_k = (H_k K_k)ᵀ is formed as one sparse × dense product (K is banded, so this
-    costs O(N²) per filament instead of the O(N³) dense product), and all blocks are
-    factored and solved in one batched LAPACK call each.
-    """
+    """Dense per-filament blocks M_k = I + g H_kk K_k, LU-factored in one batched call per :meth:`factor`."""
 
     name = "direct"
 
@@ -81,11 +76,10 @@ class DirectSolver:
         self._lu = None
         if not dyn.flexible:
             return
-        H = dyn.flexible_mobility(pos)  # (m, 3N, 3N)
-        m, n3 = H.shape[0], H.shape[1]
-        KH = (dyn.flexible_stiffness_sparse(pos) @ H.reshape(m * n3, n3)).reshape(m, n3, n3)  # K_k H_k
-        M = np.swapaxes(KH, 1, 2) * self.g  # g H_k K_k (both symmetric)
-        M += np.eye(n3)
+        H, K = dyn.flexible_blocks(pos)
+        M = np.matmul(H, K)
+        M *= self.g
+        M += np.eye(M.shape[-1])
         self._lu = sla.lu_factor(M, check_finite=False)
 
     def solve(self, rhs: np.ndarray, atol: float | None = None) -> np.ndarray:
@@ -113,6 +107,7 @@ class KrylovSolver:
         self.n_solve = 0
         self.n_iterations = 0  # total GMRES iterations (= mobility products) over all solves
         self.last_iterations = 0
+        self._bend = None
 
     def factor(self, dyn, pos: np.ndarray, g: float) -> None:
         import scipy.sparse as sp
@@ -128,7 +123,13 @@ class KrylovSolver:
         N = dyn.model.beads
         x = self._pos[self._idx]
         m = len(x) // N
-        self._K = bonded_hessian_sparse(x, N, dyn.k_bond, dyn.kappa, dyn.bending_form)
+        K_bend = None
+        if dyn.bending_form == "harmonic":  # the constant bending part, assembled once
+            key = (m, N, dyn.kappa)
+            if self._bend is None or self._bend[0] != key:
+                self._bend = (key, harmonic_bending_sparse(m, N, dyn.kappa))
+            K_bend = self._bend[1]
+        self._K = bonded_hessian_sparse(x, N, dyn.k_bond, dyn.kappa, dyn.bending_form, K_bend)
         band = mob.chain_band_blocks(x, N, dyn.mobility, self.reach, dyn.radius)
         rows, cols, blocks = [], [], []
         for d, Bd in enumerate(band):

@@ -9,13 +9,14 @@ package are triggered by simulated time instead (attribute ``time_interval``)::
     report every time-triggered reporter at t = 0
     while t < t_end:
         last_good = capture_state()                           # kept for a blow-up
-        h_limit = next time-triggered report time − t
+        h_limit = t_end − t, or (no dense output) the next report time − t
         r, h = integrator.advance(dynamics, r, t, h_limit)   # accepted step
         r += noise.increment(r, h)                            # if any (theta: inside advance)
         t += h; currentStep += 1
         check the state (NaN/Inf, bond strain, overlaps)      # every step
         report step-triggered reporters whose step has come (OpenMM protocol)
-        report time-triggered reporters whose time has come
+        report time-triggered reporters whose time has come   # (dense output: at their
+                                                              #  times inside the step)
         checkpointer.after_step(simulation)                   # if one is attached
         stop here if a signal asked for it (stop_requested)
 
@@ -97,6 +98,10 @@ class SedimentationSimulation:
         self.last_good = None  # capture_state() before the step in progress
         self.context.setPositions(self.positions)
         self.mobility_min_eigenvalue = self._check_mobility()
+        #: Report time-triggered frames by the integrator's dense output (interpolation
+        #: inside accepted steps) instead of clipping steps to the report times: on for
+        #: an integrator with ``interpolate`` (Rosenbrock-W) in a run without noise.
+        self.dense_output = hasattr(self.integrator, "interpolate") and not self.noise.active
 
     # ------------------------------------------------------------------ checks
     def _check_mobility(self):
@@ -336,20 +341,39 @@ class SedimentationSimulation:
                 steps, desc = self._describe(r)
                 self._next_step_report[id(r)] = (self.currentStep + steps, desc)
         for r in self._time_reporters():
-            if self.time >= self._next_time_report[id(r)] - _TIME_EPS * r.time_interval:
-                r.report(self, None)
-                k = round(self.time / r.time_interval) + 1
+            while self.time >= self._next_time_report[id(r)] - _TIME_EPS * r.time_interval:
+                t_r = self._next_time_report[id(r)]
+                if self.dense_output and t_r < self.time - _TIME_EPS * max(1.0, t_r):
+                    self._report_interpolated(r, t_r)
+                else:
+                    r.report(self, None)
+                    t_r = self.time
+                k = round(t_r / r.time_interval) + 1
                 self._next_time_report[id(r)] = k * r.time_interval
         if self.checkpointer is not None:
             self.checkpointer.after_step(self)
         if self.stop_requested:
             raise StopRequested(self.stop_requested, self.time)
 
+    def _report_interpolated(self, r, t_r: float) -> None:
+        """Call a time-triggered reporter at t_r inside the step just taken, with the
+        integrator's dense output there; the state of the step is restored afterwards."""
+        pos, t = self.positions, self.time
+        theta = 1.0 - (t - t_r) / self.integrator.last_dt
+        try:
+            self.positions = self.integrator.interpolate(self.dynamics, theta)
+            self.time = t_r
+            self._velocity_cache = None
+            r.report(self, None)
+        finally:
+            self.positions, self.time = pos, t
+            self._velocity_cache = None
+
     def step(self, steps: int) -> None:
         """Take ``steps`` integrator steps (of adaptive length for Rosenbrock)."""
         self._schedule()
         for _ in range(int(steps)):
-            self._guarded_step(self._dt_limit(math.inf))
+            self._guarded_step(math.inf if self.dense_output else self._dt_limit(math.inf))
             self._after_step()
 
     def _dt_limit(self, t_end: float) -> float:
@@ -365,7 +389,7 @@ class SedimentationSimulation:
         """
         self._schedule()
         while self.time < t_end - _TIME_EPS * max(1.0, abs(t_end)):
-            limit = self._dt_limit(t_end)
+            limit = t_end - self.time if self.dense_output else self._dt_limit(t_end)
             self._guarded_step(limit)
             if abs(self.time - t_end) < _TIME_EPS * max(1.0, abs(t_end)):
                 self.time = t_end

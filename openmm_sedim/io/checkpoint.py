@@ -102,12 +102,16 @@ class Checkpointer:
         Steps between checkpoints; 0 writes none periodically (``save`` still works).
     config_toml : str
         Resolved configuration stored in every checkpoint.
+    flush : callable, optional
+        Called before each checkpoint is written, so that the outputs hold at least
+        the frames the checkpoint counts (the reporters buffer frames).
     """
 
-    def __init__(self, path: str, interval: int, config_toml: str):
+    def __init__(self, path: str, interval: int, config_toml: str, flush=None):
         self.path = path
         self.interval = int(interval)
         self.config_toml = config_toml
+        self.flush = flush  # called before every checkpoint: buffered frames reach the files first
         self.n_written = 0
 
     def after_step(self, simulation) -> None:
@@ -115,5 +119,7 @@ class Checkpointer:
             self.save(simulation.capture_state(), "periodic")
 
     def save(self, state: dict, reason: str, blowup: dict | None = None, bad_positions=None) -> None:
+        if self.flush is not None:
+            self.flush()
         save_checkpoint(self.path, state, self.config_toml, reason, blowup, bad_positions)
         self.n_written += 1

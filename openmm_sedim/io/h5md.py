@@ -148,23 +148,25 @@ class H5MDWriter:
 
     def append(self, step: int, time: float, positions, velocities, com_positions, com_velocities) -> None:
         """Write one frame: every value, flush, then the clocks, flush (see the module docstring)."""
-        n = self.n_frames
-        for name, val in (
-            ("position", positions),
-            ("velocity", velocities),
-            ("com_position", com_positions),
-            ("com_velocity", com_velocities),
-        ):
+        self.append_frames([(step, time, positions, velocities, com_positions, com_velocities)])
+
+    def append_frames(self, frames) -> None:
+        """Write frames (step, time, positions, velocities, com_positions, com_velocities) in
+        the two flushed stages of one frame: all values, flush, then all clocks, flush."""
+        if not frames:
+            return
+        n, k = self.n_frames, len(frames)
+        for col, name in enumerate(("position", "velocity", "com_position", "com_velocity"), start=2):
             ds = self._series[name]["value"]
-            ds.resize((n + 1,) + ds.shape[1:])
-            ds[n] = val
+            ds.resize((n + k,) + ds.shape[1:])
+            ds[n:n + k] = np.stack([np.asarray(fr[col], dtype=np.float64) for fr in frames])
         self.file.flush()  # the values are in the file before any clock counts them
         for g in self._clocks:
-            for name, val in (("step", step), ("time", time)):
+            for col, name in ((0, "step"), (1, "time")):
                 ds = g[name]
-                ds.resize((n + 1,))
-                ds[n] = val
-        self.n_frames = n + 1
+                ds.resize((n + k,))
+                ds[n:n + k] = [fr[col] for fr in frames]
+        self.n_frames = n + k
         self.file.flush()
 
     @classmethod

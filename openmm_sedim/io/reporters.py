@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import os
 import struct
+import time
 
 import numpy as np
 import openmm.app as app
@@ -23,10 +24,43 @@ from openmm_sedim.io.dcd import dcd_layout, frame_title
 from openmm_sedim.io.h5md import H5MDWriter
 
 
-class H5MDReporter:
-    """Writes positions, H·F velocities and centre-of-mass observables to H5MD."""
+#: Wall-clock seconds a reporter may hold frames in memory before it writes them; a
+#: checkpoint and ``close`` write them at once.  After ``kill -9`` the files hold every
+#: frame up to the last write, never a partial one.
+FLUSH_SECONDS = 2.0
 
-    def __init__(self, path: str, time_interval: float, simulation, parameters: dict, resume_frames: int | None = None):
+
+class _Buffered:
+    """Frames kept in memory and written together every :data:`FLUSH_SECONDS` of wall time.
+
+    ``n_frames`` counts the buffered frames too (it is what a checkpoint records), so a
+    checkpoint must be preceded by :meth:`flush` (:class:`~openmm_sedim.io.checkpoint.Checkpointer`
+    does it through its ``flush`` hook).
+    """
+
+    def _init_buffer(self, flush_seconds: float) -> None:
+        self.flush_seconds = float(flush_seconds)
+        self._buffer: list = []
+        self._last_flush = time.monotonic()
+
+    def _add(self, frame) -> None:
+        self._buffer.append(frame)
+        if time.monotonic() - self._last_flush >= self.flush_seconds:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write every buffered frame now."""
+        if self._buffer:
+            frames, self._buffer = self._buffer, []
+            self._write(frames)
+        self._last_flush = time.monotonic()
+
+
+class H5MDReporter(_Buffered):
+    """Writes positions, H·F velocities and centre-of-mass observables to H5MD (buffered)."""
+
+    def __init__(self, path: str, time_interval: float, simulation, parameters: dict, resume_frames: int | None = None,
+                 flush_seconds: float = FLUSH_SECONDS):
         m = simulation.model
         self.name = os.path.basename(path)
         self.time_interval = float(time_interval)
@@ -34,27 +68,33 @@ class H5MDReporter:
             self.writer = H5MDWriter(path, m.n_beads, m.n_filaments, m.filament_index, parameters)
         else:
             self.writer = H5MDWriter.reopen(path, resume_frames, parameters)
+        self._init_buffer(flush_seconds)
 
     @property
     def n_frames(self) -> int:
-        return self.writer.n_frames
+        return self.writer.n_frames + len(self._buffer)
 
     def report(self, simulation, state) -> None:
-        self.writer.append(
+        self._add((
             simulation.currentStep,
             simulation.time,
-            simulation.positions,
-            simulation.velocities(),
+            np.array(simulation.positions, dtype=np.float64, copy=True),
+            np.array(simulation.velocities(), dtype=np.float64, copy=True),
             simulation.com_positions(),
             simulation.com_velocities(),
-        )
+        ))
+
+    def _write(self, frames) -> None:
+        self.writer.append_frames(frames)
 
     def close(self) -> None:
+        if self.writer.file is not None:
+            self.flush()
         self.writer.close()
 
 
-class DCDTimeReporter:
-    """DCD frames every ``time_interval`` (header time step = the interval).
+class DCDTimeReporter(_Buffered):
+    """DCD frames every ``time_interval`` (header time step = the interval), buffered.
 
     The header is OpenMM's (``app.DCDFile``: ISTART 0, NSAVC 1, DELTA = the
     interval), with a first title line that states the interval exactly
@@ -64,7 +104,10 @@ class DCDTimeReporter:
     leaves a header that counts only complete frames.
     """
 
-    def __init__(self, path: str, time_interval: float, topology: app.Topology, resume_frames: int | None = None):
+    def __init__(self, path: str, time_interval: float, topology: app.Topology, resume_frames: int | None = None,
+                 flush_seconds: float = FLUSH_SECONDS):
+        self._init_buffer(flush_seconds)
+        self._written = 0
         self.name = os.path.basename(path)
         self.time_interval = float(time_interval)
         self._natoms = topology.getNumAtoms()
@@ -76,7 +119,6 @@ class DCDTimeReporter:
             self._out.seek(100)  # the first 80-byte title line
             self._out.write(frame_title(self.time_interval))
             self._out.flush()
-            self.n_frames = 0
         else:
             self._out = open(path, "r+b")
             header, count, atoms = dcd_layout(self._out)
@@ -88,7 +130,7 @@ class DCDTimeReporter:
                 self._out.close()
                 raise ValueError(f"{path} holds {have} complete frames, fewer than the checkpoint's {resume_frames}")
             self._out.truncate(header + resume_frames * self._frame_bytes)
-            self.n_frames = resume_frames
+            self._written = resume_frames
             self._write_count()
         self._header = dcd_layout(self._out)[0]
 
@@ -97,7 +139,7 @@ class DCDTimeReporter:
         return 3 * (4 * self._natoms + 8)
 
     def _write_count(self) -> None:
-        n = self.n_frames
+        n = self._written
         self._out.seek(8)
         self._out.write(struct.pack("<i", n))
         self._out.seek(20)
@@ -109,15 +151,22 @@ class DCDTimeReporter:
         if not np.all(np.isfinite(pos)):
             raise ValueError("DCDTimeReporter: positions are NaN or infinite")
         mark = struct.pack("<i", 4 * self._natoms)
-        frame = b"".join(mark + (10.0 * pos[:, i]).astype("<f4").tobytes() + mark for i in range(3))  # Å
-        self._out.seek(self._header + self.n_frames * self._frame_bytes)
-        self._out.write(frame)
+        self._add(b"".join(mark + (10.0 * pos[:, i]).astype("<f4").tobytes() + mark for i in range(3)))  # Å
+
+    @property
+    def n_frames(self) -> int:
+        return self._written + len(self._buffer)
+
+    def _write(self, frames) -> None:
+        self._out.seek(self._header + self._written * self._frame_bytes)
+        self._out.write(b"".join(frames))  # the frames, and only then the header count
         self._out.flush()
-        self.n_frames += 1
+        self._written += len(frames)
         self._write_count()
 
     def close(self) -> None:
         if not self._out.closed:
+            self.flush()
             self._out.close()
 
 
