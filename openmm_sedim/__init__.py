@@ -65,6 +65,8 @@ _EXPORTS: dict[str, tuple[str, str]] = {
     "rotated_pair": ("openmm_sedim.experiments.pairs", "rotated_pair"),
     "analyze_bundle": ("openmm_sedim.experiments.bundles", "analyze_bundle"),
     "three_filament_bundle": ("openmm_sedim.experiments.bundles", "three_filament_bundle"),
+    # sweeps (Dask, pandas: imported when first used)
+    "run_sweep": ("openmm_sedim.app.sweep", "run_sweep"),
 }
 
 __all__ = ["__version__", *_EXPORTS]
@@ -87,6 +89,7 @@ def __dir__() -> list[str]:
 if TYPE_CHECKING:  # the same names, eagerly, for type checkers and IDEs
     from openmm_sedim.analysis.pipeline import AnalysisResult, analyze_run
     from openmm_sedim.app.runner import resume_job, run_job
+    from openmm_sedim.app.sweep import run_sweep
     from openmm_sedim.config.params import Config, FilamentSpec, config_from_dict, load_config, preset_path
     from openmm_sedim.engine.integrators import ExplicitEuler, RosenbrockW, ThetaMaruyama, make_integrator
     from openmm_sedim.engine.simulation import SedimentationSimulation

@@ -54,3 +54,74 @@ def summary_text(result: AnalysisResult) -> str:
         lines.append(f"note: {w}")
     lines.append("wrote: " + ", ".join(p.name for p in result.files))
     return "\n".join(lines)
+
+
+#: Column groups of :func:`summary_record` (the ``[analysis] record`` list of a sweep).
+RECORD_GROUPS = ("stationary", "rotation", "helix", "pairs")
+
+_STATIONARY = ("chi2z", "chi2perp_abs", "chi4z", "drift_speed", "vcom_z")
+_HELIX = ("radius", "radius_err", "pitch", "pitch_err", "alpha", "alpha_err", "omega", "omega_err", "turns")
+
+
+def summary_record(result: AnalysisResult, groups=RECORD_GROUPS) -> dict:
+    """The summary of :func:`summary_text` as one flat dict of scalars (a row of a sweep table).
+
+    Column names end in the filament index ``_<k>`` or the pair ``_<i><j>`` (``_<i>_<j>``
+    beyond 10 filaments), as in ``observables.csv``.  Groups:
+
+    * ``stationary``: ``t_stationary_<k>`` (NaN: not stationary, the values are over the
+      second half) and, for chi2z, chi2perp_abs, chi4z [b^(3/2)], drift_speed, vcom_z
+      [κ/(γ₀b²)], the stationary mean ``<name>_<k>`` and its 66 % half-width ``<name>_hw_<k>``;
+    * ``rotation``: ``omega_<k>``, ``omega_err_<k>`` (χ₂,⊥ phase), ``omega1_<k>``,
+      ``omega1_err_<k>`` (χ₁) [1/time];
+    * ``helix``: ``helix_<radius|radius_err|pitch|pitch_err>_<k>`` [b],
+      ``helix_alpha_<k>``, ``helix_alpha_err_<k>`` [rad] (tan α = pitch/(2πR)),
+      ``helix_omega_<k>``, ``helix_omega_err_<k>`` [1/time], ``helix_turns_<k>``; NaN where no helix was fitted;
+    * ``pairs`` (two or more filaments): for every pair, COM distance ``d_start``,
+      ``d_end``, ``d_min`` [b], ``dv_end`` (v_z(lower) − v_z(upper)) [κ/(γ₀b²)], ``asym_end``,
+      ``theta_start``, ``theta_min``, ``theta_end`` [deg]; the χ₂,z period ``period_<k>`` and
+      phase shift ``phase_shift_<k>`` [rad] (NaN when none was found); ``n_bundles_end``
+      (three or more filaments).
+    """
+    unknown = [g for g in groups if g not in RECORD_GROUPS]
+    if unknown:
+        raise ValueError(f"unknown record groups {unknown}; allowed: {', '.join(RECORD_GROUPS)}")
+    nan = math.nan
+    F = result.run.n_filaments
+    rec: dict = {}
+    for k in range(F):
+        if "stationary" in groups:
+            s = result.stationary_start[k]
+            rec[f"t_stationary_{k}"] = float(result.run.time[s]) if s is not None else nan
+            for name in _STATIONARY:
+                m, hw = result.stationary[k][name]
+                rec[f"{name}_{k}"] = m
+                rec[f"{name}_hw_{k}"] = hw
+        if "rotation" in groups:
+            rec[f"omega_{k}"] = float(result.omega[k])
+            rec[f"omega_err_{k}"] = float(result.omega_err[k])
+            rec[f"omega1_{k}"] = float(result.omega1[k])
+            rec[f"omega1_err_{k}"] = float(result.omega1_err[k])
+        if "helix" in groups:
+            h = result.helix[k]
+            for name in _HELIX:
+                rec[f"helix_{name}_{k}"] = float(getattr(h, name)) if h is not None else nan
+    if "pairs" in groups and F >= 2:
+        cols = result.columns
+        for name in [c for c in cols if c.startswith("d_")]:
+            tag = name[2:]
+            d, theta = cols[name], cols["theta_" + tag]
+            rec[f"d_start_{tag}"] = float(d[0])
+            rec[f"d_end_{tag}"] = float(d[-1])
+            rec[f"d_min_{tag}"] = float(np.nanmin(d))
+            rec[f"dv_end_{tag}"] = float(cols["dv_" + tag][-1])
+            rec[f"asym_end_{tag}"] = float(cols["asym_" + tag][-1])
+            rec[f"theta_start_{tag}"] = float(theta[0])
+            rec[f"theta_min_{tag}"] = float(np.nanmin(theta))
+            rec[f"theta_end_{tag}"] = float(theta[-1])
+        for k in range(F):
+            rec[f"period_{k}"] = float(result.period[k]) if result.period is not None else nan
+            rec[f"phase_shift_{k}"] = float(result.phase_shift[k]) if result.phase_shift is not None else nan
+        if "n_bundles" in cols:
+            rec["n_bundles_end"] = int(cols["n_bundles"][-1])
+    return rec

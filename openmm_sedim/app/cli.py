@@ -1,4 +1,4 @@
-"""Command line: ``openmm-sedim run | analyze | presets``.
+"""Command line: ``openmm-sedim run | analyze | sweep | presets``.
 
 Only wiring: every piece of work is a library call.  Exit codes: 0 success,
 1 an I/O error of the system (disk full, ...), 2 bad input (the message names
@@ -44,6 +44,16 @@ def build_parser() -> argparse.ArgumentParser:
     a = sub.add_parser("analyze", help="mode amplitudes and observables of a run directory")
     a.add_argument("run_dir", help="directory with trajectory.h5md, or trajectory.dcd + topology.pdb")
     a.add_argument("--no-plots", "--no-plot", dest="no_plots", action="store_true", help="skip the PNG figures (--no-plot is an alias)")
+    s = sub.add_parser("sweep", help="run a sweep over configuration keys on a Dask cluster (local by default)")
+    s.add_argument("spec", nargs="?", metavar="SWEEP.toml", help="the sweep file (with --resume: default DIR/sweep.toml)")
+    s.add_argument("--out", required=True, metavar="DIR", help="sweep directory: results.parquet, sweep.toml, points/")
+    s.add_argument("--workers", type=int, help="worker processes of the local cluster (default: cores / --threads-per-worker)")
+    s.add_argument("--threads-per-worker", type=int, default=1, metavar="T",
+                   help="threads of each worker's point: BLAS, numba, OpenMM CPU (default 1)")
+    s.add_argument("--scheduler", metavar="ADDRESS", help="submit to a running Dask scheduler (tcp://host:8786) instead")
+    s.add_argument("--resume", action="store_true", help="continue the sweep in DIR (finished points are kept)")
+    s.add_argument("--retry-failed", action="store_true", help="run the points recorded as failed again")
+    s.add_argument("--no-progress", action="store_true", help="no progress bar")
     sub.add_parser("presets", help="list the built-in configurations")
     return p
 
@@ -105,6 +115,21 @@ def cmd_analyze(args) -> int:
     return EXIT_OK
 
 
+def cmd_sweep(args) -> int:
+    from openmm_sedim.app.sweep import run_sweep, spec_of
+
+    if args.spec is None and not args.resume:
+        raise ConfigError("SWEEP.toml", "give a sweep file (or --resume to continue the sweep in --out)")
+    spec = args.spec if args.spec is not None else spec_of(args.out)
+    df = run_sweep(spec, args.out, workers=args.workers, threads_per_worker=args.threads_per_worker,
+                   scheduler=args.scheduler, resume=args.resume, retry_failed=args.retry_failed,
+                   progress=not args.no_progress)
+    failed = df[df["status"] == "failed"] if len(df) else df
+    for _, row in failed.iterrows():
+        print(f"{row['point']}: failed: {row['message']}")
+    return EXIT_OK
+
+
 def cmd_presets(args) -> int:
     from openmm_sedim.config import params
 
@@ -126,7 +151,7 @@ def main(argv=None) -> int:
     if args.command is None:
         parser.print_help(sys.stderr)
         return EXIT_USAGE
-    handler = {"run": cmd_run, "analyze": cmd_analyze, "presets": cmd_presets}[args.command]
+    handler = {"run": cmd_run, "analyze": cmd_analyze, "sweep": cmd_sweep, "presets": cmd_presets}[args.command]
     try:
         return handler(args)
     except ConfigError as exc:

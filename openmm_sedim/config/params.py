@@ -335,11 +335,11 @@ def config_from_dict(d: dict) -> Config:
     return Config(filament=filament, **secs)
 
 
-def load_config(path: str | os.PathLike, overrides: dict | None = None) -> Config:
-    """Read and validate a TOML configuration file.
+def read_config_dict(path: str | os.PathLike) -> dict:
+    """The parsed TOML table of a configuration file, not yet validated.
 
-    ``overrides`` is a nested dict merged over the file (used by ``--set``).
-    A relative ``initial.positions`` is resolved against the file's directory.
+    A relative ``initial.positions`` is resolved against the file's directory.  An
+    unreadable or malformed file raises :class:`ConfigError` (key ``CONFIG``).
     """
     path = os.fspath(path)
     try:
@@ -353,10 +353,24 @@ def load_config(path: str | os.PathLike, overrides: dict | None = None) -> Confi
         raise ConfigError("CONFIG", f"cannot read {path}: permission denied") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ConfigError("CONFIG", f"{path} is not valid TOML: {exc}") from None
+    return resolve_paths(d, os.path.dirname(os.path.abspath(path)))
+
+
+def resolve_paths(d: dict, folder: str | os.PathLike) -> dict:
+    """``d`` with a relative ``initial.positions`` joined to ``folder`` (a new dict when changed)."""
     pos = d.get("initial", {}).get("positions") if isinstance(d.get("initial"), dict) else None
     if isinstance(pos, str) and pos and not os.path.isabs(pos):
-        d["initial"]["positions"] = os.path.join(os.path.dirname(os.path.abspath(path)), pos)
-    return config_from_dict(merge(d, overrides or {}))
+        d = merge(d, {"initial": {"positions": os.path.join(os.fspath(folder), pos)}})
+    return d
+
+
+def load_config(path: str | os.PathLike, overrides: dict | None = None) -> Config:
+    """Read and validate a TOML configuration file.
+
+    ``overrides`` is a nested dict merged over the file (used by ``--set``).
+    A relative ``initial.positions`` is resolved against the file's directory.
+    """
+    return config_from_dict(merge(read_config_dict(path), overrides or {}))
 
 
 def merge(base: dict, over: dict) -> dict:

@@ -59,19 +59,37 @@ def write_text_atomic(path: str, text: str) -> None:
             fh.write(text)
 
 
+def package_version() -> str:
+    """The installed version of openmm_sedim (``"0+unknown"`` when it is not installed)."""
+    try:
+        from importlib.metadata import version
+
+        return version("openmm_sedim")
+    except Exception:  # pragma: no cover - not installed
+        return "0+unknown"
+
+
+def git_revision(folder: str | None = None, short: bool = True) -> str:
+    """The git commit checked out in ``folder`` (default: this package's source), or ``""``.
+
+    ``""`` when git or the repository is not there (an installed wheel).
+    """
+    import subprocess
+
+    folder = folder or os.path.dirname(os.path.abspath(__file__))
+    cmd = ["git", "rev-parse"] + (["--short"] if short else []) + ["HEAD"]
+    try:
+        return subprocess.run(cmd, capture_output=True, text=True, cwd=folder, check=False).stdout.strip()
+    except OSError:
+        return ""
+
+
 def provenance(script: str, argv) -> str:
     """``"python scripts/NAME.py ARGS  (git REV)"``: the command that regenerates a data file.
 
     ``script`` is the script's ``__file__``; the git revision is that of the checkout the
     script lives in (omitted when git or the repository is not there).
     """
-    import subprocess
-
-    folder = os.path.dirname(os.path.abspath(script))
-    try:
-        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                             cwd=folder, check=False).stdout.strip()
-    except OSError:
-        rev = ""
+    rev = git_revision(os.path.dirname(os.path.abspath(script)))
     cmd = f"python scripts/{os.path.basename(script)} {' '.join(argv)}".strip()
     return cmd + (f"  (git {rev})" if rev else "")

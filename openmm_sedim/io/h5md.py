@@ -45,6 +45,7 @@ import h5py
 import numpy as np
 
 from openmm_sedim import units as U
+from openmm_sedim.io.fileio import package_version
 
 #: File name of the H5MD trajectory in a run directory (the extension MDAnalysis
 #: recognises: ``MDAnalysis.Universe("topology.pdb", "trajectory.h5md")``).
@@ -63,15 +64,6 @@ CONVENTIONS = (
     "(default b/2, self mobility 1/(6 pi eta a) at fixed eta), or free; bending model.bending_form (harmonic = paper eq. 2, or cosine); "
     "see shared/CONVENTIONS.md"
 )
-
-
-def _version():
-    try:
-        from importlib.metadata import version
-
-        return version("openmm_sedim")
-    except Exception:  # pragma: no cover - not installed
-        return "0+unknown"
 
 
 def set_unit(ds: h5py.Dataset, reduced_unit: str) -> None:
@@ -125,7 +117,7 @@ class H5MDWriter:
         h.attrs["version"] = np.array([1, 1], dtype=np.int32)
         c = h.create_group("creator")
         c.attrs["name"] = "openmm_sedim"
-        c.attrs["version"] = _version()
+        c.attrs["version"] = package_version()
         a = h.create_group("author")
         a.attrs["name"] = "openmm_sedim user"
         parts = f.create_group("particles/all")
