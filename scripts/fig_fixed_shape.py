@@ -2,10 +2,12 @@
 """Fig. 4 of the paper: relative velocity of two identical fixed shapes against their separation.
 
 Wires library calls only (``openmm_sedim.theory.continuum.fixed_shape_table`` /
-``fixed_shape_summary``); writes ``fixed_shape.csv`` and ``fixed_shape.png`` to ``--out``
+``fixed_shape_summary``, its rows mapped over a Dask cluster by ``openmm_sedim.app.sweep``: one
+worker per core, ``--workers``, or ``--scheduler ADDRESS``); writes ``fixed_shape.csv`` and
+``fixed_shape.png`` to ``--out``
 and prints the fitted exponents (d/L ≥ --fit-from) and the common prefactor δ.
 
-    OMP_NUM_THREADS=1 python scripts/fig_fixed_shape.py --out runs/fig_fixed_shape
+    python scripts/fig_fixed_shape.py --out runs/fig_fixed_shape
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import sys
 
 import numpy as np
 
+from openmm_sedim.app.sweep import add_cluster_arguments, client_mapper, sweep_client
 from openmm_sedim.theory.continuum import FIXED_SHAPE_COLUMNS, fixed_shape_summary, fixed_shape_table
 from openmm_sedim.errors import ConfigError
 from openmm_sedim.io.fileio import atomic_path, provenance
@@ -35,6 +38,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--B", type=float, default=195.0, help="field strength B (default 195; only the rigid mode depends on it)")
     p.add_argument("--fit-from", type=float, default=5.0, help="fit exponents and delta over d/L >= this (default 5)")
     p.add_argument("--out", default="runs/fig_fixed_shape", help="output folder (default runs/fig_fixed_shape)")
+    add_cluster_arguments(p, threads=False)
     return p
 
 
@@ -92,7 +96,9 @@ def main(argv: list[str] | None = None) -> int:
         x = np.geomspace(lo, hi, args.points)
         if np.count_nonzero(x >= args.fit_from) < 2:
             raise ConfigError("--fit-from", f"leaves fewer than two separations to fit in [{lo}, {hi}]; choose a value < MAX")
-        table = fixed_shape_table(args.beads, args.chi2z, x, mobility=args.mobility, B=args.B)
+        with sweep_client(workers=args.workers, scheduler=args.scheduler) as client:
+            table = fixed_shape_table(args.beads, args.chi2z, x, mobility=args.mobility, B=args.B,
+                                      mapper=client_mapper(client))
         summary = fixed_shape_summary(table, args.fit_from)
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)

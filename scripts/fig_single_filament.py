@@ -1,7 +1,9 @@
 #!/usr/bin/env python
 """Single-filament results of the paper (Fig. 2 analogue, thresholds B1*, B2*, helix addendum).
 
-Wires library calls only (``openmm_sedim.experiments.single_filament.sweep``); writes to ``--out``:
+Wires library calls only (``openmm_sedim.experiments.single_filament.sweep``, its points mapped
+over a Dask cluster by ``openmm_sedim.app.sweep``: one worker per core, ``--workers``, or
+``--scheduler ADDRESS``); writes to ``--out``:
 
 * ``single_filament.csv`` — one row per B (columns: ``openmm_sedim.experiments.single_filament.TABLE_COLUMNS``);
 * ``thresholds.txt`` — B1*, B2* and the noisy-run ranges, with the command that made them;
@@ -10,8 +12,8 @@ Wires library calls only (``openmm_sedim.experiments.single_filament.sweep``); w
 * ``thresholds.png`` — sigma(B), transient max chi_4z(B) and the W indicator with zero crossings;
 * ``helix.png`` — helix radius, pitch, |omega| of the COM path vs B (B > B2*; rotating runs only).
 
-    OMP_NUM_THREADS=1 python scripts/fig_single_filament.py            # full, ~15 min on one core
-    OMP_NUM_THREADS=1 python scripts/fig_single_filament.py --quick    # 3 B values, < 60 s
+    python scripts/fig_single_filament.py                               # full, ~15 min on one core
+    python scripts/fig_single_filament.py --quick                       # 3 B values, < 60 s
 """
 
 from __future__ import annotations
@@ -28,6 +30,8 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from openmm_sedim.app.sweep import add_cluster_arguments, client_mapper, sweep_client  # noqa: E402
+from openmm_sedim.errors import ConfigError  # noqa: E402
 from openmm_sedim.experiments import single_filament as sw  # noqa: E402
 from openmm_sedim.io.fileio import provenance, write_text_atomic  # noqa: E402
 from openmm_sedim.analysis.figure import save_figure  # noqa: E402
@@ -49,6 +53,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs/fig_single_filament", help="output folder (default runs/fig_single_filament)")
     p.add_argument("--quick", action="store_true",
                    help="3 B values, short runs, sigma at the end of a short transient (smoke test, < 60 s)")
+    add_cluster_arguments(p, threads=False)
     return p
 
 
@@ -232,11 +237,18 @@ def main(argv: list[str] | None = None) -> int:
     helix_seeds = a.helix_seeds if a.helix_seeds is not None else (1 if a.quick else 4)
     nk = {"t_min": min(2000.0, t_max), "chunk": 1000.0} if a.quick else {}
     tk = {"T": 600.0, "frames": 120} if a.quick else {}
-    os.makedirs(a.out, exist_ok=True)
     prov = provenance(__file__, argv)
     t0 = time.perf_counter()
-    res = sw.sweep(B, D=a.noise, base_seed=a.seed, t_max=t_max, quick=a.quick, refine=refine,
-                   noisy_kwargs=nk, transient_kwargs=tk, helix_seeds=helix_seeds, log=lambda s: print(s, flush=True))
+    try:
+        with sweep_client(workers=a.workers, scheduler=a.scheduler) as client:
+            res = sw.sweep(B, D=a.noise, base_seed=a.seed, t_max=t_max, quick=a.quick, refine=refine,
+                           noisy_kwargs=nk, transient_kwargs=tk, helix_seeds=helix_seeds,
+                           log=lambda s: print(s, flush=True),
+                           mapper=client_mapper(client, progress=True, label="single filament"))
+    except ConfigError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
+    os.makedirs(a.out, exist_ok=True)
     th = res.thresholds
     rows = sw.table_rows(res)
     w2 = sw.omega2(31)

@@ -4,7 +4,8 @@
 Wires library calls only (``openmm_sedim.experiments.bundles.three_filament_bundle`` on the
 ``three_filaments`` preset, or ``--config``): 3-D path of one bead per filament relative to
 the bundle's centroid, and χ₂,z(t) of the three filaments (inset); prints the period and
-phase shifts of χ₂,z and the pairwise COM distances.  Writes ``three_filaments.csv``
+phase shifts of χ₂,z and the pairwise COM distances.  The run is a task on a Dask cluster
+(``openmm_sedim.app.sweep``: local, ``--workers``, or ``--scheduler ADDRESS``).  Writes ``three_filaments.csv``
 (time, χ₂,z, pair distances, bundle count) and ``three_filaments.png`` to ``--out``.
 
     python scripts/fig_three_filaments.py --out runs/fig_three_filaments
@@ -19,11 +20,14 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OPENMM
     os.environ[_v] = "1"
 
 import argparse  # noqa: E402
+import functools  # noqa: E402
+import operator  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from openmm_sedim.app.sweep import add_cluster_arguments, map_points  # noqa: E402
 from openmm_sedim.experiments import bundles  # noqa: E402
 from openmm_sedim.analysis import pairs as pairobs  # noqa: E402
 from openmm_sedim.errors import ConfigError  # noqa: E402
@@ -40,6 +44,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--bead", type=int, default=0, help="bead whose path is drawn (default 0, an end bead)")
     p.add_argument("--quick", action="store_true", help="short smoke version (< 60 s; too short for a period)")
     p.add_argument("--out", default="runs/fig_three_filaments", help="output folder (default runs/fig_three_filaments)")
+    add_cluster_arguments(p, threads=False)
     return p
 
 
@@ -88,7 +93,9 @@ def main(argv: list[str] | None = None) -> int:
         interval = args.interval if args.interval is not None else cfg.run.report_interval
         if args.quick:
             t_end, interval = min(t_end, 60000.0), min(interval, 200.0)
-        b = bundles.three_filament_bundle(cfg, t_end=t_end, interval=interval)
+        run = functools.partial(bundles.three_filament_bundle, cfg, t_end=t_end, interval=interval)
+        b, = map_points(operator.call, [run], workers=args.workers if args.scheduler else (args.workers or 1),
+                        scheduler=args.scheduler)
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2
@@ -120,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
           f"mean: {', '.join(f'{m:.4g}' for m in b.chi2z[half:].mean(axis=0))}")
     d2 = b.distances[half:]
     print("COM distances over the second half: " + "; ".join(
-        f"d_{i}{j} {d2[:, p].min():.3g} … {d2[:, p].max():.3g}" for p, (i, j) in enumerate(pairs)))
+        f"d_{i}{j} {d2[:, p].min():.3g} … {d2[:, p].max():.3g}" for p, (i, j) in enumerate(pair_list)))
     return 0
 
 

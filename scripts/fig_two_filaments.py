@@ -3,7 +3,9 @@
 
 Wires library calls only (``openmm_sedim.experiments``): ``pair_sweep`` (one run per B and
 initial d/L, quasi-stationary Δv and Δ), ``contact_distance`` (the bound pair, i.e. the
-Yukawa's minimal distance) and ``rotated_pair`` (θ(t), rotation rates, Δv(t)).  Writes to
+Yukawa's minimal distance) and ``rotated_pair`` (θ(t), rotation rates, Δv(t)), every run a
+task on a Dask cluster (``openmm_sedim.app.sweep``: one worker per core, ``--workers``, or
+``--scheduler ADDRESS``).  Writes to
 ``--out``: ``pair_sweep.csv``, ``rotated_pair.csv``, ``contact.csv``, ``two_filaments.png``.
 Sign: dv = v_z(lower) − v_z(upper) > 0 is attraction (the upper filament is faster).
 
@@ -19,11 +21,14 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OPENMM
     os.environ[_v] = "1"
 
 import argparse  # noqa: E402
+import functools  # noqa: E402
+import operator  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from openmm_sedim.app.sweep import add_cluster_arguments, client_mapper, map_points, sweep_client  # noqa: E402
 from openmm_sedim.experiments import pairs  # noqa: E402
 from openmm_sedim.errors import ConfigError  # noqa: E402
 from openmm_sedim.io.fileio import provenance, write_text_atomic  # noqa: E402
@@ -45,6 +50,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--no-contact", action="store_true", help="skip the minimal-distance runs")
     p.add_argument("--quick", action="store_true", help="small smoke version (< 60 s)")
     p.add_argument("--out", default="runs/fig_two_filaments", help="output folder (default runs/fig_two_filaments)")
+    add_cluster_arguments(p, threads=False)
     return p
 
 
@@ -127,16 +133,19 @@ def main(argv: list[str] | None = None) -> int:
         args.rot_time = min(args.rot_time, 20000.0)
     t0 = time.perf_counter()
     try:
-        sweep = pairs.pair_sweep(
-            args.B, args.d_over_L, fit_from=args.fit_from, t_relax=args.t_relax, t_window=args.t_window,
-            progress=lambda p: print(f"  B={p.B:g} d0={p.d0:g}: d={p.d:.4g} dv={p.dv:.4e} asym={p.asym:.4g} "
-                                     f"drift={p.drift:.3f} quasi_static={p.quasi_static} ({p.wall:.1f} s)", flush=True))
-        rot = pairs.rotated_pair(args.rot_B, args.theta, args.rot_d, t_end=args.rot_time, interval=100.0)
-        contacts = []
-        if not args.no_contact:
-            for B in ([195.0] if args.quick else [60.0, 195.0, 500.0]):
-                contacts.append(pairs.contact_distance(B, d0=12.0 if B >= 195 else 9.0,
-                                                            t_max=60000.0 if args.quick else 300000.0))
+        with sweep_client(workers=args.workers, scheduler=args.scheduler) as client:
+            sweep = pairs.pair_sweep(
+                args.B, args.d_over_L, fit_from=args.fit_from, t_relax=args.t_relax, t_window=args.t_window,
+                mapper=client_mapper(client, progress=True, label="pair sweep"),
+                progress=lambda p: print(f"  B={p.B:g} d0={p.d0:g}: d={p.d:.4g} dv={p.dv:.4e} asym={p.asym:.4g} "
+                                         f"drift={p.drift:.3f} quasi_static={p.quasi_static} ({p.wall:.1f} s)", flush=True))
+            runs = [functools.partial(pairs.rotated_pair, args.rot_B, args.theta, args.rot_d, t_end=args.rot_time,
+                                      interval=100.0)]
+            if not args.no_contact:
+                runs += [functools.partial(pairs.contact_distance, B, d0=12.0 if B >= 195 else 9.0,
+                                           t_max=60000.0 if args.quick else 300000.0)
+                         for B in ([195.0] if args.quick else [60.0, 195.0, 500.0])]
+            rot, *contacts = map_points(operator.call, runs, client=client, progress=True, label="rotated pair, contacts")
     except ConfigError as err:
         print(f"error: {err}", file=sys.stderr)
         return 2

@@ -233,3 +233,29 @@ def test_readme_sweep_example_is_a_valid_sweep(tmp_path):
 def _write_text(path, text):
     path.write_text(text)
     return str(path)
+
+
+def _fail_on_three(x):
+    if x == 3:
+        raise ValueError("three")
+    return x * x
+
+
+def test_map_points_keeps_order_and_raises_the_task_error(client):
+    from openmm_sedim.app.sweep import map_points
+
+    assert map_points(_fail_on_three, [5, 1, 4, 2], client=client) == [25, 1, 16, 4]
+    with pytest.raises(ValueError, match="three"):
+        map_points(_fail_on_three, [1, 3, 2], client=client, retries=0)
+
+
+def test_library_mapper_gives_the_serial_table(client):
+    """fixed_shape_table rows mapped over the cluster equal the serial rows (BLAS threads may differ: rtol 1e-6)."""
+    from openmm_sedim.app.sweep import client_mapper
+    from openmm_sedim.theory.continuum import fixed_shape_table
+
+    serial = fixed_shape_table(11, [0.5, 1.0], [3.0, 6.0])
+    mapped = fixed_shape_table(11, [0.5, 1.0], [3.0, 6.0], mapper=client_mapper(client))
+    assert list(mapped) == list(serial)
+    for k in serial:
+        np.testing.assert_allclose(mapped[k], serial[k], rtol=1e-6, atol=0)

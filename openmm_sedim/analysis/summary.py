@@ -5,8 +5,12 @@ from __future__ import annotations
 
 import math
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-from openmm_sedim.analysis.pipeline import AnalysisResult
+
+if TYPE_CHECKING:  # the pipeline imports matplotlib; the sweep spec reads RECORD_GROUPS without it
+    from openmm_sedim.analysis.pipeline import AnalysisResult
 
 
 def _pm(m: float, hw: float) -> str:

@@ -1,2 +1,2 @@
-"""Layer 7 — applications: the run job (``openmm-sedim run``) and the command line.
+"""Layer 7 — applications: the run job (``openmm-sedim run``), the sweep engine (``openmm-sedim sweep``) and the command line.
 """

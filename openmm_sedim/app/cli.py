@@ -28,6 +28,8 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from openmm_sedim.app.sweep import add_cluster_arguments
+
     p = _Parser(prog="openmm-sedim", description="Sedimenting semiflexible filaments with hydrodynamic interactions (OpenMM).")
     p.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = p.add_subparsers(dest="command", parser_class=_Parser)
@@ -47,10 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("sweep", help="run a sweep over configuration keys on a Dask cluster (local by default)")
     s.add_argument("spec", nargs="?", metavar="SWEEP.toml", help="the sweep file (with --resume: default DIR/sweep.toml)")
     s.add_argument("--out", required=True, metavar="DIR", help="sweep directory: results.parquet, sweep.toml, points/")
-    s.add_argument("--workers", type=int, help="worker processes of the local cluster (default: cores / --threads-per-worker)")
-    s.add_argument("--threads-per-worker", type=int, default=1, metavar="T",
-                   help="threads of each worker's point: BLAS, numba, OpenMM CPU (default 1)")
-    s.add_argument("--scheduler", metavar="ADDRESS", help="submit to a running Dask scheduler (tcp://host:8786) instead")
+    add_cluster_arguments(s)
     s.add_argument("--resume", action="store_true", help="continue the sweep in DIR (finished points are kept)")
     s.add_argument("--retry-failed", action="store_true", help="run the points recorded as failed again")
     s.add_argument("--no-progress", action="store_true", help="no progress bar")

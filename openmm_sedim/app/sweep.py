@@ -218,9 +218,20 @@ def map_points(func, items, client=None, workers: int | None = None, scheduler: 
     return results
 
 
-def client_mapper(client):
+def client_mapper(client, progress: bool = False, label: str = "points"):
     """``mapper(func, items) -> list`` over ``client`` (for library functions that take a ``mapper``)."""
-    return lambda func, items: map_points(func, items, client=client)
+    return lambda func, items: map_points(func, items, client=client, progress=progress, label=label)
+
+
+def add_cluster_arguments(parser, threads: bool = True) -> None:
+    """``--workers N``, ``--scheduler ADDRESS`` (and ``--threads-per-worker T``) of :func:`sweep_client`."""
+    parser.add_argument("--workers", type=int, help="worker processes of the local Dask cluster "
+                        "(default: one per core" + (" / --threads-per-worker)" if threads else ")"))
+    if threads:
+        parser.add_argument("--threads-per-worker", type=int, default=1, metavar="T",
+                            help="threads of each worker's point: BLAS, numba, OpenMM CPU (default 1)")
+    parser.add_argument("--scheduler", metavar="ADDRESS",
+                        help="submit to a running Dask scheduler (tcp://host:8786) instead of a local cluster")
 
 
 # ----------------------------------------------------------------------------- one point
@@ -530,5 +541,5 @@ def spec_of(out: str) -> SweepSpec:
     return load_sweep(path)
 
 
-__all__ = ["run_sweep", "map_points", "client_mapper", "sweep_client", "run_point", "read_results", "results_frame",
+__all__ = ["run_sweep", "map_points", "client_mapper", "add_cluster_arguments", "sweep_client", "run_point", "read_results", "results_frame",
            "spec_of", "worker_env", "SweepSpec", "load_sweep", "sweep_from_dict"]

@@ -225,15 +225,22 @@ class PairSweep:
         return out
 
 
+def _pair_task(task) -> PairPoint:
+    B, d0, kw = task
+    return pair_point(B, d0, **kw)
+
+
 def pair_sweep(B_values=(60.0, 195.0, 500.0), d_over_L_values=(1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0),
-               fit_from: float = 3.0, beads: int = 31, progress=None, **point_kw) -> PairSweep:
+               fit_from: float = 3.0, beads: int = 31, progress=None, mapper=None, **point_kw) -> PairSweep:
     """Quasi-stationary Δv(d), Δ(d) of co-planar pairs for each B and initial d₀/L.
 
     Parameters
     ----------
     B_values : sequence of float; d_over_L_values : sequence of float, initial d₀/L
     fit_from : float, smallest d/L of the power-law fit and the χ₂,z^(eff) fit
-    progress : callable(PairPoint), optional, called after each run
+    progress : callable(PairPoint), optional, called for each run (in grid order, once it is done)
+    mapper : ``mapper(func, items) -> list`` in order (e.g. ``openmm_sedim.app.sweep.client_mapper``
+        for a Dask cluster); default a loop in this process
     point_kw : passed to :func:`pair_point` (t_relax, t_window, frames, max_drift, overrides, …)
 
     Returns
@@ -249,15 +256,16 @@ def pair_sweep(B_values=(60.0, 195.0, 500.0), d_over_L_values=(1.5, 2.0, 3.0, 4.
     arr = {k: np.full(shape, np.nan) for k in ("d", "dv", "dv_sem", "asym", "vz_upper", "drift", "wall")}
     chi = np.full(shape + (2,), np.nan)
     qs = np.zeros(shape, dtype=bool)
-    for a, B in enumerate(Bs):
-        for k, x in enumerate(xs):
-            p = pair_point(B, x * L, beads=beads, **point_kw)
-            for name in arr:
-                arr[name][a, k] = getattr(p, name)
-            chi[a, k] = p.chi2z
-            qs[a, k] = p.quasi_static
-            if progress is not None:
-                progress(p)
+    grid = [(a, k) for a in range(len(Bs)) for k in range(len(xs))]
+    tasks = [(float(Bs[a]), float(xs[k]) * L, dict(point_kw, beads=beads)) for a, k in grid]
+    points = mapper(_pair_task, tasks) if mapper else map(_pair_task, tasks)  # lazy: progress as each ends
+    for (a, k), p in zip(grid, points):
+        for name in arr:
+            arr[name][a, k] = getattr(p, name)
+        chi[a, k] = p.chi2z
+        qs[a, k] = p.quasi_static
+        if progress is not None:
+            progress(p)
     expo = np.full(len(Bs), np.nan)
     pref = np.full(len(Bs), np.nan)
     ceff = np.full(len(Bs), np.nan)

@@ -547,10 +547,21 @@ def seed_helix(runs) -> tuple[filobs.HelixFit | None, int]:
     return (filobs.combine_helix_fits(fits) if fits else None), len(fits)
 
 
+def _sweep_point(task):
+    """One point of :func:`sweep`: ``(kind, B, kwargs)`` → the point (a module function, so it pickles)."""
+    kind, B, kw = task
+    return {"stability": stability_point, "quick_stability": quick_stability_point,
+            "transient": transient_point, "noisy": noisy_point}[kind](B, **kw)
+
+
+def _serial(func, items) -> list:
+    return [func(x) for x in items]
+
+
 def sweep(B_values, D: float = 1e-6, base_seed: int = 1, t_max: float = 40000.0, quick: bool = False,
           refine: int = 4, stability_on: bool = True, transient_on: bool = True, noisy_on: bool = True,
           noisy_kwargs: dict | None = None, transient_kwargs: dict | None = None, helix_seeds: int = 1,
-          log=None) -> SweepResult:
+          log=None, mapper=None) -> SweepResult:
     """Run (a) σ(B), (b) the planar transient and (c) the noisy run for every B.
 
     ``quick``: σ from :func:`quick_stability_point` instead of a full relaxation.
@@ -559,36 +570,43 @@ def sweep(B_values, D: float = 1e-6, base_seed: int = 1, t_max: float = 40000.0,
     :func:`seed_helix`, whose errors include the seed-to-seed spread.
     ``refine``: bisection steps on the W sign change between the bracketing B values.
     ``log``: optional callable(str) for progress lines.
+    ``mapper``: ``mapper(func, items) -> list`` in order, e.g. over a Dask cluster
+    (``openmm_sedim.app.sweep.client_mapper``); default a loop in this process.  Every
+    point is a pure function of its B and settings, so the result does not depend on it.
     """
     B_values = sorted(float(b) for b in B_values)
     log = log or (lambda s: None)
-    stab, trans, noisy = [], [], []
+    run = mapper or _serial
     tk = dict(transient_kwargs or {})
-    nk = dict(noisy_kwargs or {})
+    nk = dict(D=D, t_max=t_max, **(noisy_kwargs or {}))
+    kinds = ([("quick_stability" if quick else "stability", {})] if stability_on else []) + \
+        ([("transient", tk)] if transient_on else []) + ([("noisy", dict(nk, base_seed=base_seed))] if noisy_on else [])
+    tasks = [(kind, B, kw) for B in B_values for kind, kw in kinds]
+    results = dict(zip([(kind, B) for kind, B, _ in tasks], run(_sweep_point, tasks)))
+    stab, trans, noisy = [], [], []
     for B in B_values:  # loop over field strengths
         if stability_on:
-            p = quick_stability_point(B) if quick else stability_point(B)
+            p = results[("quick_stability" if quick else "stability", B)]
             stab.append(p)
             log(f"B = {B:g}: sigma = {p.sigma:.4g} (Im {p.sigma_imag:.2g}), chi2z = {p.chi2z:.4g}")
         if transient_on:
-            q = transient_point(B, **tk)
+            q = results[("transient", B)]
             trans.append(q)
             log(f"B = {B:g}: transient max chi4z = {q.chi4z_max:.4g} at t = {q.t_chi4z_max:g}, "
                 f"W indicator {q.w_max:.4g} at t = {q.t_w_max:g}")
         if noisy_on:
-            r = noisy_point(B, D=D, base_seed=base_seed, t_max=t_max, **nk)
+            r = results[("noisy", B)]
             noisy.append(r)
             log(f"B = {B:g}: noisy t = {r.t_end:g} ({'stationary from %g' % r.t_stationary if r.stationary else 'NOT stationary'}), "
                 f"chi2z = {r.chi2z[0]:.4g}, |chi2perp| = {r.chi2perp[0]:.4g}, chi4z = {r.chi4z[0]:.4g}, "
                 f"omega/omega2 = {r.omega_over_omega2:.3g}, {r.wall_s:.1f} s")
     helix_runs = []
     if noisy_on and int(helix_seeds) > 1:
-        for r in noisy:  # loop over the rotating states
-            if not r.rotating:
-                continue
-            runs = [r]
-            for k in range(1, int(helix_seeds)):
-                runs.append(noisy_point(r.B, D=D, seed=seed_for(r.B, base_seed + k), t_max=t_max, **nk))
+        rotating = [r for r in noisy if r.rotating]
+        extra = [("noisy", r.B, dict(nk, seed=seed_for(r.B, base_seed + k))) for r in rotating for k in range(1, int(helix_seeds))]
+        more = iter(run(_sweep_point, extra))
+        for r in rotating:  # loop over the rotating states
+            runs = [r] + [next(more) for _ in range(1, int(helix_seeds))]
             helix_runs.append((r.B, tuple(runs)))
             h, n = seed_helix(runs)
             log(f"B = {r.B:g}: helix over {n} of {len(runs)} seeds: "
@@ -601,7 +619,8 @@ def sweep(B_values, D: float = 1e-6, base_seed: int = 1, t_max: float = 40000.0,
         y = np.array([q.w_max for q in trans])
         up = np.flatnonzero((y[:-1] < 0) & (y[1:] >= 0))
         if len(up):
-            _, _, refined = refine_crossing(lambda b: transient_point(b, **tk).w_max, x[up[0]], x[up[0] + 1], refine)
+            _, _, refined = refine_crossing(lambda b: run(_sweep_point, [("transient", b, tk)])[0].w_max,
+                                            x[up[0]], x[up[0] + 1], refine)
             for b, v in refined:
                 log(f"refine B2*: B = {b:g}: W indicator {v:.4g}")
     th = thresholds(stab, trans, noisy, refined)

@@ -356,6 +356,23 @@ FIXED_SHAPE_COLUMNS = (
 )
 
 
+def _fixed_shape_row(task) -> tuple:
+    """One row of :func:`fixed_shape_table` (a module function, so that it pickles)."""
+    from openmm_sedim.engine.rigid import pair_delta_v  # rigid does not import this module; keep the dependency one-way
+
+    beads, chi, x, mobility, B, kappa, n_quad = task
+    L = float(beads - 1)
+    d = x * L
+    return (
+        chi, x, d,
+        pair_delta_v(beads, d, chi, mode="frozen", mobility=mobility, B=B, kappa=kappa),
+        pair_delta_v(beads, d, chi, mode="rigid", mobility=mobility, B=B, kappa=kappa),
+        delta_v_far_field(chi, d, L, kernel="oseen", kappa=kappa),
+        delta_v_far_field(chi, d, L, kernel="scalar", kappa=kappa),
+        delta_v_full(chi, d, L, kernel="oseen", kappa=kappa, n_quad=n_quad),
+    )
+
+
 def fixed_shape_table(
     beads: int,
     chi2z,
@@ -365,6 +382,7 @@ def fixed_shape_table(
     B: float = 195.0,
     kappa: float = KAPPA,
     n_quad: int = 64,
+    mapper=None,
 ) -> dict[str, np.ndarray]:
     """Δv of two identical stacked shapes: bead simulation (frozen and rigid) beside the theory.
 
@@ -383,33 +401,23 @@ def fixed_shape_table(
         Centroid separations in units of L, each > 0.
     mobility, B, kappa, n_quad
         As in :func:`openmm_sedim.engine.rigid.pair_delta_v` and :func:`delta_v_full`.
+    mapper : callable, optional
+        ``mapper(func, items) -> list`` in order, e.g. over a Dask cluster
+        (``openmm_sedim.app.sweep.client_mapper``); default a loop in this process.
 
     Returns
     -------
     dict of 1-d float64 arrays, keys :data:`FIXED_SHAPE_COLUMNS`, one row per
     (χ₂,z, d/L), χ₂,z-major.  Δv = v_z(lower) − v_z(upper) (> 0: attraction).
     """
-    from openmm_sedim.engine.rigid import pair_delta_v  # rigid does not import this module; keep the dependency one-way
-
     chis = np.atleast_1d(np.asarray(chi2z, dtype=np.float64))
     xs = np.atleast_1d(np.asarray(d_over_L, dtype=np.float64))
     if chis.ndim != 1 or chis.size == 0 or np.any(~np.isfinite(chis)) or np.any(chis == 0.0):
         raise ValueError("chi2z: needs one or more finite, non-zero amplitudes")
     if xs.ndim != 1 or xs.size == 0 or np.any(~np.isfinite(xs)) or np.any(xs <= 0.0):
         raise ValueError("d_over_L: needs one or more finite separations > 0")
-    L = float(int(beads) - 1)
-    rows = []
-    for chi in chis:
-        for x in xs:
-            d = x * L
-            rows.append((
-                chi, x, d,
-                pair_delta_v(beads, d, chi, mode="frozen", mobility=mobility, B=B, kappa=kappa),
-                pair_delta_v(beads, d, chi, mode="rigid", mobility=mobility, B=B, kappa=kappa),
-                delta_v_far_field(chi, d, L, kernel="oseen", kappa=kappa),
-                delta_v_far_field(chi, d, L, kernel="scalar", kappa=kappa),
-                delta_v_full(chi, d, L, kernel="oseen", kappa=kappa, n_quad=n_quad),
-            ))
+    tasks = [(int(beads), chi, x, mobility, B, kappa, n_quad) for chi in chis for x in xs]
+    rows = mapper(_fixed_shape_row, tasks) if mapper else [_fixed_shape_row(t) for t in tasks]
     data = np.array(rows, dtype=np.float64)
     return {name: data[:, k].copy() for k, (name, _) in enumerate(FIXED_SHAPE_COLUMNS)}
 
