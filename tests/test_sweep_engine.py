@@ -147,7 +147,9 @@ def test_resume_after_kill9_of_the_client(tmp_path, client):
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     assert 0 < len(before) < 6
-    df = run_sweep(spec, out, client=client, resume=True, progress=False, log=_quiet)
+    # resume from the command line, the sweep read back from DIR/sweep.toml
+    assert cli.main(["sweep", "--resume", "--out", out, "--scheduler", client.scheduler.address, "--no-progress"]) == 0
+    df = read_results(out)
     assert list(df["point"]) == [f"p{k:05d}" for k in range(6)] and (df["status"] == "done").all()
     kept = df.set_index("point").loc[before["point"]]
     assert list(kept["started"]) == list(before["started"]) and list(kept["pid"]) == list(before["pid"])  # not rerun
