@@ -27,6 +27,7 @@ from openmm_sedim.analysis.pipeline import analyze_run
 from openmm_sedim.app import cli
 from openmm_sedim.app.sweep import read_results, run_point, run_sweep, sweep_client
 from openmm_sedim.app.sweep_spec import load_sweep
+from openmm_sedim.io.h5md import TRAJECTORY_NAME
 
 BASE = {"model": {"beads": 11}, "noise": {"amplitude": 1e-6}, "run": {"time": 20.0, "report_interval": 1.0}}
 # two filaments with noise, as the kill -9 tests of test_reliability: RNG state and pair forces resumed
@@ -51,7 +52,7 @@ def _write(path, d):
 
 
 def _positions(run_dir):
-    with h5py.File(os.path.join(run_dir, "trajectory.h5"), "r") as f:
+    with h5py.File(os.path.join(run_dir, TRAJECTORY_NAME), "r") as f:
         return f["particles/all/position/time"][:], f["particles/all/position/value"][:]
 
 
