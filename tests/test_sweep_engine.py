@@ -216,6 +216,11 @@ def test_bad_cluster_arguments_exit_2(tmp_path, capsys):
                        (["--resume"], "--resume")):
         assert cli.main(["sweep", path, "--out", str(out), "--no-progress", *args]) == 2
         assert word in capsys.readouterr().err and not out.exists()
+    # OpenMM CPU threads beyond what a worker of the local cluster gets
+    cpu = _write(tmp_path / "cpu.toml", {"base": {**BASE, "run": {**BASE["run"], "platform": "CPU", "threads": 2}}})
+    assert cli.main(["sweep", cpu, "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "run.threads" in err and "--threads-per-worker" in err and not out.exists()
 
 
 def test_run_point_returns_an_existing_record(tmp_path):

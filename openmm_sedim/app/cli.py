@@ -120,9 +120,14 @@ def cmd_sweep(args) -> int:
     if args.spec is None and not args.resume:
         raise ConfigError("SWEEP.toml", "give a sweep file (or --resume to continue the sweep in --out)")
     spec = args.spec if args.spec is not None else spec_of(args.out)
-    df = run_sweep(spec, args.out, workers=args.workers, threads_per_worker=args.threads_per_worker,
-                   scheduler=args.scheduler, resume=args.resume, retry_failed=args.retry_failed,
-                   progress=not args.no_progress)
+    try:
+        df = run_sweep(spec, args.out, workers=args.workers, threads_per_worker=args.threads_per_worker,
+                       scheduler=args.scheduler, resume=args.resume, retry_failed=args.retry_failed,
+                       progress=not args.no_progress)
+    except KeyboardInterrupt:
+        print(f"openmm-sedim: interrupted; the finished points are in {os.path.join(args.out, 'results.parquet')}, "
+              f"continue with: openmm-sedim sweep --resume --out {args.out}", file=sys.stderr)
+        return 130
     failed = df[df["status"] == "failed"] if len(df) else df
     for _, row in failed.iterrows():
         print(f"{row['point']}: failed: {row['message']}")

@@ -455,7 +455,8 @@ def run_sweep(spec, out, client=None, workers: int | None = None, threads_per_wo
     check_cluster_args(client, workers, threads_per_worker, scheduler)
     if isinstance(retries, bool) or not isinstance(retries, int) or retries < 0:
         raise ConfigError("retries", f"must be an integer >= 0, got {retries!r}")
-    check_threads(spec, threads_per_worker)
+    if client is None and scheduler is None:  # a cluster of our own: we pin its threads
+        check_threads(spec, threads_per_worker)
     _prepare_out(spec, out, resume)
     keys = spec.keys
     records = {r["point"]: r for r in read_results(out).to_dict("records")}
