@@ -135,9 +135,9 @@ def check_cluster_args(client, workers, threads_per_worker, scheduler) -> None:
             raise ConfigError(name, "cannot be combined with a client (it has its own workers)")
     if scheduler is not None and workers is not None:
         raise ConfigError("--workers", "cannot be combined with --scheduler (a running cluster has its own workers)")
-    if scheduler is not None and threads_per_worker != 1:
-        raise ConfigError("--threads-per-worker", "cannot be combined with --scheduler (the cluster's workers have their "
-                          "own environment; pin their threads where the cluster is started)")
+    if (scheduler is not None or client is not None) and threads_per_worker != 1:
+        raise ConfigError("--threads-per-worker", "cannot be combined with --scheduler or a client (the cluster's workers "
+                          "have their own environment; pin their threads where the cluster is started)")
 
 
 class _Progress:
