@@ -7,6 +7,7 @@ installed wheel reads the package metadata.
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 DIST_NAME = "openmm_sedim"
@@ -16,9 +17,9 @@ def _from_source_tree() -> str | None:
     pyproject = Path(__file__).resolve().parent.parent / "pyproject.toml"
     if not pyproject.is_file():
         return None
-    try:
+    if sys.version_info >= (3, 11):
         import tomllib
-    except ImportError:  # Python 3.10
+    else:  # pragma: no cover
         import tomli as tomllib
     try:
         project = tomllib.loads(pyproject.read_text(encoding="utf-8")).get("project", {})

@@ -169,7 +169,8 @@ def analyze_run(run_dir, plots: bool = True) -> AnalysisResult:
         cols["n_bundles"] = n_bundles.astype(np.float64)
 
     # Stationarity and stationary values per filament.
-    starts, stat = [], []
+    starts: list[int | None] = []
+    stat = []
     for k in range(F):
         s = filobs.shape_stationary_start(chi[:, k])
         starts.append(s)
@@ -183,7 +184,8 @@ def analyze_run(run_dir, plots: bool = True) -> AnalysisResult:
     omega1_err = np.full(F, np.nan)
     helix: list = [None] * F
     for k in range(F):
-        s0 = starts[k] if starts[k] is not None else T // 2
+        start = starts[k]
+        s0 = T // 2 if start is None else start
         if T - s0 >= 3 and run.times_known:
             w, se = filobs.rotation_frequency(t, chi[:, k:k + 1], n=2, start=s0)
             omega[k], omega_err[k] = w[0], se[0]

@@ -73,7 +73,7 @@ def _load(args):
 def _overrides(args) -> dict:
     from openmm_sedim.config import params
 
-    overrides = {}
+    overrides: dict = {}
     for text in args.set:
         overrides = params.merge(overrides, params.parse_override(text))
     return overrides

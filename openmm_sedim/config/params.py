@@ -14,12 +14,14 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import sys
 from dataclasses import dataclass, field, fields
+from collections.abc import Mapping
 from typing import Any
 
-try:  # Python ≥ 3.11
+if sys.version_info >= (3, 11):
     import tomllib
-except ModuleNotFoundError:  # pragma: no cover
+else:  # pragma: no cover
     import tomli as tomllib
 
 import tomli_w
@@ -147,7 +149,7 @@ class Config:
         """Plain nested dict (TOML-serialisable) of every resolved value that takes effect:
         no ``[initial]`` section when ``[[filament]]`` tables place the filaments, no
         ``initial.positions`` for the straight layout, no straight-layout keys for a file."""
-        out = {}
+        out: dict[str, Any] = {}
         for name in SECTIONS:
             if name == "initial" and self.filament:
                 continue  # the [[filament]] tables place the filaments; [initial] has no effect
@@ -195,7 +197,7 @@ def _range_text(meta) -> str:
     return f"a number in {left}{lo:g}, {hi:g}]"
 
 
-def _check_number(key: str, value: Any, meta: dict, integer: bool):
+def _check_number(key: str, value: Any, meta: Mapping[str, Any], integer: bool):
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         want = "an integer" if integer else "a number"
         raise ConfigError(key, f"must be {want}, got {value!r} ({type(value).__name__}); allowed: {_range_text(meta)}")

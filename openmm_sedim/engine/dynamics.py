@@ -207,8 +207,8 @@ class Dynamics:
         self.bending_form = cfg.bending_form
         self.radius = model.config.hydrodynamics.radius
         self.B = cfg.field
-        self._K_bend = None  # dense kron(K_bend, I3), built on first use (direct solves only)
-        self._H_cache = (None, None)  # (copy of the positions, dense H at them)
+        self._K_bend: np.ndarray | None = None  # dense kron(K_bend, I3), built on first use (direct solves only)
+        self._H_cache: tuple[np.ndarray | None, np.ndarray | None] = (None, None)  # (copy of the positions, dense H at them)
         sl = model.filament_slices()
         self.flexible = [k for k, kind in enumerate(model.kinds) if kind == "flexible"]
         self.frozen = [np.arange(sl[k].start, sl[k].stop) for k, kind in enumerate(model.kinds) if kind == "frozen"]
@@ -266,7 +266,7 @@ class Dynamics:
     def mobility_matrix(self, pos: np.ndarray) -> np.ndarray:
         """Dense mobility (3n, 3n) at ``pos`` (the last one is cached, keyed by the positions' values)."""
         cached_pos, H = self._H_cache
-        if cached_pos is None or not np.array_equal(cached_pos, pos):
+        if H is None or cached_pos is None or not np.array_equal(cached_pos, pos):
             H = mob.mobility_matrix(pos, self.mobility, self.radius)
             self._H_cache = (np.array(pos, dtype=np.float64), H)
         return H

@@ -63,7 +63,7 @@ class DirectSolver:
     name = "direct"
 
     def __init__(self):
-        self.g = None
+        self.g: float | None = None
         self.n_factor = 0
         self.n_solve = 0
         self.n_iterations = 0  # no iterations: kept for a uniform report
@@ -102,7 +102,7 @@ class KrylovSolver:
         self.reach = int(reach)
         self.restart = int(restart)
         self.max_iter = int(max_iter)
-        self.g = None
+        self.g: float | None = None
         self.n_factor = 0
         self.n_solve = 0
         self.n_iterations = 0  # total GMRES iterations (= mobility products) over all solves

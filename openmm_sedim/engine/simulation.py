@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from typing import Any
 
 import numpy as np
 
@@ -92,10 +93,10 @@ class SedimentationSimulation:
         self.reporters: list = []
         self._next_step_report: dict = {}
         self._next_time_report: dict = {}
-        self._velocity_cache = None
-        self.checkpointer = None  # object with after_step(simulation), e.g. checkpoint.Checkpointer
+        self._velocity_cache: tuple[tuple[int, float], np.ndarray] | None = None
+        self.checkpointer: Any = None  # object with after_step(simulation), e.g. checkpoint.Checkpointer
         self.stop_requested = None  # set to a signal name to stop after the current step
-        self.last_good = None  # capture_state() before the step in progress
+        self.last_good: dict[str, Any] | None = None  # capture_state() before the step in progress
         self.context.setPositions(self.positions)
         self.mobility_min_eigenvalue = self._check_mobility()
         #: Report time-triggered frames by the integrator's dense output (interpolation
@@ -239,13 +240,13 @@ class SedimentationSimulation:
 
     def _guarded_step(self, dt_limit: float) -> None:
         """One step; on a blow-up, name the time and the filament if the raiser could not."""
-        self.last_good = self.capture_state()
+        good = self.last_good = self.capture_state()
         try:
             self._one_step(dt_limit)
         except BlowUpError as exc:
             if exc.filament is not None and math.isfinite(exc.time):
                 raise
-            time = exc.time if math.isfinite(exc.time) else self.last_good["time"]
+            time = exc.time if math.isfinite(exc.time) else good["time"]
             filament = exc.filament if exc.filament is not None else self._blame(exc.cause)
             raise BlowUpError(exc.cause, blowup_message(exc), time, filament) from None
 

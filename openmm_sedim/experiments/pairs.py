@@ -45,11 +45,11 @@ def pair_config(B: float, d: float, theta_deg: float = 0.0, beads: int = 31, ove
     ``d`` [b], ``theta_deg`` [degrees]; ``overrides`` is a nested dict merged over the result
     (e.g. ``{"hydrodynamics": {"mobility": "oseen"}}``).
     """
-    d = {
+    base = {
         "model": {"beads": int(beads), "filaments": 2, "field": float(B)},
         "initial": {"separation": float(d), "rotation": [0.0, float(theta_deg)]},
     }
-    return config_from_dict(merge(d, overrides or {}))
+    return config_from_dict(merge(base, overrides or {}))
 
 
 # ----------------------------------------------------------------------------- observables

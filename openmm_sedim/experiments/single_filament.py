@@ -265,7 +265,7 @@ class NoisyPoint:
     noise_floor: float
     out_of_plane: bool
     rotating: bool
-    helix: object
+    helix: filobs.HelixFit | None
     wall_s: float
     time: np.ndarray = field(repr=False)
     chi: np.ndarray = field(repr=False)
@@ -658,7 +658,7 @@ def table_rows(result: SweepResult) -> list:
     H = dict(result.helix_runs)
     rows = []
     for B in result.B:
-        row = {k: nan for k, _ in TABLE_COLUMNS}
+        row: dict[str, float | str] = {k: nan for k, _ in TABLE_COLUMNS}
         row["B"] = B
         row["sigma_method"] = ""
         if B in S:

@@ -58,7 +58,7 @@ def relax_planar(B: float, beads: int = 31, mobility: str = "rpy", bond_stiffnes
         sim.run(chunk)
         v = sim.velocities()
         vbar = v.mean(axis=0)
-        if np.abs(v - vbar).max() <= rtol * max(np.linalg.norm(vbar), 1e-300):
+        if np.abs(v - vbar).max() <= rtol * max(float(np.linalg.norm(vbar)), 1e-300):
             break
     return sim.positions.copy(), sim
 

@@ -97,7 +97,7 @@ def lanczos_sqrt_apply(
     alpha = np.empty(m_max)
     beta = np.empty(m_max)
     V[0] = zf / znorm
-    c_prev = None
+    c_prev: np.ndarray | None = None
     err = math.inf
     m = 0
     for k in range(m_max):
@@ -133,5 +133,6 @@ def lanczos_sqrt_apply(
             RuntimeWarning,
             stacklevel=2,
         )
+    assert c_prev is not None  # m_max >= 1: the loop ran
     y = znorm * (c_prev @ V[:m])
     return y.reshape(shape), m, err

@@ -20,11 +20,11 @@ try:  # numba is a hard dependency, but keep the package importable without it
 
     HAVE_NUMBA = True
 except ImportError:  # pragma: no cover - exercised only where numba is absent
-    _numba = None
+    _numba = None  # type: ignore[assignment]
     HAVE_NUMBA = False
-    prange = range
+    prange = range  # type: ignore[misc]
 
-    def njit(*args, **kwargs):  # noqa: D401 - a no-op stand-in for numba.njit
+    def njit(*args, **kwargs):  # type: ignore[no-redef]  # noqa: D401 - a no-op stand-in for numba.njit
         """Stand-in for ``numba.njit`` that returns the function unchanged."""
         if len(args) == 1 and callable(args[0]) and not kwargs:
             return args[0]

@@ -30,6 +30,8 @@ import os
 import zipfile
 import zlib
 
+from typing import Any
+
 import numpy as np
 
 from openmm_sedim.errors import CheckpointError
@@ -49,7 +51,7 @@ def save_checkpoint(path: str, state: dict, config_toml: str, reason: str = "per
         raise ValueError(f"reason must be one of {REASONS}, got {reason!r}")
     meta = {k: v for k, v in state.items() if k != "positions"}
     meta.update(format=FORMAT, reason=reason, blowup=blowup)
-    arrays = {
+    arrays: dict[str, Any] = {
         "positions": np.asarray(state["positions"], dtype=np.float64),
         "meta": np.array(json.dumps(meta)),
         "config_toml": np.array(config_toml),

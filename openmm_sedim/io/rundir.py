@@ -9,6 +9,7 @@ None, ``time`` is the frame index and the analysis computes no velocities or rat
 
 from __future__ import annotations
 import struct
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,9 +18,9 @@ from openmm_sedim.errors import ConfigError
 from openmm_sedim.io.dcd import frame_times, read_header
 from openmm_sedim.io.h5md import TRAJECTORY_NAME, find_trajectory
 
-try:  # Python ≥ 3.11
+if sys.version_info >= (3, 11):
     import tomllib
-except ModuleNotFoundError:  # pragma: no cover
+else:  # pragma: no cover
     import tomli as tomllib
 
 
@@ -85,7 +86,7 @@ def _load_h5(path: Path) -> RunData:
         raise ConfigError(key="RUN_DIR", message=f"{path}: neither /parameters beads_per_filament nor /particles/all/filament")
     if N < 2 or pos.shape[1] % N:
         raise ConfigError(key="RUN_DIR", message=f"{path}: {pos.shape[1]} beads are not whole filaments of {N}")
-    notes = ()
+    notes: tuple[str, ...] = ()
     if tr.uncommitted:
         notes = (f"{path.name}: {tr.uncommitted} frame(s) written only in part (run killed during a write) are skipped",)
     return RunData(time=tr.time, positions=pos, velocities=tr.velocities, beads_per_filament=N,
@@ -129,7 +130,7 @@ def _load_dcd(dcd: Path, pdb: Path, run_dir: Path) -> RunData:
         time, source = frame_times(read_header(str(dcd)), T, None if interval is None else float(interval))
     except (OSError, ValueError, TypeError, struct.error) as exc:
         raise ConfigError(key="RUN_DIR", message=f"cannot read the frame times of {dcd}: {exc}") from None
-    notes = ()
+    notes: tuple[str, ...] = ()
     if time is None:
         time = step.astype(np.float64)
         notes = (f"{dcd.name} does not record its frame times (no openmm_sedim or OpenMM header, no config.toml "

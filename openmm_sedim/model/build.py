@@ -12,6 +12,7 @@ import numpy as np
 import openmm
 import openmm.app as app
 
+from openmm_sedim.config.params import Config
 from openmm_sedim.errors import ConfigError
 from openmm_sedim.model import forces
 from openmm_sedim.model.initial import initial_positions
@@ -43,8 +44,8 @@ class Model:
     beads: int
     n_filaments: int
     filament_index: np.ndarray
-    kinds: tuple
-    config: object
+    kinds: tuple[str, ...]
+    config: Config
 
     @property
     def n_beads(self) -> int:
@@ -56,7 +57,7 @@ class Model:
         L = contour_length(self.beads)
         return self.config.model.bending / (self.beads * L * L)
 
-    def filament_slices(self):
+    def filament_slices(self) -> list[slice]:
         """``slice`` of bead indices of each filament."""
         N = self.beads
         return [slice(k * N, (k + 1) * N) for k in range(self.n_filaments)]
@@ -75,7 +76,7 @@ def build_topology(n_filaments: int, beads: int) -> app.Topology:
     return top
 
 
-def build_model(config) -> Model:
+def build_model(config: Config) -> Model:
     """Build the System (one force group per term), Topology and initial positions.
 
     Raises :class:`ConfigError` naming ``initial.positions`` when the ``.npy``

@@ -46,6 +46,7 @@ All functions are pure NumPy; inputs are never modified.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -287,7 +288,7 @@ def delta_v_full(
     L = _positive(L, "L")
     lower = shape_amplitudes(L, chi2z, chi4z)
     upper = shape_amplitudes(L, chi2z, chi4z, center=(0.0, 0.0, d))
-    opts = dict(n_modes=5, kernel=kernel, n_quad=n_quad, eta=eta, cutoff=cutoff)
+    opts: dict[str, Any] = dict(n_modes=5, kernel=kernel, n_quad=n_quad, eta=eta, cutoff=cutoff)
     H21 = mode_mobility(upper, lower, L, **opts)[0]  # (n, 3, 3): row mode 0, column mode n
     H12 = mode_mobility(lower, upper, L, **opts)[0]
     rates = bending_rates(5, L, kappa)
