@@ -170,3 +170,21 @@ def test_console_script_bad_config_no_traceback(tmp_path):
                        capture_output=True, text=True, env={**os.environ, "OMP_NUM_THREADS": "1"}, timeout=120)
     assert r.returncode == 2
     assert "model.beads" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_refused_initial_state_exit_2_nothing_written(cli, tmp_path):
+    """An initial state the run would stop at in its first step: exit 2 naming the key that
+    places it (overlap: initial.separation; a stretched bond in a .npy: initial.positions)."""
+    out = tmp_path / "o"
+    code, _, err = cli("run", "--out", out, "--set", "model.filaments=2", "--set", "initial.separation=0.5",
+                       "--set", "model.yukawa_strength=0", "--set", "run.min_distance=0.9", "--no-progress", "--no-plot")
+    assert code == 2 and "error: initial.separation: filaments 0 and 1 overlap at the start" in err, err
+    assert not out.exists()
+    pos = np.zeros((11, 3))
+    pos[:, 0] = np.arange(11.0)
+    pos[6:, 0] += 4.0  # bond 5-6 of length 5 b
+    np.save(tmp_path / "p.npy", pos)
+    code, _, err = cli("run", "--out", out, "--set", "model.beads=11", "--set", 'initial.layout="file"',
+                       "--set", f'initial.positions="{tmp_path / "p.npy"}"', "--no-progress", "--no-plot")
+    assert code == 2 and "error: initial.positions: bond 5–6 of filament 0" in err, err
+    assert not out.exists()

@@ -76,12 +76,55 @@ def build_topology(n_filaments: int, beads: int) -> app.Topology:
     return top
 
 
+def _placement_keys(config: Config, k: int) -> list[str]:
+    """The configuration keys that place filament ``k``."""
+    if config.filament:
+        return [f"filament[{k}].center", f"filament[{k}].rotation"]
+    if config.initial.layout == "file":
+        return ["initial.positions"]
+    return ["initial.separation", "initial.offset", "initial.rotation"]
+
+
+def check_initial_state(pos: np.ndarray, config: Config) -> None:
+    """Refuse an initial state the run would stop at (or blow up on) in its first step.
+
+    * beads of different filaments closer than ``run.min_distance`` (the run's own overlap
+      limit), naming the two filaments, beads and the key that places them;
+    * for ``layout = "file"``: a bond whose strain |l − b|/b exceeds ``run.max_bond_strain``.
+    """
+    from openmm_sedim.model.kernels import bond_strains, closest_cross_pair
+
+    m, run = config.model, config.run
+    N, n = m.beads, m.filaments
+    if config.initial.layout == "file" and not config.filament:
+        strain = bond_strains(pos, N)
+        k, i = np.unravel_index(np.argmax(strain), strain.shape)
+        if strain[k, i] > run.max_bond_strain:
+            length = np.linalg.norm(pos[k * N + i + 1] - pos[k * N + i])
+            raise ConfigError(
+                "initial.positions",
+                f"bond {i}–{i + 1} of filament {k} (beads {k * N + i} and {k * N + i + 1}) has length "
+                f"{length:.4g} b: strain {strain[k, i]:.3g} > run.max_bond_strain = {run.max_bond_strain:g} "
+                f"(bonds are of length b = 1; the array is (filaments·N, 3), filament by filament)")
+    if n > 1 and run.min_distance > 0:
+        hit = closest_cross_pair(pos, np.repeat(np.arange(n), N), run.min_distance)
+        if hit is not None:
+            a, b, d = hit
+            ka, kb = a // N, b // N
+            keys = _placement_keys(config, kb)
+            raise ConfigError(
+                keys[0],
+                f"filaments {ka} and {kb} overlap at the start: bead {a - ka * N} of filament {ka} and bead "
+                f"{b - kb * N} of filament {kb} (beads {a} and {b}) are {d:.3g} b apart, closer than "
+                f"run.min_distance = {run.min_distance:g}; move them apart with {', '.join(keys)}")
+
+
 def build_model(config: Config) -> Model:
     """Build the System (one force group per term), Topology and initial positions.
 
-    Raises :class:`ConfigError` naming ``initial.positions`` when the ``.npy``
-    file it names is missing or unusable (the only input not checked when the
-    configuration was loaded).
+    Raises :class:`ConfigError`, so that a run is refused before anything is written,
+    when the ``.npy`` named by ``initial.positions`` is missing or unusable, or when
+    :func:`check_initial_state` refuses the initial state.
     """
     m = config.model
     N, nf = m.beads, m.filaments
@@ -91,6 +134,7 @@ def build_model(config: Config) -> Model:
         if config.filament or config.initial.layout != "file":
             raise
         raise ConfigError("initial.positions", str(exc)) from None
+    check_initial_state(pos, config)
     system = openmm.System()
     for _ in range(N * nf):
         system.addParticle(1.0)

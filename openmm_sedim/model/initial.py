@@ -68,8 +68,8 @@ def load_positions(path: str, n_beads: int) -> np.ndarray:
 def initial_positions(config) -> np.ndarray:
     """Initial bead positions (filaments·N, 3) [b] for a :class:`~openmm_sedim.config.params.Config`.
 
-    The state is checked with :func:`check_initial_state` (a :class:`ConfigError` on overlaps or,
-    for a file, bonds far from b), so a run is refused before anything is written.
+    :func:`openmm_sedim.model.build.build_model` checks the state (overlaps, strained bonds of
+    a file) with :func:`openmm_sedim.model.build.check_initial_state`.
     """
     m, ini = config.model, config.initial
     N, n = m.beads, m.filaments
@@ -88,48 +88,4 @@ def initial_positions(config) -> np.ndarray:
         pos = np.concatenate(
             [place(base, rot[k], (off[k, 0], off[k, 1], -k * ini.separation)) for k in range(n)]
         )
-    check_initial_state(pos, config)
     return pos
-
-
-def _placement_keys(config, k: int) -> list:
-    """The configuration keys that place filament ``k``."""
-    if config.filament:
-        return [f"filament[{k}].center", f"filament[{k}].rotation"]
-    if config.initial.layout == "file":
-        return ["initial.positions"]
-    return ["initial.separation", "initial.offset", "initial.rotation"]
-
-
-def check_initial_state(pos: np.ndarray, config) -> None:
-    """Refuse an initial state the run would stop at (or blow up on) in its first step.
-
-    * beads of different filaments closer than ``run.min_distance`` (the run's own overlap
-      limit), naming the two filaments, beads and the key that places them;
-    * for ``layout = "file"``: a bond whose strain |l − b|/b exceeds ``run.max_bond_strain``.
-    """
-    from openmm_sedim.model.kernels import bond_strains, closest_cross_pair
-
-    m, run = config.model, config.run
-    N, n = m.beads, m.filaments
-    if config.initial.layout == "file" and not config.filament:
-        strain = bond_strains(pos, N)
-        k, i = np.unravel_index(np.argmax(strain), strain.shape)
-        if strain[k, i] > run.max_bond_strain:
-            length = np.linalg.norm(pos[k * N + i + 1] - pos[k * N + i])
-            raise ConfigError(
-                "initial.positions",
-                f"bond {i}–{i + 1} of filament {k} (beads {k * N + i} and {k * N + i + 1}) has length "
-                f"{length:.4g} b: strain {strain[k, i]:.3g} > run.max_bond_strain = {run.max_bond_strain:g} "
-                f"(bonds are of length b = 1; the array is (filaments·N, 3), filament by filament)")
-    if n > 1 and run.min_distance > 0:
-        hit = closest_cross_pair(pos, np.repeat(np.arange(n), N), run.min_distance)
-        if hit is not None:
-            a, b, d = hit
-            ka, kb = a // N, b // N
-            keys = _placement_keys(config, kb)
-            raise ConfigError(
-                keys[0],
-                f"filaments {ka} and {kb} overlap at the start: bead {a - ka * N} of filament {ka} and bead "
-                f"{b - kb * N} of filament {kb} (beads {a} and {b}) are {d:.3g} b apart, closer than "
-                f"run.min_distance = {run.min_distance:g}; move them apart with {', '.join(keys)}")
