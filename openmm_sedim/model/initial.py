@@ -11,9 +11,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from openmm_sedim.errors import ConfigError
-
-
 
 def straight_filament(beads: int, b: float = 1.0) -> np.ndarray:
     """A straight filament along x centred at the origin, shape (beads, 3) [b]."""
