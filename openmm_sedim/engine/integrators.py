@@ -47,6 +47,7 @@ filaments, preconditioned GMRES on the matrix-free product for long ones.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import openmm.unit as u
@@ -203,8 +204,8 @@ class RosenbrockW(_LinearlyImplicit):
         self.dt_min = float(dt_min)
         self.dt_max = float(dt_max)
         self.last_error = 0.0
-        self._last_step = None  # (r₀, v(r₀), r₁, h) of the last accepted step, for interpolate()
-        self._v_cache = None  # (positions, v): v(r₁) computed for the dense output serves the next step
+        self._last_step: tuple[np.ndarray, np.ndarray, np.ndarray, float] | None = None  # (r₀, v(r₀), r₁, h) of the last accepted step, for interpolate()
+        self._v_cache: tuple[np.ndarray, np.ndarray, Any, float] | None = None  # (positions, v, dyn, B): v(r₁) computed for the dense output serves the next step
 
     def _velocity(self, dyn, pos: np.ndarray) -> np.ndarray:
         """v(pos), from the cache when it holds the same dynamics, field and positions."""
@@ -222,6 +223,8 @@ class RosenbrockW(_LinearlyImplicit):
         O(h⁴), below the local error of either scheme); v(r₁) is computed once and
         reused as the next step's v(r₀).
         """
+        if self._last_step is None:
+            raise RuntimeError("interpolate() needs an accepted step")
         r0, v0, r1, h = self._last_step
         v1 = self._velocity(dyn, r1)
         t = float(theta)

@@ -27,6 +27,7 @@ product is matrix-free; ``tests/test_linsolve.py`` holds the two equal.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 import scipy.linalg as sla
@@ -107,7 +108,7 @@ class KrylovSolver:
         self.n_solve = 0
         self.n_iterations = 0  # total GMRES iterations (= mobility products) over all solves
         self.last_iterations = 0
-        self._bend = None
+        self._bend: tuple[tuple[int, int, float], Any] | None = None  # (key, sparse harmonic bending Hessian)
 
     def factor(self, dyn, pos: np.ndarray, g: float) -> None:
         import scipy.sparse as sp

@@ -325,7 +325,7 @@ def _parallel_kernels():
 
 def _threads(threads: int) -> int:
     """Numba threads for a product: ``threads`` (0: numba's default), at most numba's maximum."""
-    top = _numba.config.NUMBA_NUM_THREADS
+    top = _numba.config.NUMBA_NUM_THREADS  # type: ignore[attr-defined]  # set by numba at import
     return top if threads <= 0 else min(int(threads), top)
 
 

@@ -48,6 +48,9 @@ class _Buffered:
         if time.monotonic() - self._last_flush >= self.flush_seconds:
             self.flush()
 
+    def _write(self, frames: list) -> None:  # the subclass writes its frames
+        raise NotImplementedError
+
     def flush(self) -> None:
         """Write every buffered frame now."""
         if self._buffer:
