@@ -30,6 +30,7 @@ import itertools
 import os
 import re
 from dataclasses import dataclass
+from typing import Any
 
 from openmm_sedim.analysis.summary import RECORD_GROUPS
 from openmm_sedim.config import params
@@ -60,7 +61,11 @@ class SweepPoint:
 
     def describe(self) -> str:
         """``"model.field = 195, noise.seed = 1"`` (for messages)."""
-        return ", ".join(f"{k} = {v!r}" for k, v in self.values.items()) or "the base configuration"
+        return _describe(self.values)
+
+
+def _describe(values: dict) -> str:
+    return ", ".join(f"{k} = {v!r}" for k, v in values.items()) or "the base configuration"
 
 
 @dataclass(frozen=True)
@@ -93,7 +98,7 @@ class SweepSpec:
 
     def to_dict(self) -> dict:
         """A self-contained sweep table (the base inline) that :func:`sweep_from_dict` reads back."""
-        d = {"keep": self.keep, "base": copy.deepcopy(self.base), "sweep": {},
+        d: dict[str, Any] = {"keep": self.keep, "base": copy.deepcopy(self.base), "sweep": {},
              "analysis": {"record": list(self.record), "plots": self.plots}}
         if self.grid:
             d["sweep"]["grid"] = copy.deepcopy(self.grid)
@@ -265,7 +270,8 @@ def _points(base: dict, grid: dict, zipped: dict) -> tuple:
     n_zip = len(next(iter(zipped.values()))) if zipped else 1
     combos = list(itertools.product(*grid.values(), range(n_zip)))
     width = max(5, len(str(len(combos) - 1)))
-    points, seen = [], {}
+    points: list[SweepPoint] = []
+    seen: dict[str, str] = {}
     for index, combo in enumerate(combos):
         values = dict(zip(grid, combo[:-1]))
         values.update({k: v[combo[-1]] for k, v in zipped.items()})
@@ -273,17 +279,17 @@ def _points(base: dict, grid: dict, zipped: dict) -> tuple:
         for k, v in values.items():
             _set(d, paths[k], v)
         pid = f"p{index:0{width}d}"
-        point = SweepPoint(pid, index, values, None)
         try:
             cfg = params.config_from_dict(d)
         except ConfigError as exc:
-            raise ConfigError(exc.key, f"in point {pid} ({point.describe()}): {exc.message}") from None
+            raise ConfigError(exc.key, f"in point {pid} ({_describe(values)}): {exc.message}") from None
+        point = SweepPoint(pid, index, values, cfg)
         text = cfg.to_toml()
         if text in seen:
             raise ConfigError("sweep", f"points {seen[text]} and {pid} ({point.describe()}) are the same configuration; "
                               "a sweep runs each configuration once")
         seen[text] = pid
-        points.append(dataclasses.replace(point, config=cfg))
+        points.append(point)
     return tuple(points)
 
 

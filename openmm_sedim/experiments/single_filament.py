@@ -579,7 +579,7 @@ def sweep(B_values, D: float = 1e-6, base_seed: int = 1, t_max: float = 40000.0,
     run = mapper or _serial
     tk = dict(transient_kwargs or {})
     nk = dict(D=D, t_max=t_max, **(noisy_kwargs or {}))
-    kinds = ([("quick_stability" if quick else "stability", {})] if stability_on else []) + \
+    kinds: list[tuple[str, dict]] = ([("quick_stability" if quick else "stability", {})] if stability_on else []) + \
         ([("transient", tk)] if transient_on else []) + ([("noisy", dict(nk, base_seed=base_seed))] if noisy_on else [])
     tasks = [(kind, B, kw) for B in B_values for kind, kw in kinds]
     results = dict(zip([(kind, B) for kind, B, _ in tasks], run(_sweep_point, tasks)))
