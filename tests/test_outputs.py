@@ -178,3 +178,31 @@ def test_legacy_trajectory_name_is_still_read(real_run, tmp_path):
     shutil.copy(real_run / "trajectory.h5md", d / "trajectory.h5")
     run = rundir.load_run(d)
     assert run.source.name == "trajectory.h5" and len(run.time) == FRAMES
+
+
+def test_pdb_topology_tells_30_filaments_apart(tmp_path):
+    """Past 26 filaments chain ids used to repeat and every residue number was 1: now
+    residue number = filament + 1, one segment id per filament, in MDAnalysis and mdtraj."""
+    import MDAnalysis as mda
+    import mdtraj
+
+    from openmm_sedim.io.pdb import write_topology_pdb
+    from openmm_sedim.model.build import build_model
+
+    F, N = 30, 4
+    model = build_model(params.config_from_dict({"model": {"beads": N, "filaments": F}, "initial": {"separation": 5.0}}))
+    p = str(tmp_path / "topology.pdb")
+    write_topology_pdb(p, model.topology, model.positions)
+    u = mda.Universe(p)
+    assert len(u.segments) == F and len(u.residues) == F
+    assert list(u.residues.resids) == list(range(1, F + 1))
+    for k, seg in enumerate(u.segments):
+        assert seg.segid == f"F{k}"
+        np.testing.assert_array_equal(seg.atoms.indices, np.arange(k * N, (k + 1) * N))
+    np.testing.assert_allclose(u.atoms.positions, 10.0 * model.positions, atol=1e-3)  # Å, 10 per bond
+    traj = mdtraj.load(p)
+    top = traj.topology
+    assert top.n_chains == F and top.n_residues == F
+    assert [r.resSeq for r in top.residues] == list(range(1, F + 1))
+    assert len({c.chain_id for c in top.chains}) == F  # 62 one-character ids before they repeat
+    assert top.n_bonds == F * (N - 1)

@@ -29,15 +29,14 @@ from dataclasses import dataclass
 
 import numpy as np
 import openmm
-import openmm.app as app
-import openmm.unit as u
 
 from openmm_sedim.io.checkpoint import CHECKPOINT_NAME, Checkpointer, load_checkpoint
 from openmm_sedim.engine.simulation import SedimentationSimulation, StopRequested, blowup_message
 from openmm_sedim.errors import BlowUpError, CheckpointError, ConfigError
-from openmm_sedim.io.fileio import atomic_path, write_text_atomic
+from openmm_sedim.io.fileio import write_text_atomic
 from openmm_sedim.model.build import build_model
 from openmm_sedim.io.h5md import LEGACY_NAMES, TRAJECTORY_NAME
+from openmm_sedim.io.pdb import write_topology_pdb
 from openmm_sedim.io.reporters import DCDTimeReporter, H5MDReporter, ProgressBar
 from openmm_sedim.io.runlock import run_directory_lock
 
@@ -134,9 +133,7 @@ def run_job(config, out_dir: str, progress: bool = True, force: bool = False, pl
                 os.unlink(p)
         _remove_stale_temporaries(out_dir)
         write_text_atomic(os.path.join(out_dir, "config.toml"), config.to_toml())
-        with atomic_path(os.path.join(out_dir, "topology.pdb")) as tmp:
-            with open(tmp, "w") as fh:
-                app.PDBFile.writeFile(model.topology, model.positions * u.nanometers, fh)
+        write_topology_pdb(os.path.join(out_dir, "topology.pdb"), model.topology, model.positions)
         dt_rep = config.run.report_interval
         h5 = H5MDReporter(os.path.join(out_dir, TRAJECTORY_NAME), dt_rep, sim, parameters_attrs(config, model))
         dcd = DCDTimeReporter(os.path.join(out_dir, "trajectory.dcd"), dt_rep, model.topology)

@@ -63,13 +63,26 @@ class Model:
         return [slice(k * N, (k + 1) * N) for k in range(self.n_filaments)]
 
 
+#: One-character PDB chain ids, used in turn (they repeat only after 62 filaments).
+CHAIN_IDS = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789"
+
+
+def filament_ids(k: int) -> tuple[str, str]:
+    """(chain id, residue id) of filament ``k``: chain ids in turn from :data:`CHAIN_IDS`,
+    residue number k + 1 (unique up to 9999 filaments; the segment id, see
+    :func:`openmm_sedim.io.pdb.write_topology_pdb`, is unique too)."""
+    return CHAIN_IDS[k % len(CHAIN_IDS)], str(k % 9999 + 1)
+
+
 def build_topology(n_filaments: int, beads: int) -> app.Topology:
-    """Topology with one chain per filament; atoms ``B0``… (carbon, for viewers) bonded in order."""
+    """Topology with one chain and one residue ``FIL`` per filament (ids :func:`filament_ids`);
+    atoms ``B0``… (carbon, for viewers) bonded in order."""
     top = app.Topology()
     carbon = app.element.carbon
-    for _ in range(n_filaments):
-        chain = top.addChain()
-        res = top.addResidue("FIL", chain)
+    for k in range(n_filaments):
+        chain_id, res_id = filament_ids(k)
+        chain = top.addChain(chain_id)
+        res = top.addResidue("FIL", chain, res_id)
         atoms = [top.addAtom(f"B{i}" if i < 1000 else "B", carbon, res) for i in range(beads)]
         for a, b in zip(atoms[:-1], atoms[1:]):
             top.addBond(a, b)
