@@ -168,18 +168,21 @@ def test_analyze_pair_and_dcd_twin(pair_run, tmp_path_factory):
     res = pipeline.analyze_run(d)
     header, rows = _read_csv(d / "modes.csv")
     assert rows.shape == (len(t) * 2 * 7, 6)
-    header, obsrows = _read_csv(d / "observables.csv")
-    for name in ("d_01", "dv_01", "asym_01", "theta_01"):
-        assert name in header
+    # pairs.csv, long format: one row per frame and pair
+    header, prow = _read_csv(d / "pairs.csv")
+    assert header == ["time", "i", "j", "d", "dv", "asym", "theta"] and prow.shape[0] == len(t)
+    np.testing.assert_array_equal(prow[:, 0], t)
+    np.testing.assert_array_equal(prow[:, 1:3], [[0, 1]] * len(t))
     P = modes.beam_modes(N)
-    dcol = obsrows[:, header.index("d_01")]
-    np.testing.assert_allclose(dcol, 40.0 - 0.2 * t - P[2].mean(), atol=1e-12)
-    np.testing.assert_allclose(obsrows[:, header.index("dv_01")], 0.2, atol=1e-12)  # the gap closes: Δv > 0
+    np.testing.assert_allclose(prow[:, 3], 40.0 - 0.2 * t - P[2].mean(), atol=1e-12)
+    np.testing.assert_allclose(prow[:, 4], 0.2, atol=1e-12)  # the gap closes: Δv > 0
     Al = 2.0 * (P[2].max() - P[2].min())
-    np.testing.assert_allclose(obsrows[:, header.index("asym_01")], -0.5 * Al / 15.0, atol=1e-12)
-    np.testing.assert_allclose(obsrows[:, header.index("theta_01")], 0.0, atol=1e-6)
+    np.testing.assert_allclose(prow[:, 5], -0.5 * Al / 15.0, atol=1e-12)
+    np.testing.assert_allclose(prow[:, 6], 0.0, atol=1e-6)
+    header, _ = _read_csv(d / "observables.csv")
+    assert not [c for c in header if c.startswith(("d_", "dv_"))]  # per-filament columns only
     assert (d / "dv_vs_d.png").is_file()
-    assert "pair 01" in summary.summary_text(res)
+    assert "pair 0-1" in summary.summary_text(res)
     with h5py.File(d / "trajectory.h5md", "r") as f:
         assert f["observables/d/value"].shape == (len(t), 1)
         assert "com_position" in f["observables"]
@@ -242,10 +245,13 @@ def test_analyze_three_filaments_periodic_bundle(tmp_path):
     np.testing.assert_allclose(res.period, period, rtol=2e-3)
     np.testing.assert_allclose(res.phase_shift, shifts, atol=0.02)
     np.testing.assert_array_equal(res.columns["n_bundles"], 1.0)
-    for name in ("d_01", "d_02", "d_12", "dv_12", "theta_02"):
-        assert name in res.columns
+    np.testing.assert_array_equal(res.columns["n_single"], 0.0)
+    np.testing.assert_array_equal(res.columns["largest_bundle"], 3.0)
+    np.testing.assert_array_equal(res.pairs, [[0, 1], [0, 2], [1, 2]])  # 3 filaments: every pair is a neighbour pair
+    for name in ("d", "dv", "asym", "theta"):
+        assert res.pair_values[name].shape == (len(t), 3)
     dz = (amp[:, 0] - amp[:, 2]) * P[2].mean()
-    np.testing.assert_allclose(res.columns["d_02"], np.hypot(10.0, dz), atol=1e-12)
+    np.testing.assert_allclose(res.pair_values["d"][:, 1], np.hypot(10.0, dz), atol=1e-12)
     _, rows = _read_csv(tmp_path / "modes.csv")
     assert rows.shape == (len(t) * 3 * 7, 6)
     assert "periodic" in summary.summary_text(res)

@@ -206,3 +206,86 @@ def test_pdb_topology_tells_30_filaments_apart(tmp_path):
     assert [r.resSeq for r in top.residues] == list(range(1, F + 1))
     assert len({c.chain_id for c in top.chains}) == F  # 62 one-character ids before they repeat
     assert top.n_bonds == F * (N - 1)
+
+
+def _many_filaments_run(d, F=50, N=11, T=40, spacing=100.0):
+    """Synthetic run directory: F straight filaments on a 10-wide grid ``spacing`` b apart
+    (far apart: no bundle), each sinking at its own speed, written by the package's writer."""
+    from openmm_sedim.io.h5md import H5MDWriter
+
+    d.mkdir()
+    t = np.arange(T) * 0.5
+    x = np.arange(N) - (N - 1) / 2
+    grid = np.stack([(np.arange(F) % 10) * spacing, (np.arange(F) // 10) * spacing], axis=1)
+    speed = -1.0 - 0.01 * np.arange(F)
+    w = H5MDWriter(str(d / "trajectory.h5md"), F * N, F, np.repeat(np.arange(F), N),
+                   {"beads_per_filament": N, "n_filaments": F})
+    for k in range(T):
+        pos = np.zeros((F, N, 3))
+        pos[:, :, 0] = grid[:, :1] + x
+        pos[:, :, 1] = grid[:, 1:]
+        pos[:, :, 2] = speed[:, None] * t[k]
+        vel = np.zeros_like(pos)
+        vel[:, :, 2] = speed[:, None]
+        w.append(k, t[k], pos.reshape(-1, 3), vel.reshape(-1, 3), pos.mean(axis=1), vel.mean(axis=1))
+    w.close()
+    return t
+
+
+def test_analysis_of_50_filaments_stays_one_screen(tmp_path, capsys):
+    """50 filaments: on main 1483 summary lines, 5652 observables.csv columns, '50 bundles'.
+    Now: neighbour pairs only (each filament's 2 nearest, first/last frame) in a long-format
+    pairs.csv, per-filament columns only in observables.csv, a summary under 40 lines, and
+    single filaments are not bundles; --all-pairs gives every pair."""
+    import csv
+
+    F, N = 50, 11
+    d = tmp_path / "many"
+    t = _many_filaments_run(d, F, N)
+    rc = cli.main(["analyze", str(d), "--no-plots"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    lines = out.splitlines()
+    assert len(lines) <= 40, out
+    assert "bundles (groups of >= 2 filaments with COM distances < L): 0 at start" in out
+    assert "single filaments: 50 at start, 50 at end" in out
+    with open(d / "observables.csv", newline="") as fh:
+        header = next(csv.reader(fh))
+    assert len(header) == 1 + 15 * F + 3  # time, 15 per-filament observables, the bundle census
+    with open(d / "pairs.csv", newline="") as fh:
+        rows = list(csv.reader(fh))
+    assert rows[0] == ["time", "i", "j", "d", "dv", "asym", "theta"]
+    pairs = {(int(r[1]), int(r[2])) for r in rows[1:]}
+    assert len(rows) - 1 == len(t) * len(pairs)
+    assert F - 1 <= len(pairs) <= 2 * 2 * F
+    # on the grid the nearest neighbours are 100 b apart along a row or column
+    dist = {(int(r[1]), int(r[2])): float(r[3]) for r in rows[1:len(pairs) + 1]}
+    assert max(dist.values()) == pytest.approx(100.0, abs=1e-9)
+    with open(d / "stationary.csv", newline="") as fh:
+        assert len(list(csv.reader(fh))) == F + 1
+    res = pipeline.analyze_run(d, plots=False, all_pairs=True)
+    assert len(res.pairs) == F * (F - 1) // 2
+    rc = cli.main(["analyze", str(d), "--no-plots", "--all-pairs"])
+    out = capsys.readouterr().out
+    assert rc == 0 and len(out.splitlines()) <= 40 and f"{F * (F - 1) // 2} all pairs, table pairs.csv" in out
+
+
+def test_force_clears_earlier_runs_and_analyses(tmp_path, capsys):
+    """run --force removes every file a run or an analysis wrote (the list in
+    analysis.writers.ANALYSIS_FILES), so no stale modes.csv or PNG sits next to a new run."""
+    from openmm_sedim.analysis.writers import ANALYSIS_FILES
+
+    out = tmp_path / "r"
+    args = ["run", "--out", str(out), "--no-progress", "--set", "run.time=20", "--set", "run.report_interval=5",
+            "--set", "model.filaments=2", "--set", "model.beads=7", "--set", "model.field=100"]
+    assert cli.main(args) == 0
+    assert cli.main(["analyze", str(out)]) == 0
+    written = {p.name for p in out.iterdir()}
+    assert set(ANALYSIS_FILES.values()) <= written  # the list covers what analyze writes ...
+    assert written - set(ANALYSIS_FILES.values()) == {"config.toml", "topology.pdb", "trajectory.dcd",
+                                                       "trajectory.h5md", "checkpoint.npz", "shape.png"}
+    (out / "trajectory.h5").write_bytes(b"legacy")  # ... and a trajectory of an earlier version
+    assert cli.main(args[:-6] + ["--force", "--no-plot"]) == 0
+    capsys.readouterr()
+    assert {p.name for p in out.iterdir()} == {"config.toml", "topology.pdb", "trajectory.dcd",
+                                               "trajectory.h5md", "checkpoint.npz"}

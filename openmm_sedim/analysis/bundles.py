@@ -40,3 +40,16 @@ def bundles(com, threshold: float):
     labels = np.argmax(reach, axis=-1)
     n_b = np.sum(labels == np.arange(F), axis=-1)
     return labels, n_b
+
+
+def bundle_census(labels):
+    """Bundles of two or more filaments and single filaments, from :func:`bundles` labels.
+
+    ``labels``: (..., F) int.  Returns (n_bundles, n_single, largest), each (...) int:
+    the number of components with ≥ 2 filaments, the number of filaments in no
+    bundle, and the size of the largest component (1 when every filament is alone).
+    """
+    lab = np.asarray(labels)
+    F = lab.shape[-1]
+    sizes = np.sum(lab[..., :, None] == np.arange(F), axis=-2)  # (..., F): size of the component led by f
+    return (np.sum(sizes >= 2, axis=-1), np.sum(sizes == 1, axis=-1), np.max(sizes, axis=-1))

@@ -15,6 +15,31 @@ def pair_indices(n_filaments: int) -> np.ndarray:
     return np.stack([i, j], axis=1)
 
 
+def neighbour_pairs(com, k: int = 2) -> np.ndarray:
+    """Pairs (i, j), i < j, shape (P, 2) int, in which j is one of the ``k`` nearest
+    filaments of i (or i of j) in the first or the last frame; sorted row-major.
+
+    ``com``: (T, F, 3) [b].  With F ≤ k + 1 these are all pairs; otherwise at most
+    2kF pairs instead of F(F − 1)/2, the ones whose hydrodynamic coupling is
+    strongest at the start or at the end.  Ties go to the smaller index.
+    """
+    c = _as_array(com, "com", ndim=(3,), last=3)
+    F = c.shape[1]
+    if not (isinstance(k, (int, np.integer)) and k >= 1):
+        raise ValueError(f"k must be an integer >= 1, got {k!r}")
+    if F <= k + 1:
+        return pair_indices(F)
+    keep = np.zeros((F, F), dtype=bool)
+    for frame in (c[0], c[-1]):
+        d = pairwise_distances(frame)
+        np.fill_diagonal(d, np.inf)
+        near = np.argsort(d, axis=1, kind="stable")[:, :k]
+        keep[np.repeat(np.arange(F), k), near.ravel()] = True
+    keep |= keep.T
+    i, j = np.nonzero(np.triu(keep, 1))
+    return np.stack([i, j], axis=1)
+
+
 def pairwise_distances(com) -> np.ndarray:
     """COM distances between all filaments, shape (..., F, F) [b].  ``com``: (..., F, 3)."""
     c = _as_array(com, "com", last=3)
@@ -90,6 +115,12 @@ def plane_angle(positions, beads_per_filament: int, i: int = 0, j: int = 1, stra
     θ = arccos |n_i · n_j| with the normals of :func:`plane_normals`.  For two planes
     that contain z this is the relative rotation about the field axis.
     """
+    return plane_angles(positions, beads_per_filament, np.array([[i, j]]), straight_tol)[..., 0]
+
+
+def plane_angles(positions, beads_per_filament: int, pairs, straight_tol: float = 1e-3) -> np.ndarray:
+    """:func:`plane_angle` of every pair of ``pairs`` (P, 2), shape (..., P) [degrees]; normals computed once."""
     n = plane_normals(positions, beads_per_filament, straight_tol)
-    c = np.abs(np.einsum("...k,...k->...", n[..., i, :], n[..., j, :]))
+    pr = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    c = np.abs(np.einsum("...pk,...pk->...p", n[..., pr[:, 0], :], n[..., pr[:, 1], :]))
     return np.degrees(np.arccos(np.clip(c, 0.0, 1.0)))

@@ -1,15 +1,20 @@
 """``openmm-sedim analyze RUN_DIR``: load a run, compute observables, write tables and plots.
 
-Reads ``RUN_DIR/trajectory.h5`` (H5MD, see ARCHITECTURE.md) if present, else
+Reads ``RUN_DIR/trajectory.h5md`` (H5MD, see ARCHITECTURE.md) if present, else
 ``RUN_DIR/trajectory.dcd`` + ``RUN_DIR/topology.pdb`` (one chain per filament).
-Writes, each atomically (temporary name in RUN_DIR, then :func:`os.replace`):
+Writes, each atomically (temporary name in RUN_DIR, then :func:`os.replace`), the
+files of :data:`~openmm_sedim.analysis.writers.ANALYSIS_FILES`:
 
 * ``modes.csv`` — columns ``time, filament, mode, x, y, z``: χₙ (n = 0…6) per frame
   and filament [b^(3/2)];
 * ``observables.csv`` — one row per frame, one column per scalar observable
-  (``<name>_<filament>`` or ``<name>_<i><j>`` for pairs; see :data:`COLUMN_DOC`);
-* ``/observables/<name>/{step,time,value}`` in the H5MD file for the names not
-  already there (the engine's ``com_position``/``com_velocity`` are kept); each
+  (``<name>_<filament>``, and the bundle census for ≥ 3 filaments; see :data:`COLUMN_DOC`);
+* ``pairs.csv`` (≥ 2 filaments) — long format ``time, i, j, d, dv, asym, theta``, one row
+  per frame and pair, for the neighbour pairs (or all pairs with ``all_pairs``);
+* ``stationary.csv`` — one row per filament: stationary start, means and 66 % half
+  widths, ω, helix;
+* ``/observables/<name>/{step,time,value}`` in the H5MD file, replacing those of an
+  earlier analysis (the engine's ``com_position``/``com_velocity`` are kept); each
   group is first written under a temporary name and then moved into place;
 * PNG plots (:mod:`openmm_sedim.analysis.plots`).
 
@@ -37,8 +42,13 @@ from openmm_sedim.analysis import filament as filobs
 from openmm_sedim.analysis import pairs as pairobs
 from openmm_sedim.analysis import timeseries as ts
 from openmm_sedim.model.modes import mode_amplitudes
-from openmm_sedim.analysis.writers import COLUMN_DOC, N_MODES, _write_columns_csv, _write_h5_observables, _write_modes_csv
+from openmm_sedim.analysis.writers import (ANALYSIS_FILES, COLUMN_DOC, N_MODES, _write_columns_csv, _write_h5_observables,
+                                           _write_modes_csv, _write_pairs_csv)
 from openmm_sedim.io.rundir import RunData, _run_dir, load_run
+
+#: Pair observables are computed for each filament's NEIGHBOURS nearest (first or last
+#: frame) unless ``all_pairs``; with up to NEIGHBOURS + 1 filaments that is every pair.
+NEIGHBOURS = 2
 
 
 @dataclass(frozen=True)
@@ -50,7 +60,8 @@ class AnalysisResult:
     run : RunData
     chi : ndarray (T, F, 7, 3) mode amplitudes [b^(3/2)]
     com, vcom : ndarray (T, F, 3) [b], [κ/(γ₀b²)]
-    columns : dict name -> ndarray (T,), the observables.csv columns (in order)
+    columns : dict name -> ndarray (T,), the observables.csv columns (in order): time, the
+        per-filament observables ``<name>_<k>``, and for ≥ 3 filaments the bundle census
     stationary_start : list (F) of int or None, first stationary frame per filament
     stationary : list (F) of dict name -> (mean, half_width), 66 % intervals, for
         chi2z, chi2perp_abs, chi4z, drift_speed, vcom_z; computed over the stationary
@@ -60,6 +71,10 @@ class AnalysisResult:
     helix : list (F) of filament.HelixFit or None (:func:`filament.accepted_helix` over the stationary part)
     period : ndarray (F,) or None, period of χ_{2,z} (≥ 2 filaments, uniform frames)
     phase_shift : ndarray (F,) or None [rad], relative to filament 0
+    pairs : ndarray (P, 2) int, the analysed pairs (i < j): neighbours
+        (:func:`openmm_sedim.analysis.pairs.neighbour_pairs`), or all with ``all_pairs``
+    pair_values : dict name -> ndarray (T, P), ``d``, ``dv``, ``asym``, ``theta`` (pairs.csv)
+    all_pairs : bool, whether every pair was analysed
     files : tuple of Path, files written
     notes : tuple of str
         Remarks for the user (undefined ω, failed fits, H5MD groups added or not).
@@ -79,6 +94,9 @@ class AnalysisResult:
     helix: list
     period: np.ndarray | None = None
     phase_shift: np.ndarray | None = None
+    pairs: np.ndarray | None = None
+    pair_values: dict = field(default_factory=dict)
+    all_pairs: bool = False
     files: tuple = ()
     notes: tuple = field(default_factory=tuple)
 
@@ -92,6 +110,20 @@ def _os_reason(exc: OSError) -> str:
     return text.splitlines()[0] if text else type(exc).__name__
 
 
+def _stationary_table(t, starts, stat, omega, omega_err, omega1, omega1_err, helix) -> dict:
+    """stationary.csv: one row per filament, the stationary values the summary prints."""
+    F = len(starts)
+    table = {"filament": np.arange(F, dtype=np.float64),
+             "stationary_from": np.array([t[s] if s is not None else np.nan for s in starts])}
+    for name in stat[0] if F else ():
+        table[name] = np.array([st[name][0] for st in stat])
+        table[name + "_hw66"] = np.array([st[name][1] for st in stat])
+    table.update(omega=omega, omega_err=omega_err, omega_chi1=omega1, omega_chi1_err=omega1_err)
+    for attr in ("radius", "radius_err", "pitch", "pitch_err"):
+        table["helix_" + attr] = np.array([getattr(h, attr) if h is not None else np.nan for h in helix])
+    return table
+
+
 def _stationary_summary(series: dict, start: int | None, T: int) -> dict:
     s0 = start if start is not None else T // 2
     out = {}
@@ -101,8 +133,8 @@ def _stationary_summary(series: dict, start: int | None, T: int) -> dict:
     return out
 
 
-def analyze_run(run_dir, plots: bool = True) -> AnalysisResult:
-    """Analyse a run directory and write modes.csv, observables.csv, H5MD observables, plots.
+def analyze_run(run_dir, plots: bool = True, all_pairs: bool = False) -> AnalysisResult:
+    """Analyse a run directory and write the tables of :data:`ANALYSIS_FILES`, H5MD observables, plots.
 
     Parameters
     ----------
@@ -110,6 +142,9 @@ def analyze_run(run_dir, plots: bool = True) -> AnalysisResult:
     plots : bool
         Write the PNG figures (amplitudes.png, snapshots.png, com_paths.png and, for
         two or more filaments, dv_vs_d.png).
+    all_pairs : bool
+        Pair observables for every pair instead of the neighbour pairs
+        (:data:`NEIGHBOURS` nearest of each filament at the start or the end).
 
     Returns
     -------
@@ -152,21 +187,21 @@ def analyze_run(run_dir, plots: bool = True) -> AnalysisResult:
         for name, arr in per_fil.items():
             cols[f"{name}_{k}"] = arr[:, k]
 
-    pairs = pairobs.pair_indices(F)
+    pairs = (pairobs.pair_indices(F) if all_pairs else pairobs.neighbour_pairs(com, k=NEIGHBOURS)) if F >= 2 \
+        else np.zeros((0, 2), dtype=np.int64)
     pair_vals: dict[str, np.ndarray] = {}
     if F >= 2:
         dist = pairobs.pairwise_distances(com)
         pair_vals["d"] = dist[:, pairs[:, 0], pairs[:, 1]]
         pair_vals["dv"] = np.stack([pairobs.delta_v(com, vcom, i, j) for i, j in pairs], axis=1)
         pair_vals["asym"] = np.stack([pairobs.bending_asymmetry(pos, N, i, j) for i, j in pairs], axis=1)
-        pair_vals["theta"] = np.stack([pairobs.plane_angle(pos, N, i, j) for i, j in pairs], axis=1)
-        for p, (i, j) in enumerate(pairs):
-            for name, arr in pair_vals.items():
-                cols[f"{name}_{i}{j}" if F <= 10 else f"{name}_{i}_{j}"] = arr[:, p]
-    n_bundles = None
+        pair_vals["theta"] = pairobs.plane_angles(pos, N, pairs)
+    bundle_cols = None
     if F >= 3:
-        _, n_bundles = bundleobs.bundles(com, threshold=L)
-        cols["n_bundles"] = n_bundles.astype(np.float64)
+        labels, _ = bundleobs.bundles(com, threshold=L)
+        bundle_cols = dict(zip(("n_bundles", "n_single", "largest_bundle"), bundleobs.bundle_census(labels)))
+        for name, arr in bundle_cols.items():
+            cols[name] = arr.astype(np.float64)
 
     # Stationarity and stationary values per filament.
     starts: list[int | None] = []
@@ -212,16 +247,21 @@ def analyze_run(run_dir, plots: bool = True) -> AnalysisResult:
                 except ValueError as exc:
                     notes.append(f"phase shifts: {exc}")
 
+    out_file = {role: d / name for role, name in ANALYSIS_FILES.items()}
     files: list[Path] = []
-    files.append(_write_modes_csv(d / "modes.csv", t, chi))
-    files.append(_write_columns_csv(d / "observables.csv", cols))
+    files.append(_write_modes_csv(out_file["modes"], t, chi))
+    files.append(_write_columns_csv(out_file["observables"], cols))
+    if F >= 2:
+        files.append(_write_pairs_csv(out_file["pairs"], t, pairs, pair_vals))
+    files.append(_write_columns_csv(out_file["stationary"], _stationary_table(t, starts, stat, omega, omega_err,
+                                                                              omega1, omega1_err, helix)))
 
     if plots:
-        files.append(aplots.plot_amplitudes(t, chi, d / "amplitudes.png"))
-        files.append(aplots.plot_snapshots(t, pos, N, d / "snapshots.png"))
-        files.append(aplots.plot_com_projections(com, d / "com_paths.png"))
+        files.append(aplots.plot_amplitudes(t, chi, out_file["amplitudes"]))
+        files.append(aplots.plot_snapshots(t, pos, N, out_file["snapshots"]))
+        files.append(aplots.plot_com_projections(com, out_file["com_paths"]))
         if F >= 2:
-            files.append(aplots.plot_dv_vs_d(pair_vals["d"][:, 0], pair_vals["dv"][:, 0], d / "dv_vs_d.png"))
+            files.append(aplots.plot_dv_vs_d(t, pair_vals["d"], pair_vals["dv"], pairs, out_file["dv_vs_d"]))
 
     if run.source.suffix in (".h5md", ".h5"):
         groups = {
@@ -235,8 +275,8 @@ def analyze_run(run_dir, plots: bool = True) -> AnalysisResult:
             groups[name] = (arr, COLUMN_DOC[name][1], {"description": COLUMN_DOC[name][0], "axis1": "filament"})
         for name, arr in pair_vals.items():
             groups[name] = (arr, COLUMN_DOC[name][1], {"description": COLUMN_DOC[name][0], "pairs": pairs})
-        if n_bundles is not None:
-            groups["n_bundles"] = (n_bundles, "1", {"description": COLUMN_DOC["n_bundles"][0]})
+        for name, arr in (bundle_cols or {}).items():
+            groups[name] = (arr, "1", {"description": COLUMN_DOC[name][0]})
         step = run.step if run.step is not None else np.arange(T)
         try:
             added = _write_h5_observables(run.source, step, t, groups)
@@ -249,5 +289,6 @@ def analyze_run(run_dir, plots: bool = True) -> AnalysisResult:
     return AnalysisResult(
         run=run, chi=chi, com=com, vcom=vcom, columns=cols, stationary_start=starts, stationary=stat,
         omega=omega, omega_err=omega_err, omega1=omega1, omega1_err=omega1_err, helix=helix,
-        period=period, phase_shift=phase, files=tuple(files), notes=tuple(notes),
+        period=period, phase_shift=phase, pairs=pairs, pair_values=pair_vals, all_pairs=bool(all_pairs),
+        files=tuple(files), notes=tuple(notes),
     )

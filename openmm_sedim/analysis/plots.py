@@ -1,8 +1,11 @@
-"""Figures of ``openmm-sedim analyze``: amplitudes, 3-D snapshots, COM paths, Δv(d).
+"""Figures of ``openmm-sedim analyze``: amplitudes, snapshots, COM paths, Δv(d).
 
 Every function takes plain arrays (lengths in b, time in γ₀b³/κ), writes one PNG
 atomically (temporary file in the target directory, then :func:`os.replace`) and
-returns the path.  Uses the non-interactive Agg backend.
+returns the path.  Uses the non-interactive Agg backend.  Figures stay legible for
+many filaments: up to :data:`~openmm_sedim.analysis.figure.MAX_LEGEND` filaments get
+a line and a legend entry each, more are drawn as a band over the filaments or by
+a colour scale.
 """
 
 from __future__ import annotations
@@ -14,10 +17,15 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib import ticker  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
 
-from openmm_sedim.analysis.figure import save_figure as _save  # noqa: E402
+from openmm_sedim.analysis.figure import MAX_LEGEND, filament_colours, min_span_limits, save_figure as _save  # noqa: E402
 
 __all__ = ["save_figure", "plot_amplitudes", "plot_snapshots", "plot_com_projections", "plot_dv_vs_d"]
+
+#: Line styles of the filaments in plot_amplitudes (up to MAX_LEGEND filaments).
+STYLES = ("-", "--", ":", "-.")
 
 
 def save_figure(fig, path) -> Path:
@@ -27,39 +35,55 @@ def save_figure(fig, path) -> Path:
 
 
 def plot_amplitudes(time, chi, path) -> Path:
-    """χ_{2,z}, |χ_{2,⊥}|, χ_{4,z} and χ_{1,z} against time, one line style per filament.
+    """χ_{2,z}, |χ_{2,⊥}|, χ_{4,z} and χ_{1,z} against time.
 
-    ``time``: (T,); ``chi``: (T, F, M ≥ 5, 3) [b^(3/2)].
+    Colour = quantity.  Up to four filaments: line style = filament, with a key for
+    both.  More filaments: the median over the filaments as a line and the range
+    over them as a band.  ``time``: (T,); ``chi``: (T, F, M ≥ 5, 3) [b^(3/2)].
     """
     t = np.asarray(time, dtype=float)
     c = np.asarray(chi, dtype=float)
     if c.ndim != 4 or c.shape[0] != len(t) or c.shape[2] < 5:
         raise ValueError(f"chi: expected (T, F, M>=5, 3) with T = {len(t)}, got {c.shape}")
-    fig, ax = plt.subplots(figsize=(7, 4.2))
-    styles = ["-", "--", ":", "-."]
+    F = c.shape[1]
+    fig, ax = plt.subplots(figsize=(7.5, 4.4))
     series = [
         (r"$\chi_{2,z}$", c[:, :, 2, 2], "k"),
         (r"$|\chi_{2,\perp}|$", np.hypot(c[:, :, 2, 0], c[:, :, 2, 1]), "tab:blue"),
         (r"$\chi_{4,z}$", c[:, :, 4, 2], "tab:red"),
         (r"$\chi_{1,z}$", c[:, :, 1, 2], "tab:orange"),
     ]
-    for f in range(c.shape[1]):
-        for label, y, col in series:
-            ax.plot(t, y[:, f], styles[f % 4], color=col, lw=1.2, label=label if f == 0 else None)
+    handles = [Line2D([], [], color=col, lw=1.6, label=label) for label, _, col in series]
+    if F <= len(STYLES):
+        for f in range(F):
+            for _, y, col in series:
+                ax.plot(t, y[:, f], STYLES[f], color=col, lw=1.2)
+        if F > 1:
+            handles += [Line2D([], [], color="0.3", ls=STYLES[f], lw=1.2, label=f"filament {f}") for f in range(F)]
+        title = f"mode amplitudes ({F} filament{'s' if F > 1 else ''}" + ("; line style = filament)" if F > 1 else ")")
+    else:
+        for _, y, col in series:
+            ax.fill_between(t, y.min(axis=1), y.max(axis=1), color=col, alpha=0.18, lw=0)
+            ax.plot(t, np.median(y, axis=1), "-", color=col, lw=1.2)
+        handles.append(plt.Rectangle((0, 0), 1, 1, color="0.5", alpha=0.3, label="range over filaments"))
+        title = f"mode amplitudes of {F} filaments: median (line) and range (band)"
+    ax.axhline(0.0, color="0.8", lw=0.6, zorder=0)
     ax.set_xlabel(r"$t\ [\gamma_0 b^3/\kappa]$")
     ax.set_ylabel(r"mode amplitude $[b^{3/2}]$")
-    ax.legend(loc="best", fontsize=8)
-    ax.set_title(f"mode amplitudes ({c.shape[1]} filament{'s' if c.shape[1] > 1 else ''}; line style = filament)", fontsize=9)
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)
+    ax.set_title(title, fontsize=9)
     fig.tight_layout()
     return save_figure(fig, path)
 
 
-def plot_snapshots(time, positions, beads_per_filament: int, path, n_snapshots: int = 6, compress: float = 0.15) -> Path:
-    """3-D snapshots like the paper's Fig. 1: a few frames, vertical travel compressed.
+def plot_snapshots(time, positions, beads_per_filament: int, path, n_snapshots: int = 6) -> Path:
+    """A few frames, each in its own panel and centre-of-mass frame, on one common scale.
 
-    Each snapshot is drawn at z − (1 − compress)·(z_com(t) − z_com(0)) (the mean over
-    filaments), so consecutive frames are stacked closer than they really are.
-    ``positions``: (T, n_beads, 3) [b].
+    Each panel is a 3-D view centred on the centroid of all filaments at that time,
+    with equal axes of the same length in every panel (the largest extent over the
+    snapshots), so a small out-of-plane bend is as visible as the in-plane shape and
+    shapes compare between panels.  The panel title gives the time and the
+    centroid's height.  ``positions``: (T, n_beads, 3) [b].
     """
     t = np.asarray(time, dtype=float)
     p = np.asarray(positions, dtype=float)
@@ -67,61 +91,136 @@ def plot_snapshots(time, positions, beads_per_filament: int, path, n_snapshots: 
     T = p.shape[0]
     F = p.shape[1] // N
     idx = np.unique(np.linspace(0, T - 1, min(n_snapshots, T)).round().astype(int))
-    zc = p[:, :, 2].mean(axis=1)
-    fig = plt.figure(figsize=(6, 6))
-    ax = fig.add_subplot(projection="3d")
-    cmap = plt.get_cmap("viridis")
-    for k, i in enumerate(idx):
-        shift = (1.0 - compress) * (zc[i] - zc[0])
-        r = p[i].reshape(F, N, 3)
-        col = cmap(k / max(len(idx) - 1, 1))
+    centred = [p[i] - p[i].mean(axis=0) for i in idx]
+    half = max(0.5 * max(float(np.ptp(r, axis=0).max()) for r in centred), 0.5)
+    cols = min(3, len(idx))
+    rows = -(-len(idx) // cols)
+    fig = plt.figure(figsize=(3.3 * cols, 3.3 * rows + 0.4))
+    colours = filament_colours(F)
+    for k, (i, r) in enumerate(zip(idx, centred)):
+        ax = fig.add_subplot(rows, cols, k + 1, projection="3d")
+        rf = r.reshape(F, N, 3)
         for f in range(F):
-            ax.plot(r[f, :, 0], r[f, :, 1], r[f, :, 2] - shift, "-", color=col, lw=2)
-        ax.text(r[0, 0, 0], r[0, 0, 1], r[0, 0, 2] - shift, f"t={t[i]:.3g}", fontsize=7)
-    ax.set_xlabel("x [b]")
-    ax.set_ylabel("y [b]")
-    ax.set_zlabel(f"z [b] (travel ×{compress:g})")
+            ax.plot(rf[f, :, 0], rf[f, :, 1], rf[f, :, 2], "-", color=colours[f], lw=1.8)
+        for setlim in (ax.set_xlim, ax.set_ylim, ax.set_zlim):
+            setlim(-half, half)
+        ax.set_box_aspect((1, 1, 1))
+        ax.tick_params(labelsize=6, pad=0)
+        ax.set_xlabel("x [b]", fontsize=7, labelpad=-4)
+        ax.set_ylabel("y [b]", fontsize=7, labelpad=-4)
+        ax.set_zlabel("z [b]", fontsize=7, labelpad=-4)
+        ax.set_title(f"t = {t[i]:.4g}   (COM z = {p[i, :, 2].mean():.4g})", fontsize=8)
+    fig.suptitle("snapshots, each relative to its centre of mass (field along −z)", fontsize=9)
     fig.tight_layout()
     return save_figure(fig, path)
 
 
-def plot_com_projections(com, path) -> Path:
-    """COM trajectories projected on xy and xz; ``com``: (T, F, 3) [b]."""
+def plot_com_projections(com, path, min_span: float = 1.0) -> Path:
+    """COM trajectories projected on xy (top view) and xz (side view); ``com``: (T, F, 3) [b].
+
+    Every axis spans at least ``min_span`` [b] (default one bond length), so that
+    round-off drifts of 10⁻¹² b in a straight fall are not blown up into wandering.
+    Up to :data:`MAX_LEGEND` filaments get a legend; more are coloured by index.
+    """
     c = np.asarray(com, dtype=float)
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 4))
-    for f in range(c.shape[1]):
-        a1.plot(c[:, f, 0], c[:, f, 1], "-", lw=1, label=f"filament {f}")
-        a1.plot(c[0, f, 0], c[0, f, 1], "o", ms=4, color="k")
-        a2.plot(c[:, f, 0], c[:, f, 2], "-", lw=1)
+    F = c.shape[1]
+    colours = filament_colours(F)
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9.5, 4.2))
+    for f in range(F):
+        a1.plot(c[:, f, 0], c[:, f, 1], "-", lw=1, color=colours[f], label=f"filament {f}")
+        a1.plot(c[0, f, 0], c[0, f, 1], "o", ms=3, color="k")
+        a2.plot(c[:, f, 0], c[:, f, 2], "-", lw=1, color=colours[f])
+        a2.plot(c[0, f, 0], c[0, f, 2], "o", ms=3, color="k")
+    top = max(min_span, float(np.nanmax(np.ptp(c[..., 0], axis=None))), float(np.nanmax(np.ptp(c[..., 1], axis=None))))
+    a1.set_xlim(*min_span_limits(c[..., 0], top))  # the same span on x and y: a square top view
+    a1.set_ylim(*min_span_limits(c[..., 1], top))
+    a2.set_xlim(*min_span_limits(c[..., 0], min_span))
+    a2.set_ylim(*min_span_limits(c[..., 2], min_span))
+    for ax in (a1, a2):
+        for axis in (ax.xaxis, ax.yaxis):
+            axis.set_major_formatter(ticker.ScalarFormatter(useOffset=False))
+    a1.set_aspect("equal", adjustable="box")
     a1.set_xlabel("x [b]")
     a1.set_ylabel("y [b]")
-    a1.set_aspect("equal", adjustable="datalim")
     a1.set_title("top view (o = start)", fontsize=9)
     a2.set_xlabel("x [b]")
     a2.set_ylabel("z [b]")
-    a2.set_title("side view", fontsize=9)
-    if c.shape[1] > 1:
+    a2.set_title("side view (o = start)", fontsize=9)
+    if 1 < F <= MAX_LEGEND:
         a1.legend(fontsize=7)
+    elif F > MAX_LEGEND:
+        sm = plt.cm.ScalarMappable(cmap="viridis", norm=plt.Normalize(0, F - 1))
+        fig.colorbar(sm, ax=a2, label="filament")
     fig.tight_layout()
     return save_figure(fig, path)
 
 
-def plot_dv_vs_d(d, dv, path) -> Path:
-    """|Δv| against d on log-log axes, with a d⁻² guide through the median point (Δv as :func:`openmm_sedim.analysis.pairs.delta_v`).
+def _log_ticks(axis, lo: float, hi: float) -> None:
+    """Readable ticks on a log axis: plain numbers within one decade, powers of ten beyond."""
+    if hi < 10.0 * lo:
+        axis.set_major_locator(ticker.MaxNLocator(5))
+        axis.set_major_formatter(ticker.FormatStrFormatter("%.3g"))
+    else:
+        axis.set_major_locator(ticker.LogLocator(base=10.0, numticks=7))
+        axis.set_major_formatter(ticker.LogFormatterSciNotation())
+    axis.set_minor_formatter(ticker.NullFormatter())
 
-    ``d``: (T,) [b]; ``dv``: (T,) [κ/(γ₀b²)].  Non-positive values are dropped.
+
+def plot_dv_vs_d(time, d, dv, pairs, path, max_pairs: int = 3) -> Path:
+    """|Δv| against d on log-log axes for up to ``max_pairs`` pairs, with a d⁻² guide.
+
+    ``time``: (T,); ``d``, ``dv``: (T, P) [b], [κ/(γ₀b²)] with Δv = v_lower,z − v_upper,z;
+    ``pairs``: (P, 2).  The pairs drawn are the ``max_pairs`` closest at the start.
+    The frame at t = 0 is left out (the initial state, often identical shapes with
+    Δv at round-off), and so are values below 10⁻⁸ of the largest |Δv| (round-off).
+    Filled markers: Δv > 0 (the gap closes); open: Δv < 0.  The d⁻² guide passes
+    through the median point of the first pair drawn.
     """
-    d = np.asarray(d, dtype=float)
-    a = np.abs(np.asarray(dv, dtype=float))
-    ok = (d > 0) & (a > 0) & np.isfinite(d) & np.isfinite(a)
-    fig, ax = plt.subplots(figsize=(5, 4))
-    if np.any(ok):
-        ax.loglog(d[ok], a[ok], ".", ms=3, label=r"$|\Delta v|$")
-        dm, am = np.median(d[ok]), np.median(a[ok])
-        xs = np.geomspace(d[ok].min(), d[ok].max(), 20)
-        ax.loglog(xs, am * (xs / dm) ** -2, "k--", lw=1, label=r"$\propto d^{-2}$")
-        ax.legend(fontsize=8)
-    ax.set_xlabel("d [b]")
-    ax.set_ylabel(r"$|\Delta v|\ [\kappa/(\gamma_0 b^2)]$")
+    t = np.asarray(time, dtype=float)
+    d = np.asarray(d, dtype=float).reshape(len(t), -1)
+    dv = np.asarray(dv, dtype=float).reshape(len(t), -1)
+    pairs = np.asarray(pairs).reshape(-1, 2)
+    later = t > t[0]
+    order = np.argsort(d[0], kind="stable")[:max_pairs]
+    big = np.nanmax(np.abs(dv[later])) if np.any(later) and np.any(np.isfinite(dv[later])) else 0.0
+    fig, ax = plt.subplots(figsize=(5.4, 4.2))
+    colours = filament_colours(len(order)) if len(order) > 1 else ["tab:blue"]
+    anchor = None
+    any_neg = False
+    xs_all = []
+    for n, p in enumerate(order):
+        a = np.abs(dv[:, p])
+        ok = later & np.isfinite(d[:, p]) & np.isfinite(a) & (d[:, p] > 0) & (a > 1e-8 * big)
+        if not np.any(ok):
+            continue
+        pos = ok & (dv[:, p] > 0)
+        neg = ok & (dv[:, p] < 0)
+        i, j = pairs[p]
+        ax.loglog(d[pos, p], a[pos], "o", ms=3.5, color=colours[n], label=f"filaments {i}–{j}")
+        if np.any(neg):
+            ax.loglog(d[neg, p], a[neg], "o", ms=3.5, mfc="none", color=colours[n],
+                      label=None if np.any(pos) else f"filaments {i}–{j}")
+            any_neg = True
+        xs_all.append(d[ok, p])
+        if anchor is None:
+            k = np.argsort(d[ok, p])[np.count_nonzero(ok) // 2]
+            anchor = (d[ok, p][k], a[ok][k])
+    if anchor is not None:
+        x = np.concatenate(xs_all)
+        xs = np.geomspace(x.min(), x.max(), 20)
+        ax.loglog(xs, anchor[1] * (xs / anchor[0]) ** -2, "k--", lw=1, label=r"$\propto d^{-2}$")
+        handles, _ = ax.get_legend_handles_labels()
+        if any_neg:
+            handles.append(Line2D([], [], ls="none", marker="o", ms=3.5, mfc="none", color="0.4",
+                                  label="open: Δv < 0 (gap opens)"))
+        ax.legend(handles=handles, fontsize=8)
+        ax.autoscale_view()
+        for axis, lim in ((ax.xaxis, ax.get_xlim()), (ax.yaxis, ax.get_ylim())):
+            _log_ticks(axis, *lim)
+    else:
+        ax.text(0.5, 0.5, "no nonzero Δv after t = 0", ha="center", va="center", transform=ax.transAxes)
+    ax.set_xlabel("COM distance d [b]")
+    ax.set_ylabel(r"$|\Delta v|,\ \Delta v = v_{\rm lower,z} - v_{\rm upper,z}\ [\kappa/(\gamma_0 b^2)]$")
+    ax.set_title("relative sedimentation velocity (filled: gap closes)", fontsize=9)
     fig.tight_layout()
     return save_figure(fig, path)

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 from typing import TYPE_CHECKING
 
@@ -17,45 +18,149 @@ def _pm(m: float, hw: float) -> str:
     return f"{m:.4g} ± {hw:.2g}" if np.isfinite(hw) else f"{m:.4g}"
 
 
+#: Up to this many filaments the summary has a block per filament, beyond it a table over filaments.
+DETAILED_FILAMENTS = 4
+#: Up to this many pairs the summary has a line per pair, beyond it one line over pairs.
+DETAILED_PAIRS = 3
+#: Notes printed before the rest are counted.
+MAX_NOTES = 8
+
+
+def _range(x) -> str:
+    x = np.asarray(x, dtype=float)
+    x = x[np.isfinite(x)]
+    if not x.size:
+        return "n/a"
+    return f"{np.min(x):.4g} … {np.max(x):.4g} (median {np.median(x):.4g})"
+
+
+def _filament_block(result: AnalysisResult, k: int) -> list[str]:
+    t = result.run.time
+    s = result.stationary_start[k]
+    st = result.stationary[k]
+    lines = [f"filament {k}: " + (f"stationary from t = {t[s]:.4g}" if s is not None
+                                  else "not stationary (values over the second half)"),
+             f"  chi2z = {_pm(*st['chi2z'])}   |chi2perp| = {_pm(*st['chi2perp_abs'])}   chi4z = {_pm(*st['chi4z'])}",
+             f"  omega (chi2perp phase) = {result.omega[k]:.4g} ± {result.omega_err[k]:.2g}"
+             f"   omega (chi1) = {result.omega1[k]:.4g} ± {result.omega1_err[k]:.2g}",
+             f"  drift |v_xy| = {_pm(*st['drift_speed'])}   v_z = {_pm(*st['vcom_z'])}"]
+    h = result.helix[k]
+    if h is not None:
+        lines.append(f"  helix: R = {h.radius:.4g} ± {h.radius_err:.2g}, pitch = {h.pitch:.4g} ± {h.pitch_err:.2g}, "
+                     f"alpha = atan(pitch/2piR) = {math.degrees(h.alpha):.3g}° ± {math.degrees(h.alpha_err):.2g}°, "
+                     f"omega = {h.omega:.4g}, {h.turns:.2g} turns")
+    return lines
+
+
+def _filament_table(result: AnalysisResult) -> list[str]:
+    """One screen for many filaments: the spread of each stationary value over the filaments."""
+    t = result.run.time
+    F = result.run.n_filaments
+    starts = [t[s] for s in result.stationary_start if s is not None]
+    lines = [f"filaments: {len(starts)} of {F} stationary" + (f" (from t = {_range(starts)})" if starts else "")
+             + "; over the filaments, min … max (median):"]
+    for label, name in (("chi2z", "chi2z"), ("|chi2perp|", "chi2perp_abs"), ("chi4z", "chi4z"),
+                        ("drift |v_xy|", "drift_speed"), ("v_z", "vcom_z")):
+        lines.append(f"  {label:12s} {_range([st[name][0] for st in result.stationary])}")
+    lines.append(f"  {'omega':12s} {_range(result.omega)}")
+    fits = [h for h in result.helix if h is not None]
+    lines.append(f"  helix fits: {len(fits)} of {F}" + (f", R = {_range([h.radius for h in fits])}" if fits else ""))
+    lines.append("  per filament: stationary.csv (stationary values), observables.csv (time series)")
+    return lines
+
+
+def _pair_lines(result: AnalysisResult) -> list[str]:
+    pv, pairs, F = result.pair_values, result.pairs, result.run.n_filaments
+    if pairs is None or not len(pairs):
+        return []
+    d, dv = pv["d"], pv["dv"]
+    if len(pairs) <= DETAILED_PAIRS:
+        return [f"pair {i}-{j}: d = {np.nanmin(d[:, p]):.4g} … {np.nanmax(d[:, p]):.4g} (start {d[0, p]:.4g}, "
+                f"end {d[-1, p]:.4g}); dv = v_lower,z - v_upper,z at end = {dv[-1, p]:.4g}; "
+                f"asym at end = {pv['asym'][-1, p]:.3g}; theta at end = {pv['theta'][-1, p]:.3g}°"
+                for p, (i, j) in enumerate(pairs)]
+    which = "all pairs" if result.all_pairs else f"neighbour pairs (of {F * (F - 1) // 2}; analyze --all-pairs for all)"
+    c = int(np.nanargmin(d[-1]))
+    i, j = pairs[c]
+    return [f"{len(pairs)} {which}, table pairs.csv: d at start {_range(d[0])}, at end {_range(d[-1])}",
+            f"  dv = v_lower,z - v_upper,z at end: {_range(dv[-1])}; closest at end: {i}-{j} at d = {d[-1, c]:.4g}, "
+            f"dv = {dv[-1, c]:.4g}"]
+
+
+_FILAMENT = re.compile(r"\bfilament (\d+)")
+
+
+def _ranges(ids) -> str:
+    """0, 1, 2, 5, 7, 8 -> '0-2, 5, 7-8'."""
+    ids = sorted(set(ids))
+    out, start = [], ids[0]
+    for a, b in zip(ids, ids[1:] + [None]):
+        if b != a + 1:
+            out.append(f"{start}" if start == a else f"{start}-{a}")
+            start = b
+    return ", ".join(out)
+
+
+def group_notes(notes) -> list[str]:
+    """Notes that differ only in the filament number, merged into one ("filaments 0-49: ...")."""
+    groups: dict[str, list[int]] = {}
+    order = []
+    for n in notes:
+        m = list(_FILAMENT.finditer(n))
+        key = _FILAMENT.sub("filament {}", n, count=1) if len(m) == 1 else n
+        if key not in groups:
+            groups[key] = []
+            order.append(key)
+        if len(m) == 1:
+            groups[key].append(int(m[0].group(1)))
+    out = []
+    for key in order:
+        ids = groups[key]
+        if not ids:
+            out.append(key)
+        elif len(ids) == 1:
+            out.append(key.replace("filament {}", f"filament {ids[0]}", 1))
+        else:
+            out.append(key.replace("filament {}", f"filaments {_ranges(ids)}", 1))
+    return out
+
+
 def summary_text(result: AnalysisResult) -> str:
-    """Short human-readable summary of :func:`analyze_run`'s result."""
+    """Human-readable summary of :func:`analyze_run`'s result that stays one screen (≲ 30 lines)."""
     r = result.run
     t = r.time
+    F = r.n_filaments
     lines = [
         f"{r.source}: {len(t)} frames, t = {t[0]:.4g} … {t[-1]:.4g}, "
-        f"{r.n_filaments} filament(s) of {r.beads_per_filament} beads",
+        f"{F} filament(s) of {r.beads_per_filament} beads",
         "stationary values: mean ± 66 % interval (block averaging, 10 blocks)",
     ]
-    for k in range(r.n_filaments):
-        s = result.stationary_start[k]
-        head = f"filament {k}: " + (f"stationary from t = {t[s]:.4g}" if s is not None
-                                     else "not stationary (values over the second half)")
-        st = result.stationary[k]
-        lines.append(head)
-        lines.append(f"  chi2z = {_pm(*st['chi2z'])}   |chi2perp| = {_pm(*st['chi2perp_abs'])}   chi4z = {_pm(*st['chi4z'])}")
-        lines.append(f"  omega (chi2perp phase) = {result.omega[k]:.4g} ± {result.omega_err[k]:.2g}"
-                     f"   omega (chi1) = {result.omega1[k]:.4g} ± {result.omega1_err[k]:.2g}")
-        lines.append(f"  drift |v_xy| = {_pm(*st['drift_speed'])}   v_z = {_pm(*st['vcom_z'])}")
-        h = result.helix[k]
-        if h is not None:
-            lines.append(f"  helix: R = {h.radius:.4g} ± {h.radius_err:.2g}, pitch = {h.pitch:.4g} ± {h.pitch_err:.2g}, "
-                         f"alpha = atan(pitch/2piR) = {math.degrees(h.alpha):.3g}° ± {math.degrees(h.alpha_err):.2g}°, "
-                         f"omega = {h.omega:.4g}, {h.turns:.2g} turns")
-    if r.n_filaments >= 2:
-        cols = result.columns
-        for name in [c for c in cols if c.startswith("d_")]:
-            tag = name[2:]
-            dcol = cols[name]
-            lines.append(f"pair {tag}: d = {np.nanmin(dcol):.4g} … {np.nanmax(dcol):.4g} (start {dcol[0]:.4g}, end {dcol[-1]:.4g}); "
-                         f"dv = v_lower,z - v_upper,z at end = {cols['dv_' + tag][-1]:.4g}; asym at end = {cols['asym_' + tag][-1]:.3g}; "
-                         f"theta at end = {cols['theta_' + tag][-1]:.3g}°")
+    if F <= DETAILED_FILAMENTS:
+        for k in range(F):
+            lines.extend(_filament_block(result, k))
+    else:
+        lines.extend(_filament_table(result))
+    if F >= 2:
+        lines.extend(_pair_lines(result))
         if result.period is not None:
-            ps = "" if result.phase_shift is None else ", phase shifts " + ", ".join(f"{p:.3g}" for p in result.phase_shift) + " rad"
-            lines.append("chi2z periodic: period " + ", ".join(f"{p:.4g}" for p in result.period) + ps)
+            if F <= DETAILED_FILAMENTS:
+                ps = "" if result.phase_shift is None else ", phase shifts " + ", ".join(f"{p:.3g}" for p in result.phase_shift) + " rad"
+                lines.append("chi2z periodic: period " + ", ".join(f"{p:.4g}" for p in result.period) + ps)
+            else:
+                lines.append(f"chi2z periodic: period {_range(result.period)}")
+        cols = result.columns
         if "n_bundles" in cols:
-            lines.append(f"bundles (COM distance < L): {int(cols['n_bundles'][0])} at start, {int(cols['n_bundles'][-1])} at end")
-    for w in result.notes:
+            nb, ns, big = (cols[k].astype(int) for k in ("n_bundles", "n_single", "largest_bundle"))
+            def count(k):
+                return f"{nb[k]}" + (f" (largest {big[k]})" if nb[k] else "")
+
+            lines.append(f"bundles (groups of >= 2 filaments with COM distances < L): {count(0)} at start, {count(-1)} at end; "
+                         f"single filaments: {ns[0]} at start, {ns[-1]} at end")
+    notes = group_notes(result.notes)
+    for w in notes[:MAX_NOTES]:
         lines.append(f"note: {w}")
+    if len(notes) > MAX_NOTES:
+        lines.append(f"note: … and {len(notes) - MAX_NOTES} more (openmm_sedim.analysis.pipeline.analyze_run(...).notes)")
     lines.append("wrote: " + ", ".join(p.name for p in result.files))
     return "\n".join(lines)
 

@@ -1,4 +1,5 @@
-"""Atomic writers of the analysis tables: ``modes.csv``, ``observables.csv``, ``/observables`` in H5MD.
+"""Atomic writers of the analysis tables: ``modes.csv``, ``observables.csv``, ``pairs.csv``,
+``stationary.csv``, ``/observables`` in H5MD; and the list of every file ``analyze`` writes.
 """
 
 from __future__ import annotations
@@ -9,6 +10,24 @@ from openmm_sedim.io.fileio import atomic_path
 
 #: Modes written to modes.csv (n = 0 … N_MODES − 1).
 N_MODES = 7
+
+#: Every file ``openmm-sedim analyze`` writes into a run directory, by role.  The
+#: pipeline takes its file names from here, and ``run --force`` removes them all
+#: (:func:`openmm_sedim.app.runner.run_job`), so no table or figure of an earlier
+#: analysis survives next to a new trajectory.
+ANALYSIS_FILES = {
+    "modes": "modes.csv",
+    "observables": "observables.csv",
+    "pairs": "pairs.csv",
+    "stationary": "stationary.csv",
+    "amplitudes": "amplitudes.png",
+    "snapshots": "snapshots.png",
+    "com_paths": "com_paths.png",
+    "dv_vs_d": "dv_vs_d.png",
+}
+
+#: Columns of pairs.csv after ``time, i, j`` (long format: one row per frame and pair).
+PAIR_COLUMNS = ("d", "dv", "asym", "theta")
 
 #: Meaning and unit of the observables.csv column stems.
 COLUMN_DOC = {
@@ -28,7 +47,9 @@ COLUMN_DOC = {
     "dv": ("v_lower,z - v_upper,z (upper = larger COM z; > 0: attraction)", "kappa/(gamma0*b^2)"),
     "asym": ("bending asymmetry (A_upper - A_lower)/(L/2)", "1"),
     "theta": ("angle between principal planes", "deg"),
-    "n_bundles": ("number of bundles (COMs closer than L, connected components)", "1"),
+    "n_bundles": ("number of bundles: groups of >= 2 filaments linked by COM distances < L", "1"),
+    "n_single": ("number of filaments in no bundle", "1"),
+    "largest_bundle": ("filaments in the largest bundle (1 = all apart)", "1"),
 }
 
 
@@ -62,6 +83,19 @@ def _write_columns_csv(path: Path, columns: dict) -> Path:
 
     def write(fh):
         np.savetxt(fh, table, delimiter=",", header=",".join(names), comments="", fmt="%.17g")
+
+    return _atomic_text(path, write)
+
+
+def _write_pairs_csv(path: Path, time: np.ndarray, pairs: np.ndarray, values: dict) -> Path:
+    """pairs.csv: ``time, i, j`` and :data:`PAIR_COLUMNS`, one row per frame and pair (frame-major)."""
+    T, P = len(time), len(pairs)
+    table = np.column_stack([np.repeat(time, P), np.tile(pairs[:, 0], T), np.tile(pairs[:, 1], T)]
+                            + [np.asarray(values[k], dtype=np.float64).reshape(T * P) for k in PAIR_COLUMNS])
+
+    def write(fh):
+        np.savetxt(fh, table, delimiter=",", header=",".join(("time", "i", "j") + PAIR_COLUMNS), comments="",
+                   fmt=["%.17g", "%d", "%d"] + ["%.17g"] * len(PAIR_COLUMNS))
 
     return _atomic_text(path, write)
 

@@ -46,6 +46,8 @@ def build_parser() -> argparse.ArgumentParser:
     a = sub.add_parser("analyze", help="mode amplitudes and observables of a run directory")
     a.add_argument("run_dir", help="directory with trajectory.h5md, or trajectory.dcd + topology.pdb")
     a.add_argument("--no-plots", "--no-plot", dest="no_plots", action="store_true", help="skip the PNG figures (--no-plot is an alias)")
+    a.add_argument("--all-pairs", action="store_true",
+                   help="pair observables (pairs.csv) for every pair, not only each filament's 2 nearest neighbours")
     s = sub.add_parser("sweep", help="run a sweep over configuration keys on a Dask cluster (local by default)")
     s.add_argument("spec", nargs="?", metavar="SWEEP.toml", help="the sweep file (with --resume: default DIR/sweep.toml)")
     s.add_argument("--out", required=True, metavar="DIR", help="sweep directory: results.parquet, sweep.toml, points/")
@@ -109,7 +111,7 @@ def cmd_analyze(args) -> int:
     from openmm_sedim.analysis.pipeline import analyze_run
     from openmm_sedim.analysis.summary import summary_text
 
-    result = analyze_run(args.run_dir, plots=not args.no_plots)
+    result = analyze_run(args.run_dir, plots=not args.no_plots, all_pairs=args.all_pairs)
     print(summary_text(result))
     return EXIT_OK
 

@@ -35,6 +35,7 @@ from openmm_sedim.engine.simulation import SedimentationSimulation, StopRequeste
 from openmm_sedim.errors import BlowUpError, CheckpointError, ConfigError
 from openmm_sedim.io.fileio import write_text_atomic
 from openmm_sedim.model.build import build_model
+from openmm_sedim.analysis.writers import ANALYSIS_FILES
 from openmm_sedim.io.h5md import LEGACY_NAMES, TRAJECTORY_NAME
 from openmm_sedim.io.pdb import write_topology_pdb
 from openmm_sedim.io.reporters import DCDTimeReporter, H5MDReporter, ProgressBar
@@ -127,7 +128,7 @@ def run_job(config, out_dir: str, progress: bool = True, force: bool = False, pl
         raise OSError(exc.errno, f"cannot create the run directory --out {out_dir}: {exc.strerror}") from None
     with run_directory_lock(out_dir, "--out"):
         check_output_dir(out_dir, force)  # again, now that no other writer can start
-        for name in RUN_MARKERS + ("shape.png", "topology.pdb"):
+        for name in RUN_MARKERS + ("shape.png", "topology.pdb") + tuple(ANALYSIS_FILES.values()):
             p = os.path.join(out_dir, name)
             if os.path.exists(p):
                 os.unlink(p)
