@@ -280,12 +280,15 @@ def test_force_clears_earlier_runs_and_analyses(tmp_path, capsys):
             "--set", "model.filaments=2", "--set", "model.beads=7", "--set", "model.field=100"]
     assert cli.main(args) == 0
     assert cli.main(["analyze", str(out)]) == 0
-    written = {p.name for p in out.iterdir()}
+    def listing():  # without the hidden run-directory lock file
+        return {p.name for p in out.iterdir() if not p.name.startswith(".")}
+
+    written = listing()
     assert set(ANALYSIS_FILES.values()) <= written  # the list covers what analyze writes ...
     assert written - set(ANALYSIS_FILES.values()) == {"config.toml", "topology.pdb", "trajectory.dcd",
                                                        "trajectory.h5md", "checkpoint.npz", "shape.png"}
     (out / "trajectory.h5").write_bytes(b"legacy")  # ... and a trajectory of an earlier version
     assert cli.main(args[:-6] + ["--force", "--no-plot"]) == 0
     capsys.readouterr()
-    assert {p.name for p in out.iterdir()} == {"config.toml", "topology.pdb", "trajectory.dcd",
+    assert listing() == {"config.toml", "topology.pdb", "trajectory.dcd",
                                                "trajectory.h5md", "checkpoint.npz"}
