@@ -183,6 +183,8 @@ def test_analyze_pair_and_dcd_twin(pair_run, tmp_path_factory):
     assert not [c for c in header if c.startswith(("d_", "dv_"))]  # per-filament columns only
     assert (d / "dv_vs_d.png").is_file()
     assert "pair 0-1" in summary.summary_text(res)
+    rec = summary.summary_record(res)  # the sweep's row: from the pair table
+    assert rec["dv_end_01"] == pytest.approx(0.2, abs=1e-12) and rec["d_end_01"] == pytest.approx(prow[-1, 3])
     with h5py.File(d / "trajectory.h5md", "r") as f:
         assert f["observables/d/value"].shape == (len(t), 1)
         assert "com_position" in f["observables"]

@@ -186,11 +186,12 @@ def summary_record(result: AnalysisResult, groups=RECORD_GROUPS) -> dict:
     * ``helix``: ``helix_<radius|radius_err|pitch|pitch_err>_<k>`` [b],
       ``helix_alpha_<k>``, ``helix_alpha_err_<k>`` [rad] (tan α = pitch/(2πR)),
       ``helix_omega_<k>``, ``helix_omega_err_<k>`` [1/time], ``helix_turns_<k>``; NaN where no helix was fitted;
-    * ``pairs`` (two or more filaments): for every pair, COM distance ``d_start``,
+    * ``pairs`` (two or more filaments): for every analysed pair (``AnalysisResult.pairs``:
+      the neighbour pairs, all pairs up to three filaments), COM distance ``d_start``,
       ``d_end``, ``d_min`` [b], ``dv_end`` (v_z(lower) − v_z(upper)) [κ/(γ₀b²)], ``asym_end``,
       ``theta_start``, ``theta_min``, ``theta_end`` [deg]; the χ₂,z period ``period_<k>`` and
       phase shift ``phase_shift_<k>`` [rad] (NaN when none was found); ``n_bundles_end``
-      (three or more filaments).
+      (groups of ≥ 2 filaments) and ``n_single_end`` (three or more filaments).
     """
     unknown = [g for g in groups if g not in RECORD_GROUPS]
     if unknown:
@@ -217,14 +218,15 @@ def summary_record(result: AnalysisResult, groups=RECORD_GROUPS) -> dict:
                 rec[f"helix_{name}_{k}"] = float(getattr(h, name)) if h is not None else nan
     if "pairs" in groups and F >= 2:
         cols = result.columns
-        for name in [c for c in cols if c.startswith("d_")]:
-            tag = name[2:]
-            d, theta = cols[name], cols["theta_" + tag]
+        pv = result.pair_values
+        for p, (i, j) in enumerate(result.pairs):
+            tag = f"{i}{j}" if F <= 10 else f"{i}_{j}"
+            d, theta = pv["d"][:, p], pv["theta"][:, p]
             rec[f"d_start_{tag}"] = float(d[0])
             rec[f"d_end_{tag}"] = float(d[-1])
             rec[f"d_min_{tag}"] = float(np.nanmin(d))
-            rec[f"dv_end_{tag}"] = float(cols["dv_" + tag][-1])
-            rec[f"asym_end_{tag}"] = float(cols["asym_" + tag][-1])
+            rec[f"dv_end_{tag}"] = float(pv["dv"][-1, p])
+            rec[f"asym_end_{tag}"] = float(pv["asym"][-1, p])
             rec[f"theta_start_{tag}"] = float(theta[0])
             rec[f"theta_min_{tag}"] = float(np.nanmin(theta))
             rec[f"theta_end_{tag}"] = float(theta[-1])
@@ -233,4 +235,5 @@ def summary_record(result: AnalysisResult, groups=RECORD_GROUPS) -> dict:
             rec[f"phase_shift_{k}"] = float(result.phase_shift[k]) if result.phase_shift is not None else nan
         if "n_bundles" in cols:
             rec["n_bundles_end"] = int(cols["n_bundles"][-1])
+            rec["n_single_end"] = int(cols["n_single"][-1])
     return rec
