@@ -344,3 +344,9 @@ def test_method_doc_states_the_limit():
     """The generated reference quotes the engine's limit (config cannot import the engine)."""
     doc = {f.name: f.metadata["doc"] for f in dataclasses.fields(params.HydroParams)}
     assert f"{dynamics.LONG_FILAMENT_BEADS} beads" in doc["method"]
+
+
+def test_scalar_rotation_error_names_the_key():
+    with pytest.raises(ConfigError) as e:
+        config_from_dict({"initial": {"rotation": float("nan")}})
+    assert e.value.key == "initial.rotation"

@@ -239,7 +239,9 @@ def _check_value(key: str, value: Any, f: dataclasses.Field):
         return _check_vector(key, value, 3)
     if kind == "floatlist":
         if isinstance(value, (int, float)) and not isinstance(value, bool):
-            return (_check_vector(key, [value])[0],)  # scalar θ stored as 1-tuple
+            if not math.isfinite(value):  # named as the key itself, not key[0]
+                raise ConfigError(key, f"must be a finite number, got {value!r}")
+            return (float(value),)  # scalar θ stored as 1-tuple
         return _check_vector(key, value)
     if kind == "pairlist":
         if not isinstance(value, (list, tuple)):
