@@ -18,6 +18,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib import ticker  # noqa: E402
+from matplotlib.artist import Artist  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 
 from openmm_sedim.analysis.figure import MAX_LEGEND, filament_colours, min_span_limits, save_figure as _save  # noqa: E402
@@ -53,7 +54,7 @@ def plot_amplitudes(time, chi, path) -> Path:
         (r"$\chi_{4,z}$", c[:, :, 4, 2], "tab:red"),
         (r"$\chi_{1,z}$", c[:, :, 1, 2], "tab:orange"),
     ]
-    handles = [Line2D([], [], color=col, lw=1.6, label=label) for label, _, col in series]
+    handles: list[Artist] = [Line2D([], [], color=col, lw=1.6, label=label) for label, _, col in series]
     if F <= len(STYLES):
         for f in range(F):
             for _, y, col in series:

@@ -219,7 +219,7 @@ def summary_record(result: AnalysisResult, groups=RECORD_GROUPS) -> dict:
     if "pairs" in groups and F >= 2:
         cols = result.columns
         pv = result.pair_values
-        for p, (i, j) in enumerate(result.pairs):
+        for p, (i, j) in enumerate(result.pairs if result.pairs is not None else ()):
             tag = f"{i}{j}" if F <= 10 else f"{i}_{j}"
             d, theta = pv["d"][:, p], pv["theta"][:, p]
             rec[f"d_start_{tag}"] = float(d[0])
