@@ -31,6 +31,7 @@ unwrapped phase of χ_{2,⊥} over the stationary part; the helix fit accepted b
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -91,7 +92,7 @@ class AnalysisResult:
     omega_err: np.ndarray
     omega1: np.ndarray
     omega1_err: np.ndarray
-    helix: list
+    helix: list[filobs.HelixFit | None]
     period: np.ndarray | None = None
     phase_shift: np.ndarray | None = None
     pairs: np.ndarray | None = None
@@ -133,7 +134,7 @@ def _stationary_summary(series: dict, start: int | None, T: int) -> dict:
     return out
 
 
-def analyze_run(run_dir, plots: bool = True, all_pairs: bool = False) -> AnalysisResult:
+def analyze_run(run_dir: str | os.PathLike[str], plots: bool = True, all_pairs: bool = False) -> AnalysisResult:
     """Analyse a run directory and write the tables of :data:`ANALYSIS_FILES`, H5MD observables, plots.
 
     Parameters
@@ -217,7 +218,7 @@ def analyze_run(run_dir, plots: bool = True, all_pairs: bool = False) -> Analysi
     omega_err = np.full(F, np.nan)
     omega1 = np.full(F, np.nan)
     omega1_err = np.full(F, np.nan)
-    helix: list = [None] * F
+    helix: list[filobs.HelixFit | None] = [None] * F
     for k in range(F):
         start = starts[k]
         s0 = T // 2 if start is None else start

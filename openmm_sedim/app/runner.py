@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 import openmm
 
+from openmm_sedim.config.params import Config
 from openmm_sedim.io.checkpoint import CHECKPOINT_NAME, Checkpointer, load_checkpoint
 from openmm_sedim.engine.simulation import SedimentationSimulation, StopRequested, blowup_message
 from openmm_sedim.errors import BlowUpError, CheckpointError, ConfigError
@@ -110,7 +111,7 @@ def stop_on_signals(sim):
             signal.signal(s, h)
 
 
-def run_job(config, out_dir: str, progress: bool = True, force: bool = False, plot: bool = True, log=None) -> RunResult:
+def run_job(config: Config, out_dir: str, progress: bool = True, force: bool = False, plot: bool = True, log=None) -> RunResult:
     """Run one simulation described by ``config`` into ``out_dir``.
 
     Validation (config, initial positions, platform) happens before anything is

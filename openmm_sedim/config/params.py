@@ -17,7 +17,7 @@ import os
 import sys
 from dataclasses import dataclass, field, fields
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, Literal, get_args
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -29,6 +29,17 @@ import tomli_w
 from openmm_sedim.errors import ConfigError
 
 INF = math.inf
+
+#: The values of the keys that take one of a few words (the config accepts any letter case
+#: and stores these spellings); ``choices=get_args(...)`` keeps the check and the type one list.
+BendingForm = Literal["harmonic", "cosine"]
+Mobility = Literal["rpy", "oseen", "free"]
+MobilityMethod = Literal["auto", "dense", "numba", "fmm"]
+IntegratorMethod = Literal["rosenbrock", "euler", "theta"]
+RosenbrockScheme = Literal["ros2", "ros34pw2"]
+Platform = Literal["Reference", "CPU", "CUDA", "OpenCL"]
+Layout = Literal["straight", "file"]
+ShapeKind = Literal["flexible", "frozen", "rigid"]
 
 
 def _p(default, doc, lo=None, hi=None, choices=None, lo_open=False, kind=None):
@@ -51,7 +62,7 @@ class ModelParams:
     field: float = _p(1000.0, "field strength B = N f L²/κ [dimensionless]", 0.0, 1e8)
     bond_stiffness: float = _p(100.0, "bond stiffness k_b [κ/b³]", 0.0, 1e8, lo_open=True)
     bending: float = _p(1.0, "bending rigidity κ [κ]; 1 in reduced units", 0.0, 1e8)
-    bending_form: str = _p("harmonic", "bending energy: harmonic = the paper's eq. 2, (κ/2b³) Σ |R_{i+1} − R_i|² (also pushes along the bonds); cosine = (κ/b) Σ (1 − cos θ_i), θ_i the angle between consecutive bonds (the two are equal when every bond has length b)", choices=("harmonic", "cosine"))
+    bending_form: BendingForm = _p("harmonic", "bending energy: harmonic = the paper's eq. 2, (κ/2b³) Σ |R_{i+1} − R_i|² (also pushes along the bonds); cosine = (κ/b) Σ (1 − cos θ_i), θ_i the angle between consecutive bonds (the two are equal when every bond has length b)", choices=get_args(BendingForm))
     yukawa_strength: float = _p(0.2, "Yukawa prefactor ε between beads of different filaments [κ]; 0.2 gives the paper's minimal distance ≈ 5 b at B = 195", 0.0, 1e8)
     yukawa_screening: float = _p(1.0, "Yukawa screening length λ [b]", 0.0, 1e4, lo_open=True)
     yukawa_cutoff: float = _p(8.0, "Yukawa cutoff r_c [b] (force-shifted to zero there)", 0.0, 1e4, lo_open=True)
@@ -61,8 +72,8 @@ class ModelParams:
 class HydroParams:
     """``[hydrodynamics]``: the mobility tensor."""
 
-    mobility: str = _p("rpy", "mobility tensor", choices=("rpy", "oseen", "free"))
-    method: str = _p("auto", "mobility product: dense matrix, matrix-free numba, or FMM (needs fmm3dpy); auto: dense for one filament of fewer than 200 beads, numba otherwise, never a dense matrix of 200 beads or more (frozen/rigid filaments need one: they override numba/fmm with a warning, and from 200 beads on need method = \"dense\")", choices=("auto", "dense", "numba", "fmm"))
+    mobility: Mobility = _p("rpy", "mobility tensor", choices=get_args(Mobility))
+    method: MobilityMethod = _p("auto", "mobility product: dense matrix, matrix-free numba, or FMM (needs fmm3dpy); auto: dense for one filament of fewer than 200 beads, numba otherwise, never a dense matrix of 200 beads or more (frozen/rigid filaments need one: they override numba/fmm with a warning, and from 200 beads on need method = \"dense\")", choices=get_args(MobilityMethod))
     radius: float = _p(0.5, "hydrodynamic bead radius a [b] of rpy and oseen: self mobility 1/(6πηa) at the fixed viscosity η = γ₀/(3πb), so the bead friction is 6πηa = (2a/b) γ₀ and the far field 1/(8πηr) does not change; oseen becomes eq. 6 with the bead diameter 2a in place of b; a = b/2 gives the self term 1/γ₀. Not used by mobility = \"free\"", 0.0, 10.0, lo_open=True)
 
 
@@ -79,12 +90,12 @@ class NoiseParams:
 class IntegratorParams:
     """``[integrator]``: time stepping."""
 
-    method: str = _p("rosenbrock", "rosenbrock: adaptive linearly implicit (Rosenbrock-W, order 2); euler: fixed-step explicit; theta: fixed-step linearly implicit Crank–Nicolson–Maruyama, needed for thermal noise (exact equipartition of the bonded modes at any dt)", choices=("rosenbrock", "euler", "theta"))
+    method: IntegratorMethod = _p("rosenbrock", "rosenbrock: adaptive linearly implicit (Rosenbrock-W, order 2); euler: fixed-step explicit; theta: fixed-step linearly implicit Crank–Nicolson–Maruyama, needed for thermal noise (exact equipartition of the bonded modes at any dt)", choices=get_args(IntegratorMethod))
     dt: float = _p(0.01, "time step of euler; initial step of rosenbrock [γ₀b³/κ]", 0.0, 1e6, lo_open=True)
     tolerance: float = _p(1e-4, "rosenbrock: local error tolerance per bead coordinate [b]", 0.0, 1.0, lo_open=True)
     dt_min: float = _p(1e-7, "rosenbrock: smallest step before the run is stopped [γ₀b³/κ]", 0.0, 1e6, lo_open=True)
     dt_max: float = _p(100.0, "rosenbrock: largest step [γ₀b³/κ]", 0.0, 1e6, lo_open=True)
-    scheme: str = _p("ros2", "rosenbrock: the Rosenbrock-W pair: ros2 (2 stages, order 2, embedded order 1) or ros34pw2 (4 stages, order 3 for any W, embedded order 2; Rang & Angermann 2005)", choices=("ros2", "ros34pw2"))
+    scheme: RosenbrockScheme = _p("ros2", "rosenbrock: the Rosenbrock-W pair: ros2 (2 stages, order 2, embedded order 1) or ros34pw2 (4 stages, order 3 for any W, embedded order 2; Rang & Angermann 2005)", choices=get_args(RosenbrockScheme))
 
 
 @dataclass(frozen=True)
@@ -93,7 +104,7 @@ class RunParams:
 
     time: float = _p(3000.0, "simulated time [γ₀b³/κ]", 0.0, 1e9, lo_open=True)
     report_interval: float = _p(30.0, "time between output frames [γ₀b³/κ]", 0.0, 1e9, lo_open=True)
-    platform: str = _p("Reference", "OpenMM platform for the forces (Reference is double precision)", choices=("Reference", "CPU", "CUDA", "OpenCL"))
+    platform: Platform = _p("Reference", "OpenMM platform for the forces (Reference is double precision)", choices=get_args(Platform))
     threads: int = _p(1, "CPU threads of the OpenMM CPU platform and of the matrix-free mobility product (0 = their defaults: all cores)", 0, 1024)
     checkpoint_interval: int = _p(1000, "steps between checkpoints (0 = none)", 0, 10**9)
     max_bond_strain: float = _p(0.5, "stop the run when a bond strain |l−b|/b exceeds this", 0.0, 1e3, lo_open=True)
@@ -104,10 +115,10 @@ class RunParams:
 class InitialParams:
     """``[initial]``: the starting configuration."""
 
-    layout: str = _p("straight", "straight: filaments along x stacked along z; file: positions from a .npy", choices=("straight", "file"))
+    layout: Layout = _p("straight", "straight: filaments along x stacked along z; file: positions from a .npy", choices=get_args(Layout))
     separation: float = _p(60.0, "vertical distance d between consecutive filaments [b]; filament k sits at z = −k d", 0.0, 1e8)
-    rotation: tuple = _p((), "rotation of each filament about z [degrees]: a list (one per filament) or one number θ (filament k turned by kθ)", kind="floatlist")
-    offset: tuple = _p((), "horizontal offset [x, y] of each filament [b]: a list of pairs, one per filament", kind="pairlist")
+    rotation: tuple[float, ...] = _p((), "rotation of each filament about z [degrees]: a list (one per filament) or one number θ (filament k turned by kθ)", kind="floatlist")
+    offset: tuple[tuple[float, float], ...] = _p((), "horizontal offset [x, y] of each filament [b]: a list of pairs, one per filament", kind="pairlist")
     positions: str = _p("", "layout = \"file\": path to a .npy of shape (filaments·N, 3), filament by filament [b]")
 
 
@@ -115,10 +126,10 @@ class InitialParams:
 class FilamentSpec:
     """``[[filament]]``: one table per filament (optional; overrides [initial] placement)."""
 
-    shape: str = _p("flexible", "flexible: bead-spring dynamics; frozen: imposed shape moved rigidly by the fit of H·F (field + bending); rigid: constrained rigid multibead body", choices=("flexible", "frozen", "rigid"))
+    shape: ShapeKind = _p("flexible", "flexible: bead-spring dynamics; frozen: imposed shape moved rigidly by the fit of H·F (field + bending); rigid: constrained rigid multibead body", choices=get_args(ShapeKind))
     chi2z: float = _p(0.0, "imposed amplitude χ₂,z of the initial / fixed shape [b^{3/2}]", -1e4, 1e4)
     chi4z: float = _p(0.0, "imposed amplitude χ₄,z [b^{3/2}]", -1e4, 1e4)
-    center: tuple = _p((0.0, 0.0, 0.0), "bead centroid [x, y, z] [b]", kind="vec3")
+    center: tuple[float, float, float] = _p((0.0, 0.0, 0.0), "bead centroid [x, y, z] [b]", kind="vec3")
     rotation: float = _p(0.0, "rotation about z [degrees]", -1e6, 1e6)
 
 
@@ -142,7 +153,7 @@ class Config:
     integrator: IntegratorParams = field(default_factory=IntegratorParams)
     run: RunParams = field(default_factory=RunParams)
     initial: InitialParams = field(default_factory=InitialParams)
-    filament: tuple = ()
+    filament: tuple[FilamentSpec, ...] = ()
 
     # ------------------------------------------------------------------ helpers
     def to_dict(self) -> dict:
@@ -251,7 +262,7 @@ def _check_value(key: str, value: Any, f: dataclasses.Field):
         return _check_number(key, value, meta, integer=True)
     if f.type in ("float", float):
         return _check_number(key, value, meta, integer=False)
-    if f.type in ("str", str):
+    if f.type in ("str", str) or meta["choices"]:  # a Literal of the choices is a str too
         if not isinstance(value, str):
             raise ConfigError(key, f"must be a string, got {value!r}; allowed: {_range_text(meta) if meta['choices'] else 'a string'}")
         if meta["choices"]:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from typing import TYPE_CHECKING
 
 import numpy as np
 import openmm
@@ -20,6 +21,10 @@ import openmm
 from openmm_sedim.model import kernels
 from openmm_sedim.hydro import tensors as mob
 from openmm_sedim.errors import BlowUpError, ConfigError
+
+if TYPE_CHECKING:
+    from openmm_sedim.config.params import Mobility, MobilityMethod
+    from openmm_sedim.model.build import Model
 
 
 #: Beads per filament from which nothing builds a dense 3N×3N matrix for it: ``method =
@@ -192,7 +197,8 @@ class Dynamics:
         :mod:`openmm_sedim.hydro`).
     """
 
-    def __init__(self, model, context: openmm.Context, mobility: str = "rpy", method: str = "auto", threads: int = 1):
+    def __init__(self, model: Model, context: openmm.Context, mobility: Mobility = "rpy", method: MobilityMethod = "auto",
+                 threads: int = 1):
         if mobility not in mob.MOBILITIES:
             raise ConfigError("hydrodynamics.mobility", f"unknown mobility {mobility!r}; allowed: {', '.join(mob.MOBILITIES)}")
         check_method_available(method, mobility)

@@ -48,6 +48,10 @@ from __future__ import annotations
 
 import math
 from typing import Any
+from typing import TYPE_CHECKING, Union
+
+if TYPE_CHECKING:
+    from openmm_sedim.config.params import IntegratorParams
 
 import numpy as np
 import openmm.unit as u
@@ -321,7 +325,11 @@ class ThetaMaruyama(_LinearlyImplicit):
         return self._accept_fixed(pos + delta, h, t, "a theta")
 
 
-def make_integrator(params):
+#: Any of the integrators (what :class:`~openmm_sedim.engine.simulation.SedimentationSimulation` takes).
+Integrator = Union["ExplicitEuler", "RosenbrockW", "ThetaMaruyama"]
+
+
+def make_integrator(params: IntegratorParams) -> Integrator:
     """Integrator from :class:`~openmm_sedim.config.params.IntegratorParams`."""
     if params.method == "euler":
         return ExplicitEuler(params.dt)

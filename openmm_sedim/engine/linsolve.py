@@ -27,13 +27,16 @@ product is matrix-free; ``tests/test_linsolve.py`` holds the two equal.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import scipy.linalg as sla
 
 from openmm_sedim.engine.dynamics import LONG_FILAMENT_BEADS, block_sparse, bonded_hessian_sparse, harmonic_bending_sparse
 from openmm_sedim.hydro import tensors as mob
+
+if TYPE_CHECKING:
+    from openmm_sedim.config.params import MobilityMethod
 
 #: ``linear_solver`` values accepted by :func:`make_linear_solver`.
 LINEAR_SOLVERS = ("auto", "direct", "krylov")
@@ -154,7 +157,7 @@ class KrylovSolver:
             return dyn.apply_mobility(self._pos, F)
         from openmm_sedim.hydro.dispatch import mobility_apply
 
-        method = "auto" if dyn.method == "dense" else dyn.method
+        method: MobilityMethod = "auto" if dyn.method == "dense" else dyn.method
         out = np.empty_like(F)
         N = dyn.model.beads
         for j, s in enumerate(self._slices):

@@ -38,8 +38,9 @@ from openmm_sedim.hydro import tensors as mob
 from openmm_sedim.model import kernels
 from openmm_sedim.engine.dynamics import Dynamics, make_context
 from openmm_sedim.errors import BlowUpError
-from openmm_sedim.engine.integrators import make_integrator
+from openmm_sedim.engine.integrators import Integrator, make_integrator
 from openmm_sedim.engine.noise import Noise
+from openmm_sedim.model.build import Model
 
 _TIME_EPS = 1e-9
 
@@ -75,7 +76,8 @@ class SedimentationSimulation:
         ``model.config.run.threads``).
     """
 
-    def __init__(self, model, integrator=None, platform: str | None = None, threads: int | None = None):
+    def __init__(self, model: Model, integrator: Integrator | None = None, platform: str | None = None,
+                 threads: int | None = None):
         cfg = model.config
         self.model = model
         self.config = cfg
@@ -83,7 +85,8 @@ class SedimentationSimulation:
         self.system = model.system
         threads = cfg.run.threads if threads is None else threads
         self.context = make_context(model.system, platform or cfg.run.platform, threads)
-        self.integrator = integrator if integrator is not None else make_integrator(cfg.integrator)
+        # capabilities (stochastic, dense output) are looked up at run time, so the attribute is duck-typed
+        self.integrator: Any = integrator if integrator is not None else make_integrator(cfg.integrator)
         self.dynamics = Dynamics(model, self.context, cfg.hydrodynamics.mobility, cfg.hydrodynamics.method, threads)
         mask = np.repeat(np.array([k == "flexible" for k in model.kinds]), model.beads)
         self.noise = Noise(cfg.noise.amplitude, cfg.noise.kT, cfg.noise.seed, mask)

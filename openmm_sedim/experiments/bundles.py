@@ -9,7 +9,7 @@ import numpy as np
 from openmm_sedim.analysis import bundles as bundleobs
 from openmm_sedim.analysis import pairs as pairobs
 from openmm_sedim.analysis import timeseries as ts
-from openmm_sedim.config.params import load_config, preset_path
+from openmm_sedim.config.params import Config, load_config, preset_path
 from openmm_sedim.experiments.trajectory import Trajectory, simulate
 
 
@@ -85,7 +85,7 @@ def analyze_bundle(traj: Trajectory, threshold: float | None = None, start: floa
                   phase_shift=ph, amplitude=amp)
 
 
-def three_filament_bundle(config=None, preset: str = "three_filaments", t_end: float | None = None,
+def three_filament_bundle(config: Config | None = None, preset: str = "three_filaments", t_end: float | None = None,
                           interval: float | None = None, threshold: float | None = None) -> Bundle:
     """Run the three-filament bundle (default: the ``three_filaments`` preset) and analyse it.
 

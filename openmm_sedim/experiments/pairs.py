@@ -35,11 +35,11 @@ from openmm_sedim.analysis import pairs as pairobs
 from openmm_sedim.analysis import timeseries as ts
 from openmm_sedim.theory.continuum import common_prefactor, delta_v_far_field, fit_power_law
 from openmm_sedim.errors import ConfigError
-from openmm_sedim.config.params import config_from_dict, merge
+from openmm_sedim.config.params import Config, config_from_dict, merge
 from openmm_sedim.experiments.trajectory import Trajectory, simulate
 
 
-def pair_config(B: float, d: float, theta_deg: float = 0.0, beads: int = 31, overrides: dict | None = None):
+def pair_config(B: float, d: float, theta_deg: float = 0.0, beads: int = 31, overrides: dict | None = None) -> Config:
     """Config of two straight filaments along x: upper at z = 0, lower at z = −d turned by θ about z.
 
     ``d`` [b], ``theta_deg`` [degrees]; ``overrides`` is a nested dict merged over the result

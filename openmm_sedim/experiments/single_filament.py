@@ -45,6 +45,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from openmm_sedim.analysis import filament as filobs
+from openmm_sedim.config.params import Mobility
 from openmm_sedim.analysis import timeseries as ts
 from openmm_sedim.experiments import stability
 from openmm_sedim.engine.simulation import SedimentationSimulation
@@ -124,7 +125,7 @@ class StabilityPoint:
     method: str = "relaxed"
 
 
-def stability_point(B: float, beads: int = 31, mobility: str = "rpy") -> StabilityPoint:
+def stability_point(B: float, beads: int = 31, mobility: Mobility = "rpy") -> StabilityPoint:
     """σ(B) from :func:`openmm_sedim.experiments.stability.out_of_plane_spectrum` (5–90 s per B at N = 31)."""
     s = stability.out_of_plane_spectrum(B, beads=beads, mobility=mobility)
     lam = s.eigenvalues
@@ -133,7 +134,7 @@ def stability_point(B: float, beads: int = 31, mobility: str = "rpy") -> Stabili
                           s.chi2z, s.zero_mode_residual, "relaxed")
 
 
-def quick_stability_point(B: float, T: float = 600.0, beads: int = 31, mobility: str = "rpy") -> StabilityPoint:
+def quick_stability_point(B: float, T: float = 600.0, beads: int = 31, mobility: Mobility = "rpy") -> StabilityPoint:
     """Approximate σ(B) at the planar state reached at t = T from straight (tolerance 1e-6).
 
     For ``--quick`` only: the shape is not relaxed to a stationary state (the planar
@@ -197,7 +198,7 @@ class TransientPoint:
 
 
 def transient_point(B: float, T: float = 1500.0, frames: int = 300, beads: int = 31,
-                    mobility: str = "rpy") -> TransientPoint:
+                    mobility: Mobility = "rpy") -> TransientPoint:
     """Run the planar transient from straight (no noise, tolerance 1e-6) to T; 3–8 s per B."""
     times, P = stability.planar_transient(B, T, frames, beads, mobility)
     chi = mode_amplitudes(P, beads)[:, 0]  # (T, 7, 3)
@@ -282,7 +283,7 @@ def noisy_point(B: float, D: float = 1e-6, seed: int | None = None, base_seed: i
                 t_min: float = 6000.0, t_max: float = 40000.0, chunk: float = 2000.0,
                 frame_dt: float = 10.0, min_turns: float = 2.0, window_times=(1000.0, 4000.0),
                 min_windows=(5, 3), tolerance: float = 1e-5, beads: int = 31,
-                mobility: str = "rpy") -> NoisyPoint:
+                mobility: Mobility = "rpy") -> NoisyPoint:
     """Noisy run from straight at field B, continued in chunks until stationary (or ``t_max``).
 
     After ``t_min``, and then after every ``chunk``,
@@ -397,7 +398,7 @@ class GrowthCheck:
 
 
 def out_of_plane_growth(B: float, amplitude: float = 1e-4, t_fit: tuple = (400.0, 2000.0), frames: int = 100,
-                        beads: int = 31, mobility: str = "rpy") -> GrowthCheck:
+                        beads: int = 31, mobility: Mobility = "rpy") -> GrowthCheck:
     """Perturb the relaxed planar shape by ``amplitude``·√L·φ₂(s) along y and measure the growth.
 
     The perturbation excites every even out-of-plane mode; after the stable ones

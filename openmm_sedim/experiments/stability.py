@@ -31,11 +31,11 @@ import numpy as np
 from openmm_sedim.engine.simulation import SedimentationSimulation
 from openmm_sedim.model.build import build_model
 from openmm_sedim.model.modes import mode_amplitudes
-from openmm_sedim.config.params import config_from_dict
+from openmm_sedim.config.params import Config, Mobility, config_from_dict
 
 
-def single_filament_config(B: float, beads: int = 31, mobility: str = "rpy", bond_stiffness: float = 100.0,
-                           tolerance: float = 1e-6, noise: float = 0.0, seed: int = 1, time: float = 1e4):
+def single_filament_config(B: float, beads: int = 31, mobility: Mobility = "rpy", bond_stiffness: float = 100.0,
+                           tolerance: float = 1e-6, noise: float = 0.0, seed: int = 1, time: float = 1e4) -> Config:
     """Config of one straight filament along x in a field B (deterministic unless ``noise`` > 0)."""
     return config_from_dict({
         "model": {"beads": beads, "field": float(B), "bond_stiffness": bond_stiffness},
@@ -46,7 +46,7 @@ def single_filament_config(B: float, beads: int = 31, mobility: str = "rpy", bon
     })
 
 
-def relax_planar(B: float, beads: int = 31, mobility: str = "rpy", bond_stiffness: float = 100.0,
+def relax_planar(B: float, beads: int = 31, mobility: Mobility = "rpy", bond_stiffness: float = 100.0,
                  rtol: float = 1e-7, chunk: float = 1000.0, t_max: float = 1e5):
     """Stationary planar shape from a straight start (no noise).
 
@@ -133,7 +133,7 @@ def out_of_plane_eigenvalues(dynamics, pos: np.ndarray, eps: float = 1e-6):
     return lam[np.argsort(-lam.real)], resid
 
 
-def out_of_plane_spectrum(B: float, beads: int = 31, mobility: str = "rpy", bond_stiffness: float = 100.0,
+def out_of_plane_spectrum(B: float, beads: int = 31, mobility: Mobility = "rpy", bond_stiffness: float = 100.0,
                           eps: float = 1e-6) -> OutOfPlaneSpectrum:
     """Eigenvalues of the out-of-plane block of the Jacobian at the planar stationary shape."""
     pos, sim = relax_planar(B, beads, mobility, bond_stiffness)
@@ -166,7 +166,7 @@ class WTransient:
     t_max: float
 
 
-def planar_transient(B: float, T: float = 2000.0, frames: int = 400, beads: int = 31, mobility: str = "rpy",
+def planar_transient(B: float, T: float = 2000.0, frames: int = 400, beads: int = 31, mobility: Mobility = "rpy",
                      bond_stiffness: float = 100.0):
     """Deterministic transient from a straight start: ``(times (frames+1,), positions (frames+1, N, 3))``."""
     sim = SedimentationSimulation(build_model(single_filament_config(B, beads, mobility, bond_stiffness)))
@@ -179,7 +179,7 @@ def planar_transient(B: float, T: float = 2000.0, frames: int = 400, beads: int 
     return times, P
 
 
-def w_transient(B: float, T: float = 2000.0, frames: int = 400, beads: int = 31, mobility: str = "rpy",
+def w_transient(B: float, T: float = 2000.0, frames: int = 400, beads: int = 31, mobility: Mobility = "rpy",
                 bond_stiffness: float = 100.0) -> WTransient:
     """χ(t) of the deterministic planar transient from straight, sampled at ``frames`` times."""
     times, P = planar_transient(B, T, frames, beads, mobility, bond_stiffness)

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from openmm_sedim.analysis import filament as filobs
+from openmm_sedim.config.params import Config
 from openmm_sedim.engine.simulation import SedimentationSimulation
 from openmm_sedim.errors import ConfigError
 from openmm_sedim.model.build import build_model
@@ -57,7 +58,7 @@ class Trajectory:
         return mode_amplitudes(self.positions, self.beads, 7)
 
 
-def simulate(config, t_end: float, interval: float, t_record: float = 0.0, stop=None) -> Trajectory:
+def simulate(config: Config, t_end: float, interval: float, t_record: float = 0.0, stop=None) -> Trajectory:
     """Run ``config`` to ``t_end`` in memory, keeping frames every ``interval`` from ``t_record``.
 
     Parameters

@@ -64,12 +64,17 @@ vector for the same z.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from openmm_sedim.hydro import tensors as _dense
 from openmm_sedim.units import BEAD_RADIUS, GAMMA0
 from openmm_sedim.hydro.fmm import FMM_EPS, oseen_apply_fmm, rpy_apply_fmm
 from openmm_sedim.hydro import numba_kernels as nk
+
+if TYPE_CHECKING:
+    from openmm_sedim.config.params import Mobility, MobilityMethod
 
 
 #: ``method`` values accepted by :func:`mobility_apply`.
@@ -90,8 +95,8 @@ AUTO_NUMBA_MIN_BEADS = 64
 def mobility_apply(
     pos: np.ndarray,
     forces: np.ndarray,
-    kind: str = "rpy",
-    method: str = "auto",
+    kind: Mobility = "rpy",
+    method: MobilityMethod = "auto",
     eps: float = FMM_EPS,
     radius: float = BEAD_RADIUS,
     threads: int = 1,

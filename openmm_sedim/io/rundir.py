@@ -8,6 +8,7 @@ None, ``time`` is the frame index and the analysis computes no velocities or rat
 """
 
 from __future__ import annotations
+import os
 import struct
 import sys
 from dataclasses import dataclass
@@ -139,7 +140,7 @@ def _load_dcd(dcd: Path, pdb: Path, run_dir: Path) -> RunData:
                    n_filaments=n // N, source=dcd, step=step, time_source=source, notes=notes)
 
 
-def load_run(run_dir) -> RunData:
+def load_run(run_dir: str | os.PathLike[str]) -> RunData:
     """Load ``RUN_DIR/trajectory.h5md`` (or the legacy ``trajectory.h5``), or ``trajectory.dcd`` + ``topology.pdb``.
 
     DCD frame times: see the module docstring.  Raises :class:`ConfigError` with
