@@ -23,7 +23,8 @@ from matplotlib.lines import Line2D  # noqa: E402
 
 from openmm_sedim.analysis.figure import MAX_LEGEND, filament_colours, min_span_limits, save_figure as _save  # noqa: E402
 
-__all__ = ["save_figure", "plot_amplitudes", "plot_snapshots", "plot_com_projections", "plot_dv_vs_d"]
+__all__ = ["save_figure", "plot_amplitudes", "plot_snapshots", "plot_com_projections", "plot_dv_vs_d",
+           "plot_bifurcation_diagram"]
 
 #: Line styles of the filaments in plot_amplitudes (up to MAX_LEGEND filaments).
 STYLES = ("-", "--", ":", "-.")
@@ -223,5 +224,48 @@ def plot_dv_vs_d(time, d, dv, pairs, path, max_pairs: int = 3) -> Path:
     ax.set_xlabel("COM distance d [b]")
     ax.set_ylabel(r"$|\Delta v|,\ \Delta v = v_{\rm lower,z} - v_{\rm upper,z}\ [\kappa/(\gamma_0 b^2)]$")
     ax.set_title("relative sedimentation velocity (filled: gap closes)", fontsize=9)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def plot_bifurcation_diagram(rows, events, sweep_rows, path) -> Path:
+    """χ₂,z, |χ₂,⊥|, drift speed and ω against B for every branch; stable solid, unstable dashed.
+
+    ``rows``: dicts with ``B, branch, chi2z, chi2perp, drift, omega, stable`` in branch
+    order; ``events``: dicts with ``B``, ``kind`` and ``branches`` (marked on every panel
+    at the nearest point of their first branch); ``sweep_rows``: dicts of the noisy
+    sweep (``B, chi2z, chi2perp, drift, omega``; strings), drawn as points.
+    """
+    keys = [("chi2z", r"$\chi_{2,z}$"), ("chi2perp", r"$|\chi_{2,\perp}|$"), ("drift", "drift speed"), ("omega", r"$\omega$")]
+    fig, axes = plt.subplots(2, 2, figsize=(11, 7.5), sharex=True)
+    names = list(dict.fromkeys(r["branch"] for r in rows))
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    markers = {"pitchfork": "o", "fold": "s", "hopf": "*"}
+    for ax, (k, label) in zip(axes.flat, keys):
+        for j, name in enumerate(names):
+            pts = [r for r in rows if r["branch"] == name]
+            B = np.array([r["B"] for r in pts])
+            y = np.array([r[k] for r in pts])
+            st = np.array([bool(r["stable"]) for r in pts])
+            c = colors[j % len(colors)]
+            for stable, ls in ((True, "-"), (False, "--")):
+                yy = np.where(st | np.roll(st, 1) if stable else ~st | np.roll(~st, 1), y, np.nan)
+                ax.plot(B, yy, ls, color=c, lw=1.6 if stable else 1.0, label=name if (stable and k == "chi2z") else None)
+        for ev in events:
+            pts = [r for r in rows if r["branch"] == ev["branches"][0]]
+            if not pts:
+                continue
+            r = min(pts, key=lambda q: abs(q["B"] - ev["B"]))
+            ax.plot(ev["B"], r[k], markers.get(ev["kind"], "x"), color="k", ms=6, mfc="none")
+        if sweep_rows:
+            Bs = np.array([float(s["B"]) for s in sweep_rows])
+            ys = np.array([float(s[k]) for s in sweep_rows])
+            ax.plot(Bs, np.abs(ys) if k == "omega" else ys, "^", color="0.3", ms=5, label="noisy sweep" if k == "chi2z" else None)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+    for ax in axes[1]:
+        ax.set_xlabel("B")
+    axes[0, 0].legend(fontsize=8, loc="best")
+    fig.suptitle("relative equilibria: stable solid, unstable dashed; o pitchfork, s fold, * Hopf")
     fig.tight_layout()
     return save_figure(fig, path)

@@ -1,4 +1,4 @@
-"""Command line: ``openmm-sedim run | analyze | sweep | presets``.
+"""Command line: ``openmm-sedim run | analyze | sweep | presets | bifurcation``.
 
 Only wiring: every piece of work is a library call.  Exit codes: 0 success,
 1 an I/O error of the system (disk full, ...), 2 bad input (the message names
@@ -56,6 +56,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--retry-failed", action="store_true", help="run the points recorded as failed again")
     s.add_argument("--no-progress", action="store_true", help="no progress bar")
     sub.add_parser("presets", help="list the built-in configurations")
+    b = sub.add_parser("bifurcation", help="relative equilibria of one filament continued in B: branches, stability, bifurcations")
+    b.add_argument("--out", required=True, help="output directory (branches.csv, bifurcations.json, diagram.png)")
+    b.add_argument("--beads", type=int, default=31, help="beads N (default 31)")
+    b.add_argument("--mobility", choices=("rpy", "oseen"), default="rpy", help="mobility tensor (default rpy)")
+    b.add_argument("--B-max", type=float, default=1e4, dest="B_max", help="largest field strength (default 1e4)")
     return p
 
 
@@ -146,6 +151,24 @@ def cmd_presets(args) -> int:
     return EXIT_OK
 
 
+def cmd_bifurcation(args) -> int:
+    from openmm_sedim.experiments import bifurcation
+
+    if args.beads < 5:
+        raise ConfigError("--beads", f"must be an integer >= 5, got {args.beads}")
+    if not 10.0 < args.B_max <= 1e8:
+        raise ConfigError("--B-max", f"must be in (10, 1e8], got {args.B_max:g}")
+    if os.path.exists(args.out) and not os.path.isdir(args.out):
+        raise ConfigError("--out", f"{args.out} exists and is not a directory")
+    diagram = bifurcation.compute_diagram(args.beads, args.mobility, args.B_max, log=lambda s: print(s, file=sys.stderr))
+    sweep = bifurcation.default_sweep_csv(args.beads, args.mobility)
+    command = f"openmm-sedim bifurcation --out {args.out} --beads {args.beads} --mobility {args.mobility} --B-max {args.B_max:g}"
+    paths = bifurcation.write_outputs(diagram, args.out, sweep, command)
+    print(f"B1* = {diagram.B1_star:.10g}; {len(diagram.branches)} branches, {len(diagram.events)} bifurcations, "
+          f"{diagram.wall_s:.1f} s; wrote {', '.join(str(p) for p in paths)}")
+    return EXIT_OK
+
+
 def main(argv=None) -> int:
     from openmm_sedim.engine.simulation import StopRequested
 
@@ -157,7 +180,8 @@ def main(argv=None) -> int:
     if args.command is None:
         parser.print_help(sys.stderr)
         return EXIT_USAGE
-    handler = {"run": cmd_run, "analyze": cmd_analyze, "sweep": cmd_sweep, "presets": cmd_presets}[args.command]
+    handler = {"run": cmd_run, "analyze": cmd_analyze, "sweep": cmd_sweep, "presets": cmd_presets,
+               "bifurcation": cmd_bifurcation}[args.command]
     try:
         return handler(args)
     except ConfigError as exc:

@@ -63,18 +63,27 @@ def relax_planar(B: float, beads: int = 31, mobility: Mobility = "rpy", bond_sti
     return sim.positions.copy(), sim
 
 
-def velocity_jacobian(dynamics, pos: np.ndarray, component: int, eps: float = 1e-6) -> np.ndarray:
-    """∂v_{i,c}/∂r_{j,c} for one Cartesian component c, shape (n, n), by central differences."""
+def velocity_jacobian(dynamics, pos: np.ndarray, component: int | None, eps: float = 1e-6) -> np.ndarray:
+    """Jacobian of the bead velocities H(r)·F(r) by central differences of ``dynamics.velocity``.
+
+    ``component`` = c ∈ {0, 1, 2}: the block ∂v_{i,c}/∂r_{j,c}, shape (n, n).
+    ``component=None``: the full Jacobian ∂v/∂r, shape (3n, 3n), ordered bead by bead
+    (x, y, z of bead 0, then bead 1, ...) like the dense mobility.  Truncation error
+    O(eps²), round-off O(1e-16/eps) relative.
+    """
     pos = np.asarray(pos, dtype=np.float64)
     n = len(pos)
-    J = np.empty((n, n))
-    for j in range(n):
+    comps = range(3) if component is None else (component,)
+    cols = [(j, c) for j in range(n) for c in comps]
+    J = np.empty((n * len(comps), len(cols)))
+    for k, (j, c) in enumerate(cols):
         p = pos.copy()
-        p[j, component] += eps
-        vp = dynamics.velocity(p)[:, component]
-        p[j, component] -= 2 * eps
-        vm = dynamics.velocity(p)[:, component]
-        J[:, j] = (vp - vm) / (2 * eps)
+        p[j, c] += eps
+        vp = dynamics.velocity(p)
+        p[j, c] -= 2 * eps
+        vm = dynamics.velocity(p)
+        d = (vp - vm) / (2 * eps)
+        J[:, k] = d.reshape(-1) if component is None else d[:, component]
     return J
 
 

@@ -1,0 +1,276 @@
+"""Bifurcation diagram of one sedimenting filament: every relative-equilibrium branch in B.
+
+Driver of :mod:`openmm_sedim.experiments.relative_equilibria` (the equations) and
+:mod:`openmm_sedim.experiments.continuation` (the method):
+
+1. the planar branch from B = ``B_start`` (a nearly straight chain; B = 0 itself is
+   degenerate — tilting the straight chain is a zero mode — and the tilt rate grows
+   like B², −1.3·10⁻⁶ at B = 10 for N = 31) to ``B_max``;
+2. at every branch point (a symmetry-breaking pitchfork) the new branch is followed
+   (:meth:`Continuation.switch`), with the broken symmetry watched by a signed
+   indicator (:func:`symmetry_indicators`): out-of-plane amplitude, rotation rate ω or
+   in-plane drift.  When the indicator changes sign the branch has come back to a
+   symmetric state — it ends on another symmetric branch there (e.g. the drifting
+   deck chair ends on a planar W branch).  For a planar meeting state the planar
+   shape there is solved (projection onto the plane, then Newton) and its branch is
+   continued in both directions; the meeting pitchfork is then located on it as an
+   ordinary branch point.  (A rotating branch that comes back to ω = 0 ends there;
+   its meeting branch is not followed.);
+3. folds, branch points and Hopf points on every branch are located to ≪ 10⁻⁶
+   relative in B (:class:`Continuation`).
+
+:func:`write_outputs` writes ``branches.csv``, ``bifurcations.json`` and
+``diagram.png``.  Relative periodic orbits (born at the Hopf points) are not
+computed here.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from openmm_sedim.experiments.continuation import Branch, Continuation
+from openmm_sedim.experiments.relative_equilibria import OBSERVABLES, RelativeEquilibriumProblem, observables
+from openmm_sedim.model.modes import mode_amplitudes
+
+__all__ = ["symmetry_indicators", "Diagram", "planar_branch", "b1_star", "compute_diagram", "branch_rows",
+           "CSV_COLUMNS", "default_sweep_csv", "write_outputs"]
+
+#: Columns of ``branches.csv``.
+CSV_COLUMNS = ("B", "branch") + OBSERVABLES + ("max_re_lambda", "stable")
+
+#: Typical size of each indicator (to compare them): b^(3/2), 1/time, κ/(γ₀b²).
+_INDICATOR_SCALE = {"out_of_plane": 1.0, "rotation": 1e-3, "in_plane_drift": 1e-2}
+
+
+def symmetry_indicators(problem: RelativeEquilibriumProblem, u: np.ndarray) -> dict:
+    """Signed measures of the three broken symmetries of a state.
+
+    With ê the horizontal unit vector along r_{N−1} − r_0 and n̂ = ẑ × ê:
+    ``out_of_plane`` = χ₂ · n̂ (0 for a shape in a vertical plane; even under the
+    end swap), ``rotation`` = ω, ``in_plane_drift`` = V · ê (both odd under the end swap).
+    """
+    r, V, w = problem.unpack(u)
+    e = r[-1] - r[0]
+    e = np.array([e[0], e[1], 0.0]) / math.hypot(e[0], e[1])
+    n = np.array([-e[1], e[0], 0.0])
+    chi2 = mode_amplitudes(r, len(r))[0, 2]
+    return {"out_of_plane": float(chi2 @ n), "rotation": float(w), "in_plane_drift": float(V @ e)}
+
+
+def _broken(problem, parent_u, child_u) -> str:
+    """The indicator that is ≈ 0 on the parent and largest on the child."""
+    ip, ic = symmetry_indicators(problem, parent_u), symmetry_indicators(problem, child_u)
+    cands = {k: abs(ic[k]) / s for k, s in _INDICATOR_SCALE.items() if abs(ip[k]) / s < 1e-6}
+    return max(cands, key=cands.get) if cands else "out_of_plane"
+
+
+def _kind_name(problem, u) -> str:
+    o = observables(*problem.unpack(u))
+    if abs(o["omega"]) > 1e-9:
+        return "rotating"
+    if abs(symmetry_indicators(problem, u)["out_of_plane"]) > 1e-6:
+        return "drifting"
+    return "planar"
+
+
+@dataclass(frozen=True)
+class Diagram:
+    """All branches and the located bifurcations.
+
+    Attributes
+    ----------
+    branches : list of Branch
+    events : list of dict  {"B", "kind" (fold | pitchfork | hopf), "branches" [names], "frequency" (hopf)}
+    B1_star : float  first branch point of the planar branch (planar → drifting)
+    rotation_onset : dict or None  the first pitchfork whose new branch rotates (ω ≠ 0)
+    settings : dict
+    wall_s : float
+    """
+
+    branches: list
+    events: list
+    B1_star: float
+    rotation_onset: dict | None
+    settings: dict
+    wall_s: float
+
+
+def planar_branch(problem: RelativeEquilibriumProblem, continuation: Continuation, B_start: float, B_max: float,
+                  stop=None, log=None) -> Branch:
+    """The planar branch from a nearly straight chain at ``B_start`` up to ``B_max``."""
+    re = problem.solve(problem.straight(B_start), B_start)
+    u = problem.pack(re.positions, re.V, re.omega)
+    up = np.zeros(problem.size + 1)
+    up[-1] = 1.0
+    start = continuation.point(u, B_start, u, up)
+    return continuation.run(start, "planar", B_start, B_max, stop=stop, log=log)
+
+
+def b1_star(beads: int = 31, mobility: str = "rpy", B_max: float = 1e5, B_start: float = 10.0) -> float:
+    """B₁*: the first branch point of the planar branch (NaN if none below ``B_max``)."""
+    P = RelativeEquilibriumProblem(beads, mobility)
+    C = Continuation(P)
+    br = planar_branch(P, C, B_start, B_max, stop=lambda b: any(x.kind == "branch_point" for x in b.bifurcations))
+    bps = [x.B for x in br.bifurcations if x.kind == "branch_point"]
+    return float(bps[0]) if bps else math.nan
+
+
+def _planar_projection(problem, u) -> np.ndarray:
+    """u rotated so that its end-to-end vector lies along x, with y, V_y and ω set to 0."""
+    r, V, _ = problem.unpack(u)
+    e = r[-1] - r[0]
+    c, s = e[0] / math.hypot(e[0], e[1]), e[1] / math.hypot(e[0], e[1])
+    R = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])
+    r2, V2 = r @ R.T, R @ V
+    r2[:, 1] = 0.0
+    V2[1] = 0.0
+    return problem.pack(r2 - r2.mean(axis=0), V2, 0.0)
+
+
+def _join(minus: Branch, plus: Branch, name: str) -> Branch:
+    br = Branch(name, list(reversed(minus.points)) + plus.points[1:])
+    br.bifurcations = minus.bifurcations + plus.bifurcations
+    br.end = f"{minus.end} | {plus.end}"
+    return br
+
+
+def compute_diagram(beads: int = 31, mobility: str = "rpy", B_max: float = 1e4, B_start: float = 10.0,
+                    max_branches: int = 8, max_steps: int = 300, log=None) -> Diagram:
+    """Continue every branch reachable from the planar one (see the module docstring)."""
+    log = log or (lambda s: None)
+    wall0 = time.perf_counter()
+    P = RelativeEquilibriumProblem(beads, mobility)
+    C = Continuation(P)
+    planar = planar_branch(P, C, B_start, B_max, log=log)
+    branches = [planar]
+    events: list = []
+    known: list = []  # B of every located point already handled
+
+    def is_known(B):
+        return any(abs(B - k) <= 1e-6 * max(abs(k), 1.0) for k in known)
+
+    def add_events(br):
+        for b in br.bifurcations:
+            if b.kind == "branch_point" or is_known(b.B):
+                continue
+            known.append(b.B)
+            ev = {"B": b.B, "kind": b.kind, "branches": [br.name]}
+            if b.kind == "hopf":
+                ev["frequency"] = b.frequency
+                ev["period"] = 2 * math.pi / b.frequency
+            events.append(ev)
+
+    def name_for(kind):
+        n = sum(1 for b in branches if b.name.split("-")[0] == kind)
+        return kind if n == 0 else f"{kind}-{n + 1}"
+
+    queue = [(b, planar) for b in planar.bifurcations if b.kind == "branch_point"]
+    add_events(planar)
+    rotation_onset = None
+    while queue and len(branches) < max_branches:
+        bp, parent = queue.pop(0)
+        if is_known(bp.B):
+            continue
+        known.append(bp.B)
+        first = C.switch(bp)
+        which = _broken(P, bp.point.u, first.u)
+        child = C.run(first, name_for(_kind_name(P, first.u)), B_start, B_max, max_steps=max_steps,
+                      indicator=lambda u, k=which: symmetry_indicators(P, u)[k], log=log)
+        branches.append(child)
+        ev = {"B": bp.B, "kind": "pitchfork", "branches": [parent.name, child.name], "breaks": which}
+        events.append(ev)
+        if which == "rotation" and (rotation_onset is None or bp.B < rotation_onset["B"]):
+            rotation_onset = ev
+        add_events(child)
+        queue += [(b, child) for b in child.bifurcations if b.kind == "branch_point"]
+        if child.end == "symmetric" and which == "out_of_plane" and len(branches) < max_branches:
+            # the child came back to a planar state: solve that planar state and continue its branch
+            lo, hi = sorted((child.points[-2].B, child.points[-1].B))
+            Bm = 0.5 * (lo + hi)
+            re = P.solve(_planar_projection(P, child.points[-1].u), Bm)
+            u = P.pack(re.positions, re.V, re.omega)
+            name = name_for("planar")
+            runs = []
+            for sign in (-1.0, 1.0):
+                d = np.zeros(P.size + 1)
+                d[-1] = sign
+                runs.append(C.run(C.point(u, Bm, u, d), name, B_start, B_max, max_steps=max_steps, log=log))
+            sym = _join(runs[0], runs[1], name)
+            branches.append(sym)
+            bps = [b for b in sym.bifurcations if b.kind == "branch_point"]
+            meet = min(bps, key=lambda b: abs(b.B - Bm)) if bps else None
+            if meet is not None and lo - 0.01 * (hi - lo) - 1e-3 * Bm <= meet.B <= hi + 1e-3 * Bm:
+                known.append(meet.B)
+                events.append({"B": meet.B, "kind": "pitchfork", "branches": [sym.name, child.name], "breaks": which})
+            add_events(sym)
+            queue += [(b, sym) for b in bps if not is_known(b.B)]
+    events.sort(key=lambda e: e["B"])
+    B1 = next((e["B"] for e in events if e["kind"] == "pitchfork" and e["branches"][0] == "planar"), math.nan)
+    settings = {"beads": beads, "mobility": mobility, "B_max": B_max, "B_start": B_start,
+                "bond_stiffness": P.model.config.model.bond_stiffness, "newton_tol": C.tol, "fd_eps": P.eps}
+    return Diagram(branches, events, float(B1), rotation_onset, settings, time.perf_counter() - wall0)
+
+
+def branch_rows(problem_beads: int, diagram: Diagram) -> list:
+    """One dict per branch point with the keys of :data:`CSV_COLUMNS`, sorted by branch then arclength."""
+    rows = []
+    for br in diagram.branches:
+        for p in br.points:
+            n = 3 * problem_beads
+            r, V, w = p.u[:n].reshape(-1, 3), p.u[n:n + 3], float(p.u[n + 3])
+            o = observables(r, V, w)
+            rows.append({"B": p.B, "branch": br.name, **o, "max_re_lambda": p.max_re, "stable": int(p.stable)})
+    return rows
+
+
+def default_sweep_csv(beads: int, mobility: str):
+    """The repository's noisy sweep (``data/single_filament/single_filament.csv``, N = 31, RPY) when it
+    matches the settings and exists beside the package; else None."""
+    path = Path(__file__).resolve().parents[2] / "data" / "single_filament" / "single_filament.csv"
+    return path if (beads == 31 and mobility == "rpy" and path.exists()) else None
+
+
+def _read_sweep(path) -> list:
+    import csv
+
+    with open(path) as fh:
+        lines = [ln for ln in fh if not ln.startswith("#")]
+    return list(csv.DictReader(lines))
+
+
+def write_outputs(diagram: Diagram, out_dir, sweep_csv=None, command: str = "") -> list:
+    """Write ``branches.csv``, ``bifurcations.json`` and ``diagram.png`` into ``out_dir``; returns the paths."""
+    from openmm_sedim.analysis.plots import plot_bifurcation_diagram
+    from openmm_sedim.io.fileio import write_text_atomic
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rows = branch_rows(diagram.settings["beads"], diagram)
+    lines = ["# " + (command or "openmm_sedim.experiments.bifurcation.write_outputs"),
+             "# units: 1,,b^(3/2),b^(3/2),b^(3/2),kappa/(gamma0*b^2),kappa/(gamma0*b^2),1/time,1/time,0/1",
+             ",".join(CSV_COLUMNS)]
+    for row in rows:
+        lines.append(",".join(row[k] if isinstance(row[k], str) else f"{row[k]:.12g}" for k in CSV_COLUMNS))
+    write_text_atomic(str(out / "branches.csv"), "\n".join(lines) + "\n")
+    doc = {
+        "B1_star": diagram.B1_star,
+        "rotation_onset": diagram.rotation_onset,
+        "folds": [e for e in diagram.events if e["kind"] == "fold"],
+        "hopf": [e for e in diagram.events if e["kind"] == "hopf"],
+        "pitchforks": [e for e in diagram.events if e["kind"] == "pitchfork"],
+        "branches": [{"name": b.name, "points": len(b.points), "B_range": [min(p.B for p in b.points), max(p.B for p in b.points)],
+                      "end": b.end} for b in diagram.branches],
+        "settings": diagram.settings,
+        "wall_s": diagram.wall_s,
+        "command": command,
+    }
+    write_text_atomic(str(out / "bifurcations.json"), json.dumps(doc, indent=2) + "\n")
+    sweep = _read_sweep(sweep_csv) if sweep_csv else []
+    png = plot_bifurcation_diagram(rows, diagram.events, sweep, out / "diagram.png")
+    return [out / "branches.csv", out / "bifurcations.json", png]

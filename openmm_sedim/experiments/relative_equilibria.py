@@ -1,0 +1,211 @@
+"""Relative equilibria of one sedimenting filament: shapes steady in a moving, rotating frame.
+
+A filament in unbounded fluid under a uniform field along −z is symmetric under
+translations and under rotations about z.  Every steady regime of the runs is
+therefore a *relative equilibrium* (RE): a shape r* whose bead velocities are a
+rigid motion,
+
+    v_i(r*) = V + ω ẑ × (r*_i − r_c),        r_c = (1/N) Σ r_i,
+
+with v = H(r)·F(r) the overdamped velocity of :class:`openmm_sedim.engine.dynamics.Dynamics`.
+The planar V/U has ω = 0 and V along −z; the out-of-plane "deck chair" adds a
+horizontal drift; a rotating shape has ω ≠ 0 and its centroid follows a helix of
+radius |V_⊥|/|ω| and pitch 2π|V_z|/|ω|.
+
+**Unknowns and equations.**  u = (r (3N), V (3), ω) — 3N + 4 unknowns — and the
+3N equations above plus four phase conditions that pick one member of the group
+orbit: the centroid at the origin (3) and ⟨ẑ × r_ref, r⟩ = 0 (1), i.e. no rotation
+about z relative to a reference shape r_ref (centred; the previous point of a
+continuation).  Newton's method with the Jacobian of the residual:
+∂v/∂r by central differences of the full H(r)·F(r)
+(:func:`openmm_sedim.experiments.stability.velocity_jacobian`, including ∂H/∂r)
+and ∂v/∂B = H(r)·f̂ exactly (the field force is linear in B; f̂ the per-bead
+force per unit B).
+
+**Stability.**  Linearised dynamics in the co-moving, co-rotating frame:
+A = ∂v/∂r − ω (I_N ⊗ [ẑ×]).  The four group directions (three translations and
+the rotation ẑ × r*) span an A-invariant subspace (A maps the horizontal
+translations into each other, at rates ±ω, and the rotation into a translation),
+so the spectrum of the relative equilibrium is that of A on the quotient:
+the 3N − 4 eigenvalues of Qᵀ A Q with Q an orthonormal basis of the orthogonal
+complement of those directions.  For the planar branch the out-of-plane part of
+it is :func:`openmm_sedim.experiments.stability.out_of_plane_spectrum`.
+
+Units: b = κ = γ₀ = 1 (``shared/CONVENTIONS.md``); velocities κ/(γ₀b²), rates 1/time.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from openmm_sedim.engine.dynamics import Dynamics, make_context
+from openmm_sedim.experiments import stability
+from openmm_sedim.experiments.continuation import newton
+from openmm_sedim.model import kernels
+from openmm_sedim.model.build import build_model
+from openmm_sedim.model.modes import mode_amplitudes
+
+__all__ = ["RelativeEquilibrium", "RelativeEquilibriumProblem", "observables", "OBSERVABLES"]
+
+#: Default Newton tolerance: max-norm of the residual (velocities [κ/(γ₀b²)], phase conditions [b, b²]).
+TOLERANCE = 1e-10
+
+_ZX = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])  # [ẑ×]
+
+
+def _cross_z(d: np.ndarray) -> np.ndarray:
+    """ẑ × d for rows d of shape (N, 3)."""
+    return np.stack([-d[:, 1], d[:, 0], np.zeros(len(d))], axis=1)
+
+
+@dataclass(frozen=True)
+class RelativeEquilibrium:
+    """A converged relative equilibrium.
+
+    Attributes
+    ----------
+    B : float  field strength
+    positions : ndarray (N, 3)  bead positions, centroid at the origin [b]
+    V : ndarray (3,)  centroid velocity [κ/(γ₀b²)]
+    omega : float  rotation rate about z [1/time]
+    residual : float  max-norm of the residual at the solution
+    iterations : int  Newton iterations
+    """
+
+    B: float
+    positions: np.ndarray
+    V: np.ndarray
+    omega: float
+    residual: float
+    iterations: int
+
+
+#: Names of :func:`observables`, in order.
+OBSERVABLES = ("chi2z", "chi2perp", "chi4z", "drift", "vz", "omega")
+
+
+def observables(positions: np.ndarray, V: np.ndarray, omega: float) -> dict:
+    """χ₂,z, |χ₂,⊥|, χ₄,z [b^(3/2)], drift = |V_⊥|, V_z [κ/(γ₀b²)] and ω [1/time] of one state."""
+    chi = mode_amplitudes(np.asarray(positions, dtype=np.float64), len(positions))[0]
+    return {"chi2z": float(chi[2, 2]), "chi2perp": float(np.hypot(chi[2, 0], chi[2, 1])), "chi4z": float(chi[4, 2]),
+            "drift": float(np.hypot(V[0], V[1])), "vz": float(V[2]), "omega": float(omega)}
+
+
+class RelativeEquilibriumProblem:
+    """Residual, Jacobians and spectrum of the relative equilibria of one filament.
+
+    The pure-function interface used by :mod:`openmm_sedim.experiments.continuation`:
+    ``residual(u, B, ref)``, ``jacobian(u, B, ref)``, ``d_parameter(u, B, ref)`` and
+    ``eigenvalues(u, B)`` with u = (r.ravel(), V, ω) and ``ref`` the u of the
+    reference shape of the rotation phase condition.
+
+    Parameters
+    ----------
+    beads : int  N
+    mobility : {"rpy", "oseen", "free"}
+    bond_stiffness : float  k_b [κ/b³]
+    eps : float  finite-difference step of ∂v/∂r [b]
+    """
+
+    def __init__(self, beads: int = 31, mobility: str = "rpy", bond_stiffness: float = 100.0, eps: float = 1e-6):
+        config = stability.single_filament_config(0.0, beads, mobility, bond_stiffness)
+        model = build_model(config)
+        self.model = model
+        self.beads = int(beads)
+        self.size = 3 * self.beads + 4
+        self.eps = float(eps)
+        self.dynamics = Dynamics(model, make_context(model.system, "Reference"), mobility, method="dense")
+        self._field_unit = kernels.field_forces(self.beads, 1.0, model.field_scale)
+        self._dv_cache = (None, None)
+
+    # ------------------------------------------------------------------ packing
+    def pack(self, positions: np.ndarray, V, omega: float) -> np.ndarray:
+        """u from positions (N, 3), V (3,) and ω (positions used as given)."""
+        return np.concatenate([np.asarray(positions, dtype=np.float64).reshape(-1), np.asarray(V, dtype=np.float64),
+                               [float(omega)]])
+
+    def unpack(self, u: np.ndarray):
+        """(positions (N, 3), V (3,), ω) views of u."""
+        n = 3 * self.beads
+        return u[:n].reshape(self.beads, 3), u[n:n + 3], float(u[n + 3])
+
+    def straight(self, B: float) -> np.ndarray:
+        """u of the straight filament along x, centred, with its rigid velocity at B (a Newton start)."""
+        r = self.model.positions - self.model.positions.mean(axis=0)
+        return self.pack(r, self.velocity(r, B).mean(axis=0), 0.0)
+
+    # ------------------------------------------------------------------ dynamics
+    def velocity(self, positions: np.ndarray, B: float) -> np.ndarray:
+        """Bead velocities H(r)·F(r) at field B, (N, 3)."""
+        if self.dynamics.B != float(B):
+            self.dynamics.set_field(float(B))
+        return self.dynamics.velocity(positions)
+
+    def velocity_jacobian(self, positions: np.ndarray, B: float) -> np.ndarray:
+        """∂v/∂r (3N, 3N) at field B (the last one is cached)."""
+        key = (float(B), np.asarray(positions, dtype=np.float64).tobytes())
+        if self._dv_cache[0] != key:
+            if self.dynamics.B != float(B):
+                self.dynamics.set_field(float(B))
+            self._dv_cache = (key, stability.velocity_jacobian(self.dynamics, positions, None, self.eps))
+        return self._dv_cache[1]
+
+    # ------------------------------------------------------------------ the equations
+    def residual(self, u: np.ndarray, B: float, ref: np.ndarray) -> np.ndarray:
+        """v_i − V − ω ẑ×(r_i − r_c) (3N), centroid (3), ⟨ẑ×r_ref, r⟩ (1)."""
+        r, V, w = self.unpack(u)
+        rc = r.mean(axis=0)
+        R = self.velocity(r, B) - V - w * _cross_z(r - rc)
+        return np.concatenate([R.reshape(-1), rc, [float(np.sum(self._ref_rotation(ref) * r))]])
+
+    def _ref_rotation(self, ref: np.ndarray) -> np.ndarray:
+        rr = self.unpack(ref)[0]
+        return _cross_z(rr - rr.mean(axis=0))
+
+    def jacobian(self, u: np.ndarray, B: float, ref: np.ndarray) -> np.ndarray:
+        """∂(residual)/∂u, (3N + 4, 3N + 4)."""
+        N = self.beads
+        n = 3 * N
+        r, V, w = self.unpack(u)
+        J = np.zeros((self.size, self.size))
+        center = np.eye(N) - 1.0 / N
+        J[:n, :n] = self.velocity_jacobian(r, B) - w * np.kron(center, _ZX)
+        J[:n, n:n + 3] = -np.tile(np.eye(3), (N, 1))
+        J[:n, n + 3] = -_cross_z(r - r.mean(axis=0)).reshape(-1)
+        J[n:n + 3, :n] = np.tile(np.eye(3), (1, N)) / N
+        J[n + 3, :n] = self._ref_rotation(ref).reshape(-1)
+        return J
+
+    def d_parameter(self, u: np.ndarray, B: float, ref: np.ndarray | None = None) -> np.ndarray:
+        """∂(residual)/∂B = (H(r)·f̂, 0): exact, the field force is B·f̂."""
+        r = self.unpack(u)[0]
+        out = np.zeros(self.size)
+        out[:3 * self.beads] = self.dynamics.apply_mobility(r, self._field_unit).reshape(-1)
+        return out
+
+    # ------------------------------------------------------------------ solve and stability
+    def solve(self, u0: np.ndarray, B: float, ref: np.ndarray | None = None, tol: float = TOLERANCE,
+              maxiter: int = 30) -> RelativeEquilibrium:
+        """Newton from u0 at fixed B (``ref`` defaults to u0).  Raises RuntimeError if not converged."""
+        ref = np.array(u0, dtype=np.float64) if ref is None else ref
+        res = newton(lambda u: self.residual(u, B, ref), lambda u: self.jacobian(u, B, ref), u0, tol, maxiter)
+        if not res.converged:
+            raise RuntimeError(f"relative equilibrium at B = {B:g}: Newton did not converge "
+                               f"(residual {res.residual:.3g} after {res.iterations} iterations)")
+        r, V, w = self.unpack(res.x)
+        return RelativeEquilibrium(float(B), r.copy(), V.copy(), w, res.residual, res.iterations)
+
+    def eigenvalues(self, u: np.ndarray, B: float) -> np.ndarray:
+        """The 3N − 4 eigenvalues of the relative equilibrium (symmetry modes removed), by decreasing real part."""
+        N = self.beads
+        r, _, w = self.unpack(u)
+        A = self.velocity_jacobian(r, B) - w * np.kron(np.eye(N), _ZX)
+        G = np.zeros((3 * N, 4))
+        for c in range(3):
+            G[c::3, c] = 1.0
+        G[:, 3] = _cross_z(r - r.mean(axis=0)).reshape(-1)
+        Q = np.linalg.qr(G, mode="complete")[0][:, 4:]
+        lam = np.linalg.eigvals(Q.T @ A @ Q)
+        return lam[np.argsort(-lam.real, kind="stable")]

@@ -1,0 +1,121 @@
+"""Relative equilibria, their spectrum and continuation (experiments.relative_equilibria, .continuation)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from openmm_sedim.config.params import config_from_dict
+from openmm_sedim.engine.simulation import SedimentationSimulation
+from openmm_sedim.experiments import single_filament as sw
+from openmm_sedim.experiments import stability
+from openmm_sedim.experiments.continuation import Continuation, newton
+from openmm_sedim.experiments.relative_equilibria import RelativeEquilibriumProblem
+from openmm_sedim.model.build import build_model
+
+
+def _planar(problem, B_values):
+    """Planar RE by natural continuation from a nearly straight chain at B = 10."""
+    re = problem.solve(problem.straight(10.0), 10.0)
+    for B in B_values:
+        re = problem.solve(problem.pack(re.positions, re.V, re.omega), B)
+    return re
+
+
+def _run(beads, B, T, positions=None, dt_max=1.0):
+    """Deterministic time-stepping run (Rosenbrock-W, dt ≤ dt_max); returns the simulation."""
+    cfg = config_from_dict({"model": {"beads": beads, "field": B}, "integrator": {"dt_max": dt_max},
+                            "run": {"time": T, "report_interval": T}})
+    sim = SedimentationSimulation(build_model(cfg))
+    if positions is not None:
+        state = sim.capture_state()
+        state["positions"] = np.array(positions, dtype=np.float64)
+        sim.restore_state(state)
+    sim.run(T)
+    return sim
+
+
+# ----------------------------------------------------------------------------- fast
+def test_newton_solves_a_small_system_quadratically():
+    res = newton(lambda x: np.array([x[0] ** 2 - 2.0, x[1] - x[0]]),
+                 lambda x: np.array([[2 * x[0], 0.0], [-1.0, 1.0]]), [1.0, 0.0], tol=1e-14)
+    assert res.converged and res.iterations <= 6
+    assert res.x == pytest.approx([math.sqrt(2.0)] * 2, abs=1e-14)
+
+
+def test_jacobian_and_parameter_derivative_match_differences_of_the_residual():
+    P = RelativeEquilibriumProblem(beads=7)
+    rng = np.random.default_rng(3)
+    u = P.straight(200.0) + 0.05 * rng.standard_normal(P.size)
+    u[-1] = 2e-3  # a rotating frame, so the ω terms are exercised
+    ref = u + 0.01 * rng.standard_normal(P.size)
+    J = P.jacobian(u, 200.0, ref)
+    h = 1e-5
+    Jn = np.stack([(P.residual(u + h * e, 200.0, ref) - P.residual(u - h * e, 200.0, ref)) / (2 * h)
+                   for e in np.eye(P.size)], axis=1)
+    assert np.abs(J - Jn).max() < 1e-7 * np.abs(J).max()
+    dB = (P.residual(u, 200.1, ref) - P.residual(u, 199.9, ref)) / 0.2
+    np.testing.assert_allclose(P.d_parameter(u, 200.0, ref), dB, rtol=0, atol=1e-12)
+
+
+def test_planar_equilibrium_equals_the_relaxed_time_stepping_shape():
+    """N = 7, B = 100: Newton's shape vs a deterministic run relaxed to t = 300 (slowest rate 0.051)."""
+    P = RelativeEquilibriumProblem(beads=7)
+    re = _planar(P, [50.0, 100.0])
+    assert re.residual <= 1e-10 and re.omega == 0.0
+    sim = _run(7, 100.0, 300.0)
+    v = sim.velocities()
+    np.testing.assert_allclose(sim.positions - sim.positions.mean(axis=0), re.positions, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(v.mean(axis=0), re.V, rtol=0, atol=1e-10)
+
+
+def test_spectrum_contains_the_out_of_plane_block_and_no_symmetry_modes():
+    """The quotient spectrum holds every eigenvalue of the existing out-of-plane projection."""
+    P = RelativeEquilibriumProblem(beads=9)
+    re = _planar(P, [100.0, 300.0])
+    u = P.pack(re.positions, re.V, re.omega)
+    lam = P.eigenvalues(u, 300.0)
+    assert len(lam) == 3 * 9 - 4
+    assert np.abs(lam).min() > 1e-6  # translations and the rotation about z are removed
+    ref, resid = sw.out_of_plane_eigenvalues(P.dynamics, re.positions)
+    for mu in ref:
+        assert np.abs(lam - mu).min() < 1e-8 * max(1.0, abs(mu))
+
+
+def test_continuation_finds_the_fold_of_a_normal_form():
+    """G = u² + B/1000 = 0: the fold at B = 0 is located to 1e-9."""
+
+    class Fold:
+        size = 1
+
+        def residual(self, u, B, ref):
+            return np.array([u[0] ** 2 + B / 1000.0])
+
+        def jacobian(self, u, B, ref):
+            return np.array([[2 * u[0]]])
+
+        def d_parameter(self, u, B, ref):
+            return np.array([1e-3])
+
+        def eigenvalues(self, u, B):
+            return np.array([-2 * u[0] + 0j])  # dx/dt = −G: stable on the upper half
+
+    C = Continuation(Fold(), ds=0.1, ds_max=0.2, dB_max=1e9)
+    t0 = C.tangent(np.array([1.0]), -1000.0, None, np.array([0.0, 1.0]))
+    start = C.point(np.array([1.0]), -1000.0, None, np.array([0.0, 1.0]))
+    br = C.run(start, "toy", -2000.0, 2000.0, max_steps=200)
+    assert t0[-1] > 0
+    folds = [b for b in br.bifurcations if b.kind == "fold"]
+    assert len(folds) == 1 and abs(folds[0].B) < 1e-7
+    assert br.points[-1].B == pytest.approx(-2000.0) and br.points[-1].u[0] < 0
+
+
+# ----------------------------------------------------------------------------- validate (N = 31)
+@pytest.mark.validate
+def test_planar_branch_equals_relaxed_shape_at_1000():
+    P = RelativeEquilibriumProblem()
+    re = _planar(P, [100.0, 300.0, 600.0, 1000.0])
+    sim = _run(31, 1000.0, 6000.0)
+    np.testing.assert_allclose(sim.positions - sim.positions.mean(axis=0), re.positions, rtol=0, atol=1e-8)
