@@ -79,7 +79,7 @@ def test_spectrum_contains_the_out_of_plane_block_and_no_symmetry_modes():
     lam = P.eigenvalues(u, 300.0)
     assert len(lam) == 3 * 9 - 4
     assert np.abs(lam).min() > 1e-6  # translations and the rotation about z are removed
-    ref, resid = sw.out_of_plane_eigenvalues(P.dynamics, re.positions)
+    ref, resid = stability.out_of_plane_eigenvalues(P.dynamics, re.positions)
     for mu in ref:
         assert np.abs(lam - mu).min() < 1e-8 * max(1.0, abs(mu))
 
@@ -119,3 +119,34 @@ def test_planar_branch_equals_relaxed_shape_at_1000():
     re = _planar(P, [100.0, 300.0, 600.0, 1000.0])
     sim = _run(31, 1000.0, 6000.0)
     np.testing.assert_allclose(sim.positions - sim.positions.mean(axis=0), re.positions, rtol=0, atol=1e-8)
+
+
+def test_cli_bifurcation_writes_the_three_outputs(tmp_path):
+    """N = 7 up to B = 300 (planar only, stable: its first branch point is at 378): files, columns, keys."""
+    import csv
+    import json
+
+    from openmm_sedim.app.cli import main
+    from openmm_sedim.experiments.bifurcation import CSV_COLUMNS
+
+    out = tmp_path / "bif"
+    assert main(["bifurcation", "--out", str(out), "--beads", "7", "--B-max", "300"]) == 0
+    rows = list(csv.DictReader(ln for ln in open(out / "branches.csv") if not ln.startswith("#")))
+    assert tuple(rows[0].keys()) == CSV_COLUMNS
+    assert {r["branch"] for r in rows} == {"planar"} and all(r["stable"] == "1" for r in rows)
+    assert float(rows[-1]["B"]) == 300.0 and float(rows[0]["B"]) == 10.0
+    doc = json.load(open(out / "bifurcations.json"))
+    assert {"B1_star", "rotation_onset", "folds", "hopf"} <= set(doc)
+    assert doc["B1_star"] is None and doc["folds"] == [] and doc["hopf"] == []
+    assert (out / "diagram.png").stat().st_size > 10000
+
+
+@pytest.mark.parametrize("args, key", [(["--beads", "3"], "--beads"), (["--B-max", "5"], "--B-max"),
+                                       (["--radius", "-1"], "hydrodynamics.radius")])
+def test_cli_bifurcation_refuses_bad_input_and_writes_nothing(tmp_path, capsys, args, key):
+    from openmm_sedim.app.cli import main
+
+    out = tmp_path / "bif"
+    assert main(["bifurcation", "--out", str(out)] + args) == 2
+    assert key in capsys.readouterr().err
+    assert not out.exists()

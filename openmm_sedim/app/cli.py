@@ -60,6 +60,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--out", required=True, help="output directory (branches.csv, bifurcations.json, diagram.png)")
     b.add_argument("--beads", type=int, default=31, help="beads N (default 31)")
     b.add_argument("--mobility", choices=("rpy", "oseen"), default="rpy", help="mobility tensor (default rpy)")
+    b.add_argument("--radius", type=float, default=None, help="hydrodynamic bead radius a [b] (hydrodynamics.radius; default b/2)")
     b.add_argument("--B-max", type=float, default=1e4, dest="B_max", help="largest field strength (default 1e4)")
     return p
 
@@ -160,9 +161,11 @@ def cmd_bifurcation(args) -> int:
         raise ConfigError("--B-max", f"must be in (10, 1e8], got {args.B_max:g}")
     if os.path.exists(args.out) and not os.path.isdir(args.out):
         raise ConfigError("--out", f"{args.out} exists and is not a directory")
-    diagram = bifurcation.compute_diagram(args.beads, args.mobility, args.B_max, log=lambda s: print(s, file=sys.stderr))
-    sweep = bifurcation.default_sweep_csv(args.beads, args.mobility)
-    command = f"openmm-sedim bifurcation --out {args.out} --beads {args.beads} --mobility {args.mobility} --B-max {args.B_max:g}"
+    diagram = bifurcation.compute_diagram(args.beads, args.mobility, args.B_max, radius=args.radius,
+                                          log=lambda s: print(s, file=sys.stderr))
+    sweep = bifurcation.default_sweep_csv(args.beads, args.mobility) if args.radius in (None, 0.5) else None
+    command = (f"openmm-sedim bifurcation --out {args.out} --beads {args.beads} --mobility {args.mobility} "
+               f"--B-max {args.B_max:g}" + ("" if args.radius is None else f" --radius {args.radius:g}"))
     paths = bifurcation.write_outputs(diagram, args.out, sweep, command)
     print(f"B1* = {diagram.B1_star:.10g}; {len(diagram.branches)} branches, {len(diagram.events)} bifurcations, "
           f"{diagram.wall_s:.1f} s; wrote {', '.join(str(p) for p in paths)}")

@@ -112,9 +112,10 @@ def planar_branch(problem: RelativeEquilibriumProblem, continuation: Continuatio
     return continuation.run(start, "planar", B_start, B_max, stop=stop, log=log)
 
 
-def b1_star(beads: int = 31, mobility: str = "rpy", B_max: float = 1e5, B_start: float = 10.0) -> float:
+def b1_star(beads: int = 31, mobility: str = "rpy", B_max: float = 1e5, B_start: float = 10.0,
+            radius: float | None = None) -> float:
     """B₁*: the first branch point of the planar branch (NaN if none below ``B_max``)."""
-    P = RelativeEquilibriumProblem(beads, mobility)
+    P = RelativeEquilibriumProblem(beads, mobility, radius=radius)
     C = Continuation(P)
     br = planar_branch(P, C, B_start, B_max, stop=lambda b: any(x.kind == "branch_point" for x in b.bifurcations))
     bps = [x.B for x in br.bifurcations if x.kind == "branch_point"]
@@ -141,11 +142,11 @@ def _join(minus: Branch, plus: Branch, name: str) -> Branch:
 
 
 def compute_diagram(beads: int = 31, mobility: str = "rpy", B_max: float = 1e4, B_start: float = 10.0,
-                    max_branches: int = 8, max_steps: int = 300, log=None) -> Diagram:
+                    radius: float | None = None, max_branches: int = 8, max_steps: int = 300, log=None) -> Diagram:
     """Continue every branch reachable from the planar one (see the module docstring)."""
     log = log or (lambda s: None)
     wall0 = time.perf_counter()
-    P = RelativeEquilibriumProblem(beads, mobility)
+    P = RelativeEquilibriumProblem(beads, mobility, radius=radius)
     C = Continuation(P)
     planar = planar_branch(P, C, B_start, B_max, log=log)
     branches = [planar]
@@ -212,7 +213,8 @@ def compute_diagram(beads: int = 31, mobility: str = "rpy", B_max: float = 1e4, 
             queue += [(b, sym) for b in bps if not is_known(b.B)]
     events.sort(key=lambda e: e["B"])
     B1 = next((e["B"] for e in events if e["kind"] == "pitchfork" and e["branches"][0] == "planar"), math.nan)
-    settings = {"beads": beads, "mobility": mobility, "B_max": B_max, "B_start": B_start,
+    settings = {"beads": beads, "mobility": mobility, "radius": P.model.config.hydrodynamics.radius,
+                "B_max": B_max, "B_start": B_start,
                 "bond_stiffness": P.model.config.model.bond_stiffness, "newton_tol": C.tol, "fd_eps": P.eps}
     return Diagram(branches, events, float(B1), rotation_onset, settings, time.perf_counter() - wall0)
 
@@ -259,7 +261,7 @@ def write_outputs(diagram: Diagram, out_dir, sweep_csv=None, command: str = "") 
         lines.append(",".join(row[k] if isinstance(row[k], str) else f"{row[k]:.12g}" for k in CSV_COLUMNS))
     write_text_atomic(str(out / "branches.csv"), "\n".join(lines) + "\n")
     doc = {
-        "B1_star": diagram.B1_star,
+        "B1_star": diagram.B1_star if math.isfinite(diagram.B1_star) else None,
         "rotation_onset": diagram.rotation_onset,
         "folds": [e for e in diagram.events if e["kind"] == "fold"],
         "hopf": [e for e in diagram.events if e["kind"] == "hopf"],

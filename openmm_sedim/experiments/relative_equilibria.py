@@ -106,11 +106,13 @@ class RelativeEquilibriumProblem:
     beads : int  N
     mobility : {"rpy", "oseen", "free"}
     bond_stiffness : float  k_b [κ/b³]
+    radius : float or None  hydrodynamic bead radius a [b] (``hydrodynamics.radius``; None: b/2)
     eps : float  finite-difference step of ∂v/∂r [b]
     """
 
-    def __init__(self, beads: int = 31, mobility: str = "rpy", bond_stiffness: float = 100.0, eps: float = 1e-6):
-        config = stability.single_filament_config(0.0, beads, mobility, bond_stiffness)
+    def __init__(self, beads: int = 31, mobility: str = "rpy", bond_stiffness: float = 100.0,
+                 radius: float | None = None, eps: float = 1e-6):
+        config = stability.single_filament_config(0.0, beads, mobility, bond_stiffness, radius=radius)
         model = build_model(config)
         self.model = model
         self.beads = int(beads)

@@ -35,11 +35,15 @@ from openmm_sedim.config.params import Config, Mobility, config_from_dict
 
 
 def single_filament_config(B: float, beads: int = 31, mobility: Mobility = "rpy", bond_stiffness: float = 100.0,
-                           tolerance: float = 1e-6, noise: float = 0.0, seed: int = 1, time: float = 1e4) -> Config:
-    """Config of one straight filament along x in a field B (deterministic unless ``noise`` > 0)."""
+                           tolerance: float = 1e-6, noise: float = 0.0, seed: int = 1, time: float = 1e4,
+                           radius: float | None = None) -> Config:
+    """Config of one straight filament along x in a field B (deterministic unless ``noise`` > 0).
+
+    ``radius``: ``hydrodynamics.radius`` (None: the default b/2)."""
+    hydro = {"mobility": mobility} if radius is None else {"mobility": mobility, "radius": float(radius)}
     return config_from_dict({
         "model": {"beads": beads, "field": float(B), "bond_stiffness": bond_stiffness},
-        "hydrodynamics": {"mobility": mobility},
+        "hydrodynamics": hydro,
         "noise": {"amplitude": noise, "seed": seed},
         "integrator": {"tolerance": tolerance},
         "run": {"time": time, "report_interval": time},
