@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from openmm_sedim.config.params import Mobility
 from openmm_sedim.experiments.continuation import Branch, Continuation
 from openmm_sedim.experiments.relative_equilibria import OBSERVABLES, RelativeEquilibriumProblem, observables
 from openmm_sedim.model.modes import mode_amplitudes
@@ -67,7 +68,7 @@ def _broken(problem, parent_u, child_u) -> str:
     """The indicator that is ≈ 0 on the parent and largest on the child."""
     ip, ic = symmetry_indicators(problem, parent_u), symmetry_indicators(problem, child_u)
     cands = {k: abs(ic[k]) / s for k, s in _INDICATOR_SCALE.items() if abs(ip[k]) / s < 1e-6}
-    return max(cands, key=cands.get) if cands else "out_of_plane"
+    return max(cands, key=lambda k: cands[k]) if cands else "out_of_plane"
 
 
 def _kind_name(problem, u) -> str:
@@ -112,7 +113,7 @@ def planar_branch(problem: RelativeEquilibriumProblem, continuation: Continuatio
     return continuation.run(start, "planar", B_start, B_max, stop=stop, log=log)
 
 
-def b1_star(beads: int = 31, mobility: str = "rpy", B_max: float = 1e5, B_start: float = 10.0,
+def b1_star(beads: int = 31, mobility: Mobility = "rpy", B_max: float = 1e5, B_start: float = 10.0,
             radius: float | None = None) -> float:
     """B₁*: the first branch point of the planar branch (NaN if none below ``B_max``)."""
     P = RelativeEquilibriumProblem(beads, mobility, radius=radius)
@@ -141,7 +142,7 @@ def _join(minus: Branch, plus: Branch, name: str) -> Branch:
     return br
 
 
-def compute_diagram(beads: int = 31, mobility: str = "rpy", B_max: float = 1e4, B_start: float = 10.0,
+def compute_diagram(beads: int = 31, mobility: Mobility = "rpy", B_max: float = 1e4, B_start: float = 10.0,
                     radius: float | None = None, max_branches: int = 8, max_steps: int = 300, log=None) -> Diagram:
     """Continue every branch reachable from the planar one (see the module docstring)."""
     log = log or (lambda s: None)

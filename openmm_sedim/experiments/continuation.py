@@ -102,13 +102,14 @@ def newton(fun, jac, x0, tol: float, maxiter: int = 20, halvings: int = 6, J0=No
         except np.linalg.LinAlgError:
             break
         its += 1
-        step, best = 1.0, None
+        full = x + dx
+        Rf = fun(full)
+        best = (full, Rf, float(np.max(np.abs(Rf))))
+        step = 1.0
         for _ in range(halvings + 1):  # the first step that lowers the residual, else the full step
             xt = x + step * dx
-            Rt = fun(xt)
+            Rt = Rf if step == 1.0 else fun(xt)
             rt = float(np.max(np.abs(Rt)))
-            if best is None:
-                best = (xt, Rt, rt)
             if rt < res:
                 best = (xt, Rt, rt)
                 break

@@ -37,9 +37,11 @@ Units: b = κ = γ₀ = 1 (``shared/CONVENTIONS.md``); velocities κ/(γ₀b²),
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
+from openmm_sedim.config.params import Mobility
 from openmm_sedim.engine.dynamics import Dynamics, make_context
 from openmm_sedim.experiments import stability
 from openmm_sedim.experiments.continuation import newton
@@ -110,7 +112,7 @@ class RelativeEquilibriumProblem:
     eps : float  finite-difference step of ∂v/∂r [b]
     """
 
-    def __init__(self, beads: int = 31, mobility: str = "rpy", bond_stiffness: float = 100.0,
+    def __init__(self, beads: int = 31, mobility: Mobility = "rpy", bond_stiffness: float = 100.0,
                  radius: float | None = None, eps: float = 1e-6):
         config = stability.single_filament_config(0.0, beads, mobility, bond_stiffness, radius=radius)
         model = build_model(config)
@@ -120,7 +122,7 @@ class RelativeEquilibriumProblem:
         self.eps = float(eps)
         self.dynamics = Dynamics(model, make_context(model.system, "Reference"), mobility, method="dense")
         self._field_unit = kernels.field_forces(self.beads, 1.0, model.field_scale)
-        self._dv_cache = (None, None)
+        self._dv_cache: tuple[Any, Any] = (None, None)
 
     # ------------------------------------------------------------------ packing
     def pack(self, positions: np.ndarray, V, omega: float) -> np.ndarray:
