@@ -24,6 +24,16 @@ def _planar(problem, B_values):
     return re
 
 
+def _planar_continued(problem, B):
+    """Planar RE at B by pseudo-arclength continuation from B = 10 (the branch clipped at B)."""
+    from openmm_sedim.experiments import bifurcation as bif
+
+    p = bif.planar_branch(problem, Continuation(problem), 10.0, B).points[-1]
+    assert p.B == B
+    r, V, w = problem.unpack(p.u)
+    return r, V, w
+
+
 def _run(beads, B, T, positions=None, dt_max=1.0):
     """Deterministic time-stepping run (Rosenbrock-W, dt ≤ dt_max); returns the simulation."""
     cfg = config_from_dict({"model": {"beads": beads, "field": B}, "integrator": {"dt_max": dt_max},
@@ -116,9 +126,9 @@ def test_continuation_finds_the_fold_of_a_normal_form():
 @pytest.mark.validate
 def test_planar_branch_equals_relaxed_shape_at_1000():
     P = RelativeEquilibriumProblem()
-    re = _planar(P, [100.0, 300.0, 600.0, 1000.0])
+    r, V, w = _planar_continued(P, 1000.0)
     sim = _run(31, 1000.0, 6000.0)
-    np.testing.assert_allclose(sim.positions - sim.positions.mean(axis=0), re.positions, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(sim.positions - sim.positions.mean(axis=0), r, rtol=0, atol=1e-8)
 
 
 def test_cli_bifurcation_writes_the_three_outputs(tmp_path):
@@ -150,3 +160,57 @@ def test_cli_bifurcation_refuses_bad_input_and_writes_nothing(tmp_path, capsys, 
     assert main(["bifurcation", "--out", str(out)] + args) == 2
     assert key in capsys.readouterr().err
     assert not out.exists()
+
+
+@pytest.mark.validate
+def test_leading_eigenvalue_equals_the_growth_rate_of_a_kick_at_3000():
+    """The planar RE at B = 3000 is unstable; its leading eigenvalue (real, 1.44e-3) is the growth
+    rate of an out-of-plane kick in a time-stepping run (sw.out_of_plane_growth) within 2 %, and the
+    σ of the relaxed state within 1e-3 relative."""
+    P = RelativeEquilibriumProblem()
+    r, V, w = _planar_continued(P, 3000.0)
+    lam = P.eigenvalues(P.pack(r, V, w), 3000.0)
+    assert abs(lam[0].imag) == 0.0 and lam[1].real < 0
+    g = sw.out_of_plane_growth(3000.0, amplitude=1e-4, t_fit=(400.0, 2000.0))
+    assert g.rate == pytest.approx(lam[0].real, rel=0.02)
+    assert g.sigma == pytest.approx(lam[0].real, rel=1e-3)
+
+
+@pytest.fixture(scope="module")
+def drifting_at_3000():
+    """The drifting RE at B = 3000: planar branch → B₁* → branch switch → continued to 3000."""
+    from openmm_sedim.experiments import bifurcation as bif
+
+    P = RelativeEquilibriumProblem()
+    C = Continuation(P)
+    planar = bif.planar_branch(P, C, 10.0, 1e4, stop=lambda b: any(x.kind == "branch_point" for x in b.bifurcations))
+    bp = [b for b in planar.bifurcations if b.kind == "branch_point"][0]
+    child = C.run(C.switch(bp), "drifting", 10.0, 3000.0)
+    return P, bp, child.points[-1]
+
+
+@pytest.mark.validate
+def test_b1_star_is_the_root_of_the_relaxed_out_of_plane_sigma(drifting_at_3000):
+    """B₁* = 2185.87 (interpolated 2172 before): σ of the relaxed planar shape changes sign within ±0.05 %."""
+    _, bp, _ = drifting_at_3000
+    assert bp.B == pytest.approx(2185.87, abs=0.01)
+    lo = stability.out_of_plane_spectrum(bp.B * (1 - 5e-4))
+    hi = stability.out_of_plane_spectrum(bp.B * (1 + 5e-4))
+    assert lo.sigma < 0 < hi.sigma
+
+
+@pytest.mark.validate
+def test_a_run_started_on_the_stable_drifting_equilibrium_stays_on_it(drifting_at_3000):
+    P, _, p = drifting_at_3000
+    assert p.B == 3000.0 and p.stable
+    r, V, w = P.unpack(p.u)
+    assert w == pytest.approx(0.0, abs=1e-12) and math.hypot(V[0], V[1]) > 0.05
+    sim = _run(31, 3000.0, 1.0, positions=r)
+    drifts, angles = [], []
+    for t in (500.0, 1000.0, 1500.0, 2000.0):
+        sim.run_until(t)
+        v = sim.velocities().mean(axis=0)
+        drifts.append(math.hypot(v[0], v[1]))
+        angles.append(math.atan2(v[1], v[0]))
+    np.testing.assert_allclose(drifts, math.hypot(V[0], V[1]), rtol=1e-6)
+    assert np.ptp(angles) < 1e-6  # ω = 0: the drift keeps its direction
