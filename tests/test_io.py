@@ -10,6 +10,7 @@ import numpy as np
 import openmm.app as app
 import pytest
 
+import openmm_sedim
 import reference as ref
 from openmm_sedim.config import params
 from openmm_sedim import units
@@ -69,7 +70,7 @@ def test_h5md_layout(run_dir):
     with h5py.File(os.path.join(out, "trajectory.h5md"), "r") as f:
         assert list(f["h5md"].attrs["version"]) == [1, 1]
         assert f["h5md/creator"].attrs["name"] == "openmm_sedim"
-        assert "version" in f["h5md/creator"].attrs
+        assert f["h5md/creator"].attrs["version"] == openmm_sedim.__version__  # the one version source
         for name in ("position", "velocity"):
             g = f[f"particles/all/{name}"]
             assert g["value"].shape == (FRAMES, N * NF, 3) and g["value"].dtype == np.float64

@@ -43,7 +43,8 @@ import warnings
 
 from openmm_sedim.app.sweep_spec import SweepSpec, check_threads, load_sweep, sweep_from_dict
 from openmm_sedim.errors import BlowUpError, ConfigError
-from openmm_sedim.io.fileio import atomic_path, git_revision, package_version, write_text_atomic
+from openmm_sedim._version import package_version
+from openmm_sedim.io.fileio import atomic_path, git_revision, write_text_atomic
 
 RESULTS = "results.parquet"
 SPEC = "sweep.toml"

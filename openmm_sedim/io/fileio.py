@@ -59,16 +59,6 @@ def write_text_atomic(path: str, text: str) -> None:
             fh.write(text)
 
 
-def package_version() -> str:
-    """The installed version of openmm_sedim (``"0+unknown"`` when it is not installed)."""
-    try:
-        from importlib.metadata import version
-
-        return version("openmm_sedim")
-    except Exception:  # pragma: no cover - not installed
-        return "0+unknown"
-
-
 def git_revision(folder: str | None = None, short: bool = True) -> str:
     """The git commit checked out in ``folder`` (default: this package's source), or ``""``.
 

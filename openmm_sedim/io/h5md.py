@@ -45,7 +45,7 @@ import h5py
 import numpy as np
 
 from openmm_sedim import units as U
-from openmm_sedim.io.fileio import package_version
+from openmm_sedim._version import package_version
 
 #: File name of the H5MD trajectory in a run directory (the extension MDAnalysis
 #: recognises: ``MDAnalysis.Universe("topology.pdb", "trajectory.h5md")``).
