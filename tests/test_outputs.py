@@ -78,6 +78,12 @@ def test_analyze_skips_frames_whose_clock_was_not_written(real_run, tmp_path):
     assert any("written only in part" in n for n in res.notes)
     with h5py.File(h5, "r") as f:  # analysis tables have the committed length
         assert f["observables/chi2z/value"].shape[0] == FRAMES
+    import MDAnalysis as mda
+
+    u = mda.Universe(str(d / "topology.pdb"), str(h5))  # counts the values, iterates the committed frames
+    assert len(u.trajectory) == FRAMES + 1
+    np.testing.assert_array_equal([ts.time for ts in u.trajectory], tr.time)
+    u.trajectory.close()
 
 
 def test_resume_drops_uncommitted_frames_and_stale_observables(real_run, tmp_path):

@@ -139,12 +139,15 @@ def _assert_h5md_clients_agree(h5, pdb, t, p):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         u = mda.Universe(pdb, copy)
-    # MDAnalysis counts len(position/value): one more than committed if the kill hit a write
-    assert len(u.trajectory) - n in (0, 1)
-    for k in range(n):
-        ts = u.trajectory[k]
+    # MDAnalysis counts len(position/value), which includes frames whose clock a kill cut
+    # off; iterating it yields exactly the committed frames
+    assert len(u.trajectory) >= n
+    seen = 0
+    for k, ts in enumerate(u.trajectory):
         assert ts.time == t[k]
         np.testing.assert_allclose(ts.positions, 10.0 * p[k], rtol=1e-6, atol=1e-4)
+        seen += 1
+    assert seen == n
     u.trajectory.close()
     os.unlink(copy)
 
@@ -159,9 +162,11 @@ def _assert_readable(out, natoms):
     s, t, p, _ = _h5(h5)  # SWMR read works on a file a killed writer left open
     assert len(t) >= 1 and np.all(np.isfinite(p)) and np.all(np.diff(t) > 0)
     tr = read_trajectory(h5)  # the package's reader: the committed frames
-    np.testing.assert_array_equal(tr.time, t[:len(tr.time)])
-    assert len(tr.time) >= len(t) - 1
+    assert len(tr.time) >= 1
+    np.testing.assert_array_equal(tr.time, t[:len(tr.time)])  # a prefix of the clocks
+    np.testing.assert_array_equal(tr.positions, p[:len(tr.time)])
     _assert_h5md_clients_agree(h5, pdb, tr.time, tr.positions)
+    t, p = tr.time, tr.positions
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         traj = mdtraj.load(dcd, top=pdb)
@@ -170,8 +175,9 @@ def _assert_readable(out, natoms):
         last_mda = u.trajectory[n_mda - 1].positions.copy() if n_mda else None
     frames = _dcd_frames(dcd, natoms)
     assert traj.n_frames == n_mda == len(frames)
-    assert abs(len(frames) - len(t)) <= 1  # the two files are written one after the other
+    # the two files are flushed one after the other: a kill in between leaves one a batch ahead
     n = min(len(frames), len(t))
+    assert n >= 1
     np.testing.assert_allclose(traj.xyz[:n] * 10.0, frames[:n], rtol=1e-6, atol=1e-5)  # mdtraj: float32 nm
     np.testing.assert_allclose(frames[:n], p[:n] * 10.0, rtol=1e-6, atol=1e-4)  # float32 Å of float64 b
     np.testing.assert_allclose(last_mda, frames[-1], rtol=0, atol=1e-5)

@@ -24,9 +24,12 @@ every series, then the clocks (``step``, ``time``).  A frame is **committed**
 when every engine series (:data:`ENGINE_SERIES`) holds it in all of its
 datasets: :func:`committed_frames`, used by :func:`read_trajectory` (hence
 ``analyze``) and by :meth:`H5MDWriter.reopen` (``--resume``).  A kill between
-the two stages leaves values one frame longer than the clocks; that frame is not
-committed and readers skip it.  (MDAnalysis counts ``len(position/value)`` and
-then stops with an error at such a frame; ``--resume`` cuts it.)
+the two stages leaves the values longer than the clocks (by the frames of one
+buffered write); those frames are not committed and readers skip them.  MDAnalysis
+counts ``len(position/value)``, so its ``len(u.trajectory)`` includes them, but
+iterating stops cleanly after the last committed frame (it reads ``step`` first);
+``--resume`` cuts them.  (Writing the clocks first would make MDAnalysis's count
+right but its iteration fail past the end.)
 
 After ``kill -9`` the superblock still says "open for SWMR writing", and HDF5
 refuses a plain ``h5py.File(path, "r")``.  Open it with ``swmr=True``
