@@ -1,4 +1,4 @@
-"""Reduced units and the conventions of ``shared/CONVENTIONS.md``.
+"""Reduced units and the conventions of ``docs/conventions.md``.
 
 Lengths are in bond lengths b, energies in κ/b (so κ = 1), forces in κ/b², time in
 γ₀b³/κ with the bead friction γ₀ = 3πηb = 1.  OpenMM sees these numbers labelled

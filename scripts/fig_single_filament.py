@@ -264,7 +264,7 @@ def main(argv: list[str] | None = None) -> int:
     print()
     print(text)
     print(_table_text(rows))
-    print(f"\nomega_2 = kappa zeta_2^4 / gamma = (4.7300408/30)^4 = {w2:.4g};  wall time {time.perf_counter() - t0:.0f} s;"
+    print(f"\nomega_2 = kappa zeta_2^4 / gamma = (4.7300407/30)^4 = {w2:.4g};  wall time {time.perf_counter() - t0:.0f} s;"
           f"  outputs in {a.out}")
     return 0
 

@@ -268,7 +268,7 @@ def analyze_run(run_dir: str | os.PathLike[str], plots: bool = True, all_pairs: 
         groups = {
             "com_position": (com, "b", {}),
             "com_velocity": (vcom, "kappa/(gamma0*b^2)", {}),
-            "mode_amplitudes": (chi, "b^(3/2)", {"modes": np.arange(N_MODES), "definition": "chi_n = sum_i w_i r_i phi_n(s_i), CONVENTIONS.md"}),
+            "mode_amplitudes": (chi, "b^(3/2)", {"modes": np.arange(N_MODES), "definition": "chi_n = sum_i w_i r_i phi_n(s_i), docs/conventions.md"}),
         }
         for name, arr in per_fil.items():
             if name.startswith("com_") or name.startswith("vcom_"):

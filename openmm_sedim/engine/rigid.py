@@ -14,7 +14,7 @@ Two ways to keep a filament's shape, both pure NumPy in double precision:
   force dipole does nothing and the relative velocity of two identical shapes comes
   from the field alone (the "different drag" mechanism), decaying faster than d⁻².
 
-Units (``shared/CONVENTIONS.md``): positions [b], forces [κ/b²], H [1/γ₀] as the dense
+Units (``docs/conventions.md``): positions [b], forces [κ/b²], H [1/γ₀] as the dense
 (3n, 3n) matrix of :func:`openmm_sedim.hydro.tensors.mobility_matrix` (bead-major,
 x, y, z of bead 0 first), velocities [κ/(γ₀ b²)], angular velocities [κ/(γ₀ b³)].
 

@@ -20,9 +20,9 @@ addendum figure), each a pure function of B and a few settings:
   block intervals, the transient max χ₄,z (the paper's black crosses), ω from the
   χ₂,⊥ phase, sideways drift and, for rotating shapes, the helix fit of the COM path.
 
-Units (CONVENTIONS.md): b = κ = γ₀ = 1, time γ₀b³/κ, χ in b^(3/2), velocities κ/(γ₀b²).
+Units (``docs/conventions.md``): b = κ = γ₀ = 1, time γ₀b³/κ, χ in b^(3/2), velocities κ/(γ₀b²).
 Frequencies are also given in units of ω₂ = κζ₂⁴/γ with γ = γ₀/b the friction per
-length and ζ₂ = 4.7300408/L, L = (N − 1) b: ω₂ = (4.7300408/30)⁴ = 6.18e-4 for N = 31
+length and ζ₂ = 4.7300407/L, L = (N − 1) b: ω₂ = (4.7300407/30)⁴ = 6.18e-4 for N = 31
 (the relaxation rate of the free–free bending mode 2 of the free-draining continuum
 rod; this is our reading of the paper's "frequency of the second mode").
 
@@ -78,7 +78,7 @@ __all__ = [
 
 # ----------------------------------------------------------------------------- units and seeds
 def omega2(beads: int = 31) -> float:
-    """ω₂ = κζ₂⁴/γ [1/time] with γ = γ₀/b = 1, ζ₂ = 4.7300408/L, L = (N − 1) b.
+    """ω₂ = κζ₂⁴/γ [1/time] with γ = γ₀/b = 1, ζ₂ = 4.7300407/L, L = (N − 1) b.
 
     6.18e-4 for N = 31.
     """

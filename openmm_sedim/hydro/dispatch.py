@@ -17,7 +17,7 @@ dispatcher              :func:`mobility_apply`       —                    —
 Positions are arrays of shape ``(n, 3)`` [b], forces ``(n, 3)`` [κ/b²], the
 returned bead velocities ``(n, 3)`` [κ/(γ₀b²)], exactly as
 ``mobility.apply_mobility(pos, forces, kind)``.  Inputs are never modified.
-The kernels follow ``shared/CONVENTIONS.md``:
+The kernels follow ``docs/conventions.md``:
 
 * RPY, r ≥ 2a: (1/8πηr)[(1 + 2a²/3r²) I + (1 − 2a²/r²) r̂r̂];
   r < 2a: (1/6πηa)[(1 − 9r/32a) I + (3r/32a) r̂r̂]; self term I/(6πηa).

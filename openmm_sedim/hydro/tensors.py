@@ -5,7 +5,7 @@ an array of shape ``(n, 3)`` in units of b; the returned mobility is the dense
 ``(3n, 3n)`` matrix H in units of 1/γ₀, ordered bead by bead (x, y, z of bead 0,
 then bead 1, ...), so that the bead velocities are ``(H @ F.ravel()).reshape(n, 3)``.
 
-Conventions (``shared/CONVENTIONS.md``):
+Conventions (``docs/conventions.md``):
 
 * Oseen, the paper's eq. 6:
   H_ij = δ_ij I/γ₀ + (1 − δ_ij) (3b / 8γ₀ r_ij)(I + r̂r̂).

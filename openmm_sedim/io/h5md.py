@@ -65,7 +65,7 @@ CONVENTIONS = (
     "reduced units b = kappa = gamma0 = 1 (OpenMM labels: nm, kJ/mol, ps); "
     "B = N f L^2/kappa with L = (N-1) b; mobility rpy or oseen (paper eq. 6) with bead radius a = hydrodynamics.radius "
     "(default b/2, self mobility 1/(6 pi eta a) at fixed eta), or free; bending model.bending_form (harmonic = paper eq. 2, or cosine); "
-    "see shared/CONVENTIONS.md"
+    "see docs/conventions.md in the openmm_sedim source (repository or sdist)"
 )
 
 

@@ -1,12 +1,12 @@
 """Free–free beam eigenfunctions and the mode amplitudes χₙ of a bead chain.
 
-Conventions (``shared/CONVENTIONS.md``):
+Conventions (``docs/conventions.md``):
 
 * Arc length s ∈ [−L/2, L/2] with L = (N − 1) b; bead i sits at
   s_i = (i − (N − 1)/2) b.
 * φ₀ = 1/√L (translation), φ₁ = √(12/L³) s (rotation) and, for n ≥ 2, the
   free–free beam eigenfunctions with the exact roots ζₙL of cos x cosh x = 1
-  (4.7300408, 7.8532046, 10.9956078, 14.1371655, 17.2787597 for n = 2…6; the
+  (4.7300407, 7.8532046, 10.9956078, 14.1371655, 17.2787597 for n = 2…6; the
   paper's (2n − 1)π/2 is the asymptote):
 
   - even n: φₙ(s) = [cosh ζs / cosh(ζL/2) + cos ζs / cos(ζL/2)] / √L,
@@ -60,7 +60,7 @@ def free_free_root(n: int) -> float:
     return float(brentq(f, x0 - 0.3, x0 + 0.3, xtol=1e-15, rtol=4 * np.finfo(float).eps, maxiter=200))
 
 
-#: ζₙL for n = 2…6, indexed by n − 2: (4.7300408, 7.8532046, 10.9956078, 14.1371655, 17.2787597).
+#: ζₙL for n = 2…6, indexed by n − 2: (4.7300407, 7.8532046, 10.9956078, 14.1371655, 17.2787597).
 FREE_FREE_ROOTS: tuple[float, ...] = tuple(free_free_root(n) for n in range(2, 7))
 
 

@@ -4,7 +4,7 @@ A filament of N beads (contour length L = (N − 1) b) is placed on the curve
 
     r(s) = s e_x + χ₂,z φ₂(s) e_z + χ₄,z φ₄(s) e_z,    s_i = (i − (N − 1)/2) b,
 
-with φₙ the *sampled, grid-normalised* eigenfunctions of ``shared/CONVENTIONS.md``
+with φₙ the *sampled, grid-normalised* eigenfunctions of ``docs/conventions.md``
 (:func:`openmm_sedim.model.modes.beam_modes`), then rotated by ``rotation_deg`` about the z
 axis through its bead centroid and translated so that its bead centroid (the plain
 mean of the bead positions, i.e. the centre of mass of equal beads) is ``center``.

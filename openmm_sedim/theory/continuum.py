@@ -7,7 +7,7 @@ Reading of the paper's units (stated once, used throughout)
   (:func:`openmm_sedim.model.modes.eigenfunction`: φ₀ = 1/√L, φ₁ = √(12/L³) s, and the
   exact roots ζₙL of cos x cosh x = 1 for n ≥ 2).  χ₀ = √L r_cm.
 * The paper's γ = 3πη is a friction per unit length.  In the project's bead units
-  (γ₀ = 3πηb = 1, b = 1, κ = 1, ``shared/CONVENTIONS.md``) η = 1/(3π) and γ = γ₀/b = 1,
+  (γ₀ = 3πηb = 1, b = 1, κ = 1, ``docs/conventions.md``) η = 1/(3π) and γ = γ₀/b = 1,
   and a bead force F corresponds to the force density f = F/b.
 * The eigenvalue equation κ ∂⁴φₙ/∂s⁴ = (γ/τₙ) φₙ gives γ/τₙ = κ ζₙ⁴ with the exact ζₙ
   (not the paper's asymptote (2n − 1)π/2L); γ/τ₀ = γ/τ₁ = 0 (translation and rotation
