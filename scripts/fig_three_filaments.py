@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Fig. 7 of the paper: three filaments at B ≈ 60 forming a periodic bundle.
+"""Fig. 7 of the paper: three filaments at B ≈ 60; reports whether they bundle and whether the bundle is periodic.
 
 Wires library calls only (``openmm_sedim.experiments.bundles.three_filament_bundle`` on the
 ``three_filaments`` preset, or ``--config``): 3-D path of one bead per filament relative to

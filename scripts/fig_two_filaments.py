@@ -30,6 +30,7 @@ import numpy as np  # noqa: E402
 
 from openmm_sedim.app.sweep import add_cluster_arguments, client_mapper, map_points, sweep_client  # noqa: E402
 from openmm_sedim.experiments import pairs  # noqa: E402
+from openmm_sedim.config.params import ModelParams  # noqa: E402
 from openmm_sedim.errors import ConfigError  # noqa: E402
 from openmm_sedim.io.fileio import provenance, write_text_atomic  # noqa: E402
 from openmm_sedim.analysis.figure import save_figure  # noqa: E402
@@ -164,10 +165,12 @@ def main(argv: list[str] | None = None) -> int:
         "theta [deg], axis azimuths [deg], omega [rad/(gamma0 b^3/kappa)], dv [kappa/(gamma0 b^2)], d, gap [b]",
         prov,
     ]))
+    _m = ModelParams()  # contact_distance runs with the default Yukawa parameters
     write_text_atomic(os.path.join(args.out, "contact.csv"), _csv(
         [{"B": c.B, "d0": c.d0, "min_bead_distance": c.min_bead_distance, "com_distance": c.com_distance,
           "dv_end": c.dv_end, "asym": c.asym, "time": c.time, "converged": c.converged} for c in contacts],
-        ["Bound co-planar pair (Yukawa eps=1, lambda=1 b, r_c=8 b): distances [b]", prov]))
+        [f"Bound co-planar pair (Yukawa eps={_m.yukawa_strength:g}, lambda={_m.yukawa_screening:g} b, "
+         f"r_c={_m.yukawa_cutoff:g} b, the defaults): distances [b]", prov]))
     png = os.path.join(args.out, "two_filaments.png")
     _plot(sweep, rot, png)
 

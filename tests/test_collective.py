@@ -134,7 +134,8 @@ def test_three_filament_preset_stays_bundled():
 
 @pytest.mark.validate
 @pytest.mark.xfail(strict=False, reason="no periodic three-filament bundle found in our model: the bundling layouts "
-                   "tried either become stationary (the preset) or break up after a transient (see the report)")
+                   "tried either become stationary (the preset) or break up after a transient (README, Reproducing the "
+                   "paper, three-filament row)")
 def test_three_filament_preset_forms_a_periodic_bundle():
     b = bundles.three_filament_bundle()
     assert b.bundled
