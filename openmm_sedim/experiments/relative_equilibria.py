@@ -31,7 +31,7 @@ the 3N − 4 eigenvalues of Qᵀ A Q with Q an orthonormal basis of the orthogon
 complement of those directions.  For the planar branch the out-of-plane part of
 it is :func:`openmm_sedim.experiments.stability.out_of_plane_spectrum`.
 
-Units: b = κ = γ₀ = 1 (``shared/CONVENTIONS.md``); velocities κ/(γ₀b²), rates 1/time.
+Units: b = κ = γ₀ = 1 (``docs/conventions.md``); velocities κ/(γ₀b²), rates 1/time.
 """
 
 from __future__ import annotations
