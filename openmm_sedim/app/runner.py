@@ -25,6 +25,7 @@ import signal
 import sys
 import threading
 import time as _time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -111,7 +112,8 @@ def stop_on_signals(sim):
             signal.signal(s, h)
 
 
-def run_job(config: Config, out_dir: str, progress: bool = True, force: bool = False, plot: bool = True, log=None) -> RunResult:
+def run_job(config: Config, out_dir: str, progress: bool = True, force: bool = False, plot: bool = True,
+            log: Callable[[str], None] | None = None) -> RunResult:
     """Run one simulation described by ``config`` into ``out_dir``.
 
     Validation (config, initial positions, platform) happens before anything is
@@ -204,7 +206,8 @@ def check_resume_changes(old, new, time: float) -> None:
                           "continue a run")
 
 
-def resume_job(run_dir: str, overrides: dict | None = None, progress: bool = True, plot: bool = True, log=None) -> RunResult:
+def resume_job(run_dir: str, overrides: dict | None = None, progress: bool = True, plot: bool = True,
+               log: Callable[[str], None] | None = None) -> RunResult:
     """Continue the run in ``run_dir`` from its ``checkpoint.npz``.
 
     The configuration is ``run_dir/config.toml`` with ``overrides`` (a nested dict,

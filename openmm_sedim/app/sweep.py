@@ -40,11 +40,16 @@ import socket
 import sys
 import time as _time
 import warnings
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 from openmm_sedim.app.sweep_spec import SweepSpec, check_threads, load_sweep, sweep_from_dict
 from openmm_sedim.errors import BlowUpError, ConfigError
 from openmm_sedim._version import package_version
 from openmm_sedim.io.fileio import atomic_path, git_revision, write_text_atomic
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 RESULTS = "results.parquet"
 SPEC = "sweep.toml"
@@ -424,9 +429,10 @@ def _provenance(out: str, session: dict) -> dict:
     return prov
 
 
-def run_sweep(spec, out, client=None, workers: int | None = None, threads_per_worker: int = 1,
+def run_sweep(spec: SweepSpec | dict | str | os.PathLike[str], out: str | os.PathLike[str], client: Any = None,
+              workers: int | None = None, threads_per_worker: int = 1,
               scheduler: str | None = None, resume: bool = False, retry_failed: bool = False,
-              progress: bool = True, retries: int = 1, log=_stderr):
+              progress: bool = True, retries: int = 1, log: Callable[[str], None] = _stderr) -> pd.DataFrame:
     """Run every point of a sweep into ``out``; returns the results table (pandas DataFrame).
 
     Parameters

@@ -178,7 +178,7 @@ class Config:
         """The resolved configuration as TOML text (written into every output)."""
         return tomli_w.dumps(self.to_dict())
 
-    def replace(self, section: str, **changes) -> "Config":
+    def replace(self, section: str, **changes: Any) -> "Config":
         """A copy with keys of one section changed (validated)."""
         d = self.to_dict()
         d.setdefault(section, {}).update(changes)

@@ -52,6 +52,8 @@ from typing import TYPE_CHECKING, Union
 
 if TYPE_CHECKING:
     from openmm_sedim.config.params import IntegratorParams
+    from openmm_sedim.engine.dynamics import Dynamics
+    from openmm_sedim.engine.noise import Noise
 
 import numpy as np
 import openmm.unit as u
@@ -99,7 +101,7 @@ class ExplicitEuler(_Base):
 
     name = "euler"
 
-    def advance(self, dyn, pos: np.ndarray, t: float, dt_limit: float = math.inf):
+    def advance(self, dyn: Dynamics, pos: np.ndarray, t: float, dt_limit: float = math.inf) -> tuple[np.ndarray, float]:
         h = min(self.dt, dt_limit)
         return self._accept_fixed(pos + h * dyn.velocity(pos), h, t, "an explicit Euler")
 
@@ -220,7 +222,7 @@ class RosenbrockW(_LinearlyImplicit):
         self._v_cache = (np.array(pos, copy=True), v, dyn, dyn.B)
         return v
 
-    def interpolate(self, dyn, theta: float) -> np.ndarray:
+    def interpolate(self, dyn: Dynamics, theta: float) -> np.ndarray:
         """Dense output: positions at t₀ + θh, 0 ≤ θ ≤ 1, inside the last accepted step.
 
         Cubic Hermite interpolation of r₀, r₁ and the velocities v(r₀), v(r₁) (error
@@ -259,7 +261,7 @@ class RosenbrockW(_LinearlyImplicit):
         return w
 
     # ---------------------------------------------------------------- one step
-    def advance(self, dyn, pos: np.ndarray, t: float, dt_limit: float = math.inf):
+    def advance(self, dyn: Dynamics, pos: np.ndarray, t: float, dt_limit: float = math.inf) -> tuple[np.ndarray, float]:
         tab = self.tableau
         solver = self._linear(dyn)
         v0 = self._velocity(dyn, pos)
@@ -311,7 +313,8 @@ class ThetaMaruyama(_LinearlyImplicit):
     stochastic = True
     THETA = 0.5
 
-    def advance(self, dyn, pos: np.ndarray, t: float, dt_limit: float = math.inf, noise=None):
+    def advance(self, dyn: Dynamics, pos: np.ndarray, t: float, dt_limit: float = math.inf,
+                noise: Noise | None = None) -> tuple[np.ndarray, float]:
         h = min(self.dt, dt_limit)
         solver = self._linear(dyn)
         rhs = h * dyn.velocity(pos)

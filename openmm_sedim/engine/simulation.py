@@ -29,6 +29,7 @@ A :class:`BlowUpError` leaves the state of the step before it in ``last_good``.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 import warnings
 from typing import Any
 
@@ -386,7 +387,7 @@ class SedimentationSimulation:
             limit = min(limit, t - self.time)
         return limit
 
-    def run_until(self, t_end: float, progress=None) -> None:
+    def run_until(self, t_end: float, progress: Callable[[float], None] | None = None) -> None:
         """Advance to simulated time ``t_end``, hitting every report time exactly.
 
         ``progress`` is an optional callable ``progress(time)`` called after each step.
@@ -405,7 +406,7 @@ class SedimentationSimulation:
             if progress is not None:
                 progress(self.time)
 
-    def run(self, duration: float, progress=None) -> None:
+    def run(self, duration: float, progress: Callable[[float], None] | None = None) -> None:
         """Advance the simulated time by ``duration``."""
         self.run_until(self.time + duration, progress)
 

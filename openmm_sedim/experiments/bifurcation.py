@@ -29,6 +29,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -143,7 +144,8 @@ def _join(minus: Branch, plus: Branch, name: str) -> Branch:
 
 
 def compute_diagram(beads: int = 31, mobility: Mobility = "rpy", B_max: float = 1e4, B_start: float = 10.0,
-                    radius: float | None = None, max_branches: int = 8, max_steps: int = 300, log=None) -> Diagram:
+                    radius: float | None = None, max_branches: int = 8, max_steps: int = 300,
+                    log: Callable[[str], None] | None = None) -> Diagram:
     """Continue every branch reachable from the planar one (see the module docstring)."""
     log = log or (lambda s: None)
     wall0 = time.perf_counter()

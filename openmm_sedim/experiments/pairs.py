@@ -27,7 +27,9 @@ Conventions
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -230,8 +232,10 @@ def _pair_task(task) -> PairPoint:
     return pair_point(B, d0, **kw)
 
 
-def pair_sweep(B_values=(60.0, 195.0, 500.0), d_over_L_values=(1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0),
-               fit_from: float = 3.0, beads: int = 31, progress=None, mapper=None, **point_kw) -> PairSweep:
+def pair_sweep(B_values: Sequence[float] = (60.0, 195.0, 500.0),
+               d_over_L_values: Sequence[float] = (1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0), fit_from: float = 3.0,
+               beads: int = 31, progress: Callable[[PairPoint], None] | None = None,
+               mapper: Callable[..., Iterable[Any]] | None = None, **point_kw: Any) -> PairSweep:
     """Quasi-stationary Δv(d), Δ(d) of co-planar pairs for each B and initial d₀/L.
 
     Parameters

@@ -40,6 +40,7 @@ Classification of the noisy runs (stated in :class:`NoisyPoint`):
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -559,10 +560,10 @@ def _serial(func, items) -> list:
     return [func(x) for x in items]
 
 
-def sweep(B_values, D: float = 1e-6, base_seed: int = 1, t_max: float = 40000.0, quick: bool = False,
+def sweep(B_values: Sequence[float], D: float = 1e-6, base_seed: int = 1, t_max: float = 40000.0, quick: bool = False,
           refine: int = 4, stability_on: bool = True, transient_on: bool = True, noisy_on: bool = True,
           noisy_kwargs: dict | None = None, transient_kwargs: dict | None = None, helix_seeds: int = 1,
-          log=None, mapper=None) -> SweepResult:
+          log: Callable[[str], None] | None = None, mapper: Callable[..., list] | None = None) -> SweepResult:
     """Run (a) σ(B), (b) the planar transient and (c) the noisy run for every B.
 
     ``quick``: σ from :func:`quick_stability_point` instead of a full relaxation.

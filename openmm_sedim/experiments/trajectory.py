@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import time as _time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -58,7 +59,8 @@ class Trajectory:
         return mode_amplitudes(self.positions, self.beads, 7)
 
 
-def simulate(config: Config, t_end: float, interval: float, t_record: float = 0.0, stop=None) -> Trajectory:
+def simulate(config: Config, t_end: float, interval: float, t_record: float = 0.0,
+             stop: Callable[[SedimentationSimulation], str | None] | None = None) -> Trajectory:
     """Run ``config`` to ``t_end`` in memory, keeping frames every ``interval`` from ``t_record``.
 
     Parameters
