@@ -57,7 +57,7 @@ SWEEP = r"""
 import json, math, sys
 import numpy as np
 from openmm_sedim import SedimentationSimulation, build_model, config_from_dict
-from openmm_sedim.engine.linsolve import KrylovSolver
+from openmm_sedim.engine.linsolve import KrylovSolver, LinearSolveError
 N = int(sys.argv[1])
 cfg = config_from_dict({"model": {"beads": N, "field": 1000.0}, "hydrodynamics": {"method": "numba"},
                         "run": {"time": 1e4, "report_interval": 1e4}})
@@ -71,8 +71,11 @@ for reach in (1, 4, 8, 16):
     for g in (0.1, 1.0, 10.0, 100.0):
         k = KrylovSolver(reach=reach)
         k.factor(dyn, pos, g)
-        k.solve(rhs, 1e-8 * math.sqrt(float(np.mean(rhs ** 2))))
-        out[f"{reach},{g}"] = k.last_iterations
+        try:
+            k.solve(rhs, 1e-8 * math.sqrt(float(np.mean(rhs ** 2))))
+            out[f"{reach},{g}"] = k.last_iterations
+        except LinearSolveError:
+            out[f"{reach},{g}"] = -k.max_iter  # not converged within max_iter
 print(json.dumps(out))
 """
 
@@ -95,6 +98,7 @@ def main():
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--steps", type=int, default=12)
     ap.add_argument("--dense-max", type=int, default=1000, help="largest N for the dense direct path")
+    ap.add_argument("--sweep-only", action="store_true", help="only the iteration table")
     args = ap.parse_args()
     sizes = (250, 1000) if args.quick else (250, 500, 1000, 2000, 3000)
     import numba
@@ -105,7 +109,7 @@ def main():
     print(f"\none filament, B = 1000, ROS2 tol 1e-4, {args.steps} steps from straight + 1e-3 kick")
     print(f"{'N':>5s} {'solver':>7s} {'s/step':>8s} {'product ms':>10s} {'step/product':>12s} {'its/solve':>9s} "
           f"{'products/step':>13s} {'mean h':>7s} {'rej':>4s} {'peak MB':>8s} {'load':>5s}")
-    for N in sizes:
+    for N in () if args.sweep_only else sizes:
         for solver in ("krylov", "direct"):
             if solver == "direct" and N > args.dense_max:
                 continue
@@ -117,7 +121,8 @@ def main():
     print(f"\nGMRES iterations of one solve (I + g H K) x = v to a relative residual 1e-8, N = {N} (load {load:.1f})")
     print("reach \\ g " + " ".join(f"{g:>6g}" for g in (0.1, 1.0, 10.0, 100.0)))
     for reach in (1, 4, 8, 16):
-        print(f"{reach:9d} " + " ".join(f"{r[f'{reach},{g}']:6d}" for g in (0.1, 1.0, 10.0, 100.0)))
+        print(f"{reach:9d} " + " ".join(f"{r[f'{reach},{g}']:6d}" if r[f"{reach},{g}"] > 0 else f"{'>' + str(-r[f'{reach},{g}']):>6s}"
+                                      for g in (0.1, 1.0, 10.0, 100.0)))
 
 
 if __name__ == "__main__":

@@ -95,7 +95,7 @@ class IntegratorParams:
     tolerance: float = _p(1e-4, "rosenbrock: local error tolerance per bead coordinate [b]", 0.0, 1.0, lo_open=True)
     dt_min: float = _p(1e-7, "rosenbrock: smallest step before the run is stopped [γ₀b³/κ]", 0.0, 1e6, lo_open=True)
     dt_max: float = _p(100.0, "rosenbrock: largest step [γ₀b³/κ]", 0.0, 1e6, lo_open=True)
-    scheme: RosenbrockScheme = _p("ros2", "rosenbrock: the Rosenbrock-W pair: ros2 (2 stages, order 2, embedded order 1) or ros34pw2 (4 stages, order 3 for any W, embedded order 2; Rang & Angermann 2005)", choices=get_args(RosenbrockScheme))
+    scheme: RosenbrockScheme = _p("ros2", "rosenbrock: the Rosenbrock-W pair: ros2 (2 stages, order 2, embedded order 1) or ros34pw2 (4 stages, order 3 for any W, embedded order 2; Rang & Angermann 2005; fewer steps, but a larger transient error at the same tolerance: see the README's performance table)", choices=get_args(RosenbrockScheme))
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,187 @@
+#!/usr/bin/env python
+"""Work–precision of the transient: error of χ₂,z(t) against wall time, per integrator.
+
+One filament (N = 31, RPY) from straight plus a seeded weak kick (1e-4 b), at
+B = 1000 and B = 3000.  The error of a run is max over the report times t ≤ T
+(every ``--interval``) of |χ₂,z(t) − χ₂,z,ref(t)|; the reference is ROS34PW2 at
+tolerance 1e-10, checked against ``solve_ivp`` Radau at rtol 1e-10 (printed).
+Runs, all on one thread (BLAS, OpenMM, numba pinned before import):
+
+* explicit Euler at fixed dt (``--euler-dt``; its frames are step boundaries);
+* each Rosenbrock-W scheme of the package (ros2, ros34pw2) at tolerances
+  1e-2 … 1e-8, frames by its dense output;
+* ``scipy.integrate.solve_ivp`` with ``Radau`` and ``BDF`` given the same
+  Jacobian information as the package's integrators (``jac = −H K``, the analytic
+  bonded Hessian times the mobility), ``rtol`` 1e-2 … 1e-8 and ``atol = rtol``
+  (positions are O(10) b), frames by ``t_eval``: what a user who writes this with SciPy would pick.
+
+Prints a table (wall, steps, error) and, per B, the wall time of each method
+interpolated in log–log at an error of 1e-4 with the ratios of the package's
+default (ros2) to the faster of Radau/BDF and to Euler; writes
+``work_precision.csv`` and ``work_precision.png`` under ``--out``.  The load
+average is printed with every line (the machine is shared).
+
+    python scripts/bench_work_precision.py                     # T = 2000 (long: Euler dominates)
+    python scripts/bench_work_precision.py --t-max 500 --quick # minutes
+"""
+
+import os
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OPENMM_CPU_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ[_v] = "1"
+
+import argparse  # noqa: E402
+import csv  # noqa: E402
+import math  # noqa: E402
+import platform  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+from scipy.integrate import solve_ivp  # noqa: E402
+
+from openmm_sedim import SedimentationSimulation, build_model, config_from_dict  # noqa: E402
+from openmm_sedim.engine.integrators import ExplicitEuler, RosenbrockW  # noqa: E402
+from openmm_sedim.model.modes import mode_amplitudes  # noqa: E402
+
+N = 31
+
+
+class Frames:
+    """Time-triggered reporter that keeps χ₂,z of every frame."""
+
+    def __init__(self, interval):
+        self.time_interval = interval
+        self.chi = []
+
+    def report(self, simulation, state):
+        self.chi.append(float(mode_amplitudes(simulation.positions, N)[0, 2, 2]))
+
+
+def simulation(B, integrator):
+    cfg = config_from_dict({"model": {"beads": N, "field": B}, "run": {"time": 1e4, "report_interval": 1e4}})
+    sim = SedimentationSimulation(build_model(cfg), integrator=integrator)
+    sim.positions = sim.positions + 1e-4 * np.random.default_rng(1).standard_normal(sim.positions.shape)
+    return sim
+
+
+def run_package(B, integrator, T, interval):
+    sim = simulation(B, integrator)
+    rec = Frames(interval)
+    sim.reporters.append(rec)
+    sim.report_now()
+    t = time.perf_counter()
+    sim.run_until(T)
+    return time.perf_counter() - t, sim.currentStep, np.array(rec.chi)
+
+
+def run_scipy(B, method, rtol, T, interval):
+    sim = simulation(B, None)
+    dyn, y0 = sim.dynamics, sim.positions.ravel().copy()
+
+    def f(t, y):
+        return dyn.velocity(y.reshape(-1, 3)).ravel()
+
+    def jac(t, y):
+        p = y.reshape(-1, 3)
+        return -dyn.filament_mobility(p, 0) @ dyn.stiffness(p, 0)
+
+    times = np.arange(0.0, T + 1e-9, interval)
+    t = time.perf_counter()
+    sol = solve_ivp(f, (0.0, T), y0, method=method, rtol=rtol, atol=rtol, jac=jac, t_eval=times)
+    wall = time.perf_counter() - t
+    if not sol.success:
+        return wall, int(sol.nfev), None
+    chi = np.array([mode_amplitudes(y.reshape(-1, 3), N)[0, 2, 2] for y in sol.y.T])
+    return wall, int(sol.t.size and sol.nfev), chi
+
+
+def at_error(points, target):
+    """Wall time at ``target`` error by log–log interpolation between the bracketing runs, or None."""
+    pts = sorted((e, w) for w, e in points if e is not None and e > 0)
+    for (e0, w0), (e1, w1) in zip(pts, pts[1:]):
+        if e0 <= target <= e1:
+            s = (math.log(target) - math.log(e0)) / (math.log(e1) - math.log(e0))
+            return math.exp(math.log(w0) + s * (math.log(w1) - math.log(w0)))
+    return None
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
+    ap.add_argument("--t-max", type=float, default=2000.0)
+    ap.add_argument("--interval", type=float, default=10.0)
+    ap.add_argument("--fields", type=float, nargs="+", default=[1000.0, 3000.0])
+    ap.add_argument("--euler-dt", type=float, nargs="+", default=[0.016, 0.008])
+    ap.add_argument("--quick", action="store_true", help="tolerances 1e-2, 1e-4, 1e-6 only; one Euler dt")
+    ap.add_argument("--out", type=Path, default=Path("runs/bench_work_precision"))
+    args = ap.parse_args()
+    T, iv = args.t_max, args.interval
+    tols = [1e-2, 1e-4, 1e-6] if args.quick else [1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8]
+    euler = args.euler_dt[:1] if args.quick else args.euler_dt
+    import numba
+    import openmm
+    import scipy
+    print(f"# {platform.node()} {platform.machine()}, {os.cpu_count()} CPUs; python {platform.python_version()}, "
+          f"numpy {np.__version__}, scipy {scipy.__version__}, numba {numba.__version__}, openmm {openmm.__version__}; "
+          f"one thread")
+    args.out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for B in args.fields:
+        _, _, ref = run_package(B, RosenbrockW(0.01, 1e-10, scheme="ros34pw2"), T, iv)
+        _, _, chk = run_scipy(B, "Radau", 1e-10, T, iv)
+        print(f"\nB = {B:g}, t <= {T:g}, frames every {iv:g}: reference ros34pw2 tol 1e-10 vs Radau rtol 1e-10: "
+              f"max |d chi2z| = {np.max(np.abs(ref - chk)):.1e} (max |chi2z| = {np.max(np.abs(ref)):.3g})")
+        print(f"{'method':>10s} {'setting':>9s} {'wall s':>8s} {'steps/nfev':>10s} {'max err':>9s} {'load':>5s}")
+        runs = [("euler", dt, lambda dt=dt: run_package(B, ExplicitEuler(dt), T, iv)) for dt in euler]
+        for scheme in ("ros2", "ros34pw2"):
+            runs += [(scheme, tol, lambda s=scheme, tol=tol: run_package(B, RosenbrockW(0.01, tol, scheme=s), T, iv))
+                     for tol in tols]
+        for method in ("Radau", "BDF"):
+            runs += [(method, tol, lambda m=method, tol=tol: run_scipy(B, m, tol, T, iv)) for tol in tols]
+        for name, setting, fn in runs:
+            load = os.getloadavg()[0]
+            wall, steps, chi = fn()
+            err = None if chi is None or len(chi) != len(ref) else float(np.max(np.abs(chi - ref)))
+            load = (load + os.getloadavg()[0]) / 2
+            rows.append({"B": B, "method": name, "setting": setting, "wall_s": wall, "steps": steps, "max_err": err,
+                         "load": load})
+            print(f"{name:>10s} {setting:9.0e} {wall:8.2f} {steps:10d} {err if err is not None else float('nan'):9.1e} "
+                  f"{load:5.1f}", flush=True)
+        at = {m: at_error([(r["wall_s"], r["max_err"]) for r in rows if r["B"] == B and r["method"] == m], 1e-4)
+              for m in ("ros2", "ros34pw2", "Radau", "BDF")}
+        eul = [r for r in rows if r["B"] == B and r["method"] == "euler" and r["max_err"] is not None]
+        print("wall at an error of 1e-4: " + ", ".join(f"{m} {w:.2f} s" if w else f"{m} not bracketed"
+                                                      for m, w in at.items()))
+        sp = [w for w in (at["Radau"], at["BDF"]) if w]
+        if at["ros2"] and sp:
+            print(f"ros2 vs the faster of Radau/BDF: {min(sp) / at['ros2']:.1f}x")
+        if at["ros2"] and eul:
+            best = min(eul, key=lambda r: r["wall_s"])
+            print(f"ros2 vs Euler dt = {best['setting']:g} (error {best['max_err']:.1e}): {best['wall_s'] / at['ros2']:.0f}x")
+    with open(args.out / "work_precision.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(args.fields), figsize=(5.5 * len(args.fields), 4.2), squeeze=False)
+    for ax, B in zip(axes[0], args.fields):
+        for m, style in (("euler", "ks"), ("ros2", "o-"), ("ros34pw2", "^-"), ("Radau", "s--"), ("BDF", "d--")):
+            pts = [(r["wall_s"], r["max_err"]) for r in rows if r["B"] == B and r["method"] == m and r["max_err"]]
+            if pts:
+                ax.loglog(*zip(*pts), style, label=m)
+        ax.axhline(1e-4, color="0.7", lw=0.8)
+        ax.set_xlabel("wall time [s]")
+        ax.set_ylabel(r"max$_{t\leq %g}$ |$\chi_{2,z}-\chi_{2,z}^{ref}$|" % T)
+        ax.set_title(f"B = {B:g}, N = {N}")
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(args.out / "work_precision.png", dpi=120)
+    print(f"\nwrote {args.out / 'work_precision.csv'} and {args.out / 'work_precision.png'}")
+
+
+if __name__ == "__main__":
+    main()
