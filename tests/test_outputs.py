@@ -298,3 +298,13 @@ def test_force_clears_earlier_runs_and_analyses(tmp_path, capsys):
     capsys.readouterr()
     assert listing() == {"config.toml", "topology.pdb", "trajectory.dcd",
                                                "trajectory.h5md", "checkpoint.npz"}
+
+
+def test_dcd_only_analyze_prints_only_its_summary(real_run, tmp_path, capfd):
+    """mdtraj's C DCD reader prints 'dcdplugin) ...' lines on file descriptor 1; analyze
+    silences them so that its stdout is the summary alone."""
+    d = _copy_run(real_run, tmp_path / "dcd", ["trajectory.dcd", "topology.pdb"])
+    assert cli.main(["analyze", str(d), "--no-plots"]) == 0
+    out, err = capfd.readouterr()
+    assert "dcdplugin" not in out and "dcdplugin" not in err
+    assert out.splitlines()[0].startswith(f"{d / 'trajectory.dcd'}: {FRAMES} frames")

@@ -8,6 +8,7 @@ None, ``time`` is the frame index and the analysis computes no velocities or rat
 """
 
 from __future__ import annotations
+import contextlib
 import os
 import struct
 import sys
@@ -105,11 +106,35 @@ def _read_config(run_dir: Path) -> dict:
         raise ConfigError(key="RUN_DIR", message=f"cannot read {cfg}: {exc}") from None
 
 
+@contextlib.contextmanager
+def _quiet_stdout_fd():
+    """Silence file descriptor 1 for a moment: mdtraj's C DCD plugin prints "dcdplugin) ..."
+    lines there (through C's buffered stdout), which would end up in ``analyze``'s summary."""
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL(None)
+        sys.stdout.flush()
+        saved = os.dup(1)
+    except (AttributeError, OSError, ValueError):  # no C library or no fd 1: leave it
+        yield
+        return
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            yield
+    finally:
+        libc.fflush(None)  # what the C code buffered goes to /dev/null, not to the restored fd
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
 def _load_dcd(dcd: Path, pdb: Path, run_dir: Path) -> RunData:
     import mdtraj
 
     try:
-        traj = mdtraj.load(str(dcd), top=str(pdb))
+        with _quiet_stdout_fd():
+            traj = mdtraj.load(str(dcd), top=str(pdb))
     except Exception as exc:  # mdtraj raises assorted types for bad files
         raise ConfigError(key="RUN_DIR", message=f"cannot read {dcd} with {pdb}: {exc}") from None
     # mdtraj converts the DCD's Å to nm; the engine labels b as nm, so xyz is in b.
