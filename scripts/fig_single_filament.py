@@ -49,7 +49,7 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--t-max", type=float, default=None, help="longest noisy run (default 40000; --quick 3000)")
     p.add_argument("--refine", type=int, default=None, help="bisection steps for B2* (default 4; --quick 0)")
     p.add_argument("--helix-seeds", type=int, default=None,
-                   help="seeds per rotating B for the helix fit, combined with their spread (default 4; --quick 1)")
+                   help="seeds per rotating B for the helix fit, combined with their spread (default 3; --quick 1)")
     p.add_argument("--out", default="runs/fig_single_filament", help="output folder (default runs/fig_single_filament)")
     p.add_argument("--quick", action="store_true",
                    help="3 B values, short runs, sigma at the end of a short transient (smoke test, < 60 s)")
@@ -234,7 +234,7 @@ def main(argv: list[str] | None = None) -> int:
     B = a.B if a.B is not None else (QUICK_B if a.quick else DEFAULT_B)
     t_max = a.t_max if a.t_max is not None else (3000.0 if a.quick else 40000.0)
     refine = a.refine if a.refine is not None else (0 if a.quick else 4)
-    helix_seeds = a.helix_seeds if a.helix_seeds is not None else (1 if a.quick else 4)
+    helix_seeds = a.helix_seeds if a.helix_seeds is not None else (1 if a.quick else 3)
     nk = {"t_min": min(2000.0, t_max), "chunk": 1000.0} if a.quick else {}
     tk = {"T": 600.0, "frames": 120} if a.quick else {}
     prov = provenance(__file__, argv)
