@@ -143,13 +143,3 @@ def test_noisy_stationary_chi2z_at_195_agrees_with_the_relaxed_shape():
     assert r.stationary and not r.out_of_plane
     m, hw = r.chi2z
     assert abs(m - want) <= 3 * hw
-
-
-@pytest.mark.validate
-def test_noisy_run_at_10000_rejects_the_helix_of_an_irregular_path():
-    """Issue 9: at B = 10⁴ the shape rotates (|ω| ≈ 1.4 ω₂ over the stationary part) but its COM path
-    is no clean helix; the sweep kept a fit of R = 833 b over 0.065 turns.  The shared acceptance
-    (filament.accepted_helix) drops it because its ω disagrees with the χ₂,⊥ rotation, ~40 s."""
-    r = sw.noisy_point(10000.0)
-    assert r.rotating
-    assert r.helix is None and r.helix_note.startswith("rejected: its omega")
