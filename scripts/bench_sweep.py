@@ -10,10 +10,13 @@ three ways, in one run, every thread pinned to one (BLAS, numba, OpenMM):
 3. the engine on a LocalCluster of one worker per core (``--workers`` to override).
 
 Reports the throughput ratio (2)/(3) (target ≥ 1.8 on 2 cores), the per-point overhead
-of the engine (1 worker) against the plain loop (target ≤ 5 % for points of ≥ 10 s), the
-cluster start-up times, and checks that the three give the same table.  The cluster
-start-up and the first task of each worker (imports) are timed apart from the sweep: a
-warm-up task runs on every worker before the clock starts.  Prints the load average
+of the engine (1 worker) against the plain loop in wall time (target ≤ 5 % for points of
+≥ 10 s) and in CPU seconds of every process involved (client, scheduler, workers: a measure
+that other load on a shared machine does not inflate), the cluster start-up times, and
+checks that the three give the same table.  The cluster
+start-up and the first task of each worker (imports, initialisation) are timed apart
+from the sweep: short warm-up points run on the workers (and one in the loop's process)
+before the clock starts.  Prints the load average
 before and after: on a shared machine the ratio is depressed by other work.
 
     python scripts/bench_sweep.py                      # 16 points of ~10 s, ~8 min on 2 idle cores
@@ -35,6 +38,8 @@ import tempfile  # noqa: E402
 import time  # noqa: E402
 
 import numpy as np  # noqa: E402
+import pandas  # noqa: E402,F401  (imported here, once: the engine's table, not a per-point cost)
+import pyarrow.parquet  # noqa: E402,F401
 
 from openmm_sedim.app.sweep import cpu_count, map_points, run_point, run_sweep, sweep_client  # noqa: E402
 from openmm_sedim.app.sweep_spec import sweep_from_dict  # noqa: E402
@@ -64,11 +69,9 @@ def _tasks(spec, out):
              "record": spec.record, "plots": spec.plots, "keep": spec.keep, "fresh": False} for p in spec.points]
 
 
-def _warm(_):
-    """First task of a worker: the imports a point needs."""
-    import openmm_sedim.analysis.pipeline  # noqa: F401
-    import openmm_sedim.app.runner  # noqa: F401
-
+def _warm(task):
+    """A short point, as the loop's warm-up: imports, numba and OpenMM initialisation of the worker."""
+    run_point(task)
     return os.getpid()
 
 
@@ -79,15 +82,24 @@ def _loadavg() -> str:
         return "n/a"
 
 
+def _cpu_seconds():
+    """CPU time (user + system) of the calling process so far [s]."""
+    t = os.times()
+    return t.user + t.system
+
+
 def _engine(spec, root, workers, log):
     t0 = time.perf_counter()
     with sweep_client(workers=workers, log=log, dashboard_address=":0") as c:
         t_start = time.perf_counter() - t0
-        pids = set(map_points(_warm, range(4 * workers), client=c))
+        warm = _tasks(_spec(2 * workers, 100.0), os.path.join(root, f"warm{workers}"))
+        pids = set(map_points(_warm, warm, client=c))
+        cpu0 = _cpu_seconds() + sum(c.run(_cpu_seconds).values())
         t0 = time.perf_counter()
         df = run_sweep(spec, os.path.join(root, f"engine{workers}"), client=c, progress=False, log=log)
         wall = time.perf_counter() - t0
-    return df, wall, t_start, len(pids)
+        cpu = _cpu_seconds() + sum(c.run(_cpu_seconds).values()) - cpu0  # client + scheduler + workers
+    return df, wall, t_start, len(pids), cpu
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -102,15 +114,15 @@ def main(argv: list[str] | None = None) -> int:
         # 1. plain loop, after one warm-up point (imports, caches)
         warm = _tasks(_spec(1, 100.0), os.path.join(root, "warm"))
         run_point(warm[0])
-        t0 = time.perf_counter()
+        t0, cpu0 = time.perf_counter(), _cpu_seconds()
         loop = [run_point(t) for t in _tasks(spec, os.path.join(root, "loop"))]
-        t_loop = time.perf_counter() - t0
+        t_loop, cpu_loop = time.perf_counter() - t0, _cpu_seconds() - cpu0
         per_point = np.array([r["wall_s"] for r in loop])
         log(f"plain loop: {len(loop)} points in {t_loop:.1f} s (per point {per_point.mean():.2f} s, "
             f"min {per_point.min():.2f}, max {per_point.max():.2f})")
         # 2. one worker, 3. one worker per core
-        df1, t1, s1, _ = _engine(spec, root, 1, log)
-        dfn, tn, sn, nw = _engine(spec, root, n_par, log)
+        df1, t1, s1, _, cpu1 = _engine(spec, root, 1, log)
+        dfn, tn, sn, nw, cpun = _engine(spec, root, n_par, log)
     finally:
         shutil.rmtree(root, ignore_errors=True)
     load1 = _loadavg()
@@ -124,7 +136,9 @@ def main(argv: list[str] | None = None) -> int:
         "points": a.points, "sim_time_per_point": a.time, "cores": cpu_count(), "parallel_workers": n_par,
         "mean_point_s": float(per_point.mean()), "loop_s": t_loop, "engine_1_worker_s": t1,
         f"engine_{n_par}_workers_s": tn, "throughput_ratio": ratio, "overhead_per_point": overhead,
-        "overhead_per_point_s": (t1 - t_loop) / a.points, "cluster_start_1_s": s1, f"cluster_start_{n_par}_s": sn,
+        "overhead_per_point_s": (t1 - t_loop) / a.points, "cpu_loop_s": cpu_loop, "cpu_engine_1_worker_s": cpu1,
+        f"cpu_engine_{n_par}_workers_s": cpun, "cpu_overhead_1_worker": (cpu1 - cpu_loop) / cpu_loop,
+        f"cpu_overhead_{n_par}_workers": (cpun - cpu_loop) / cpu_loop, "cluster_start_1_s": s1, f"cluster_start_{n_par}_s": sn,
         "workers_seen": nw, "same_results": bool(same), "loadavg_before": load0, "loadavg_after": load1,
         "command": provenance(__file__, argv),
     }
@@ -137,6 +151,9 @@ def main(argv: list[str] | None = None) -> int:
           f"({(t1 - t_loop) / a.points:+.2f} s per point; target <= 5 % for points >= 10 s); cluster start {s1:.1f} s")
     print(f"engine, {n_par} workers     {tn:8.1f} s   throughput ratio {ratio:.2f}x (target >= 1.8x on 2 cores); "
           f"cluster start {sn:.1f} s")
+    print(f"CPU seconds (user + system of every process of the run; insensitive to other load): loop {cpu_loop:.1f}, "
+          f"engine 1 worker {cpu1:.1f} ({100 * (cpu1 - cpu_loop) / cpu_loop:+.1f} %), "
+          f"{n_par} workers {cpun:.1f} ({100 * (cpun - cpu_loop) / cpu_loop:+.1f} %)")
     print(f"same table from all three: {same}")
     print(f"load average (1, 5, 15 min) before: {load0}; after: {load1}")
     return 0

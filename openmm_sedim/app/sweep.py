@@ -118,7 +118,11 @@ def sweep_client(client=None, workers: int | None = None, threads_per_worker: in
                                dashboard_address=dashboard_address, silence_logs=logging.ERROR, death_timeout=60)
         c = Client(cluster)
     try:
-        dash = c.dashboard_link if "dashboard" in cluster.scheduler.services else "not running (install bokeh)"
+        dash = c.dashboard_link if "dashboard" in cluster.scheduler.services else "off"
+        try:
+            import bokeh  # noqa: F401  (the dashboard's pages need it)
+        except ImportError:
+            dash += " (its pages need bokeh: pip install bokeh)"
         log(f"sweep: LocalCluster of {n} worker process(es), one point at a time, {threads_per_worker} thread(s) each; "
             f"dashboard {dash}")
         yield c
