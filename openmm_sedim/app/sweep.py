@@ -62,6 +62,15 @@ PROVENANCE_COLUMNS = ("host", "pid", "worker", "started", "wall_s", "resumed", "
 #: Files a finished point keeps with keep = "summary".
 SUMMARY_FILES = ("config.toml", RECORD)
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS", "OPENMM_CPU_THREADS")
+#: Dask settings of a local cluster: its points run for seconds to hours, so the statistical
+#: profiler (a stack sample every 10 ms) and the 20 ms event-loop tick, 0.5 s system monitor and
+#: 0.1 s memory monitor only cost CPU (measured: 0.73 → 0.19 CPU-s beside a 10 CPU-s task).
+QUIET_DASK = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.worker.memory.monitor-interval": "1s",
+}
 
 
 def _stderr(msg: str) -> None:
@@ -113,8 +122,10 @@ def sweep_client(client=None, workers: int | None = None, threads_per_worker: in
             c.close()
         return
     n = workers if workers is not None else max(1, cpu_count() // threads_per_worker)
-    with dask.config.set({"distributed.scheduler.worker-saturation": 1.0}):
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, env=worker_env(threads_per_worker),
+    env = dict(worker_env(threads_per_worker))
+    env.update({"DASK_" + k.upper().replace(".", "__").replace("-", "_"): str(v) for k, v in QUIET_DASK.items()})
+    with dask.config.set({"distributed.scheduler.worker-saturation": 1.0, **QUIET_DASK}):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, env=env,
                                dashboard_address=dashboard_address, silence_logs=logging.ERROR, death_timeout=60)
         c = Client(cluster)
     try:
