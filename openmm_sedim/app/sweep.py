@@ -31,6 +31,7 @@ on a cluster).
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import datetime as _dt
 import json
 import logging
@@ -130,9 +131,7 @@ def sweep_client(client=None, workers: int | None = None, threads_per_worker: in
         c = Client(cluster)
     try:
         dash = c.dashboard_link if "dashboard" in cluster.scheduler.services else "off"
-        try:
-            import bokeh  # noqa: F401  (the dashboard's pages need it)
-        except ImportError:
+        if importlib.util.find_spec("bokeh") is None:  # the dashboard's pages need it
             dash += " (its pages need bokeh: pip install bokeh)"
         log(f"sweep: LocalCluster of {n} worker process(es), one point at a time, {threads_per_worker} thread(s) each; "
             f"dashboard {dash}")
