@@ -1,4 +1,4 @@
-"""Command line: ``openmm-sedim run | analyze | sweep | presets | bifurcation``.
+"""Command line: ``openmm-sedim run | analyze | sweep | presets | bifurcation | reproduce``.
 
 Only wiring: every piece of work is a library call.  Exit codes: 0 success,
 1 an I/O error of the system (disk full, ...), 2 bad input (the message names
@@ -62,6 +62,11 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--mobility", choices=("rpy", "oseen"), default="rpy", help="mobility tensor (default rpy)")
     b.add_argument("--radius", type=float, default=None, help="hydrodynamic bead radius a [b] (hydrodynamics.radius; default b/2)")
     b.add_argument("--B-max", type=float, default=1e4, dest="B_max", help="largest field strength (default 1e4)")
+    rp = sub.add_parser("reproduce", help="run every experiment of the paper and write DIR/REPORT.md and DIR/report.json")
+    rp.add_argument("--out", required=True, help="report directory (REPORT.md, report.json, figures/)")
+    rp.add_argument("--quick", action="store_true", help="coarse grids and short runs (minutes), the same code paths")
+    add_cluster_arguments(rp)
+    rp.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
 
 
@@ -172,6 +177,20 @@ def cmd_bifurcation(args) -> int:
     return EXIT_OK
 
 
+def cmd_reproduce(args) -> int:
+    from openmm_sedim.app.reproduce import check_out, reproduce
+    from openmm_sedim.app.sweep import client_mapper, sweep_client
+
+    def log(m):
+        print(m, file=sys.stderr, flush=True)
+
+    check_out(args.out)
+    with sweep_client(None, args.workers, args.threads_per_worker, args.scheduler, log=log) as client:
+        rep = reproduce(args.out, quick=args.quick, mapper=client_mapper(client, progress=not args.no_progress), log=log)
+    print(f"{os.path.join(args.out, 'REPORT.md')}: B1* = {rep['B1_star']}, B2* = {rep['B2_star']}, {rep['wall_s']:.0f} s")
+    return EXIT_OK
+
+
 def main(argv=None) -> int:
     from openmm_sedim.engine.simulation import StopRequested
 
@@ -184,7 +203,7 @@ def main(argv=None) -> int:
         parser.print_help(sys.stderr)
         return EXIT_USAGE
     handler = {"run": cmd_run, "analyze": cmd_analyze, "sweep": cmd_sweep, "presets": cmd_presets,
-               "bifurcation": cmd_bifurcation}[args.command]
+               "bifurcation": cmd_bifurcation, "reproduce": cmd_reproduce}[args.command]
     try:
         return handler(args)
     except ConfigError as exc:

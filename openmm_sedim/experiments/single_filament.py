@@ -199,9 +199,12 @@ class TransientPoint:
 
 
 def transient_point(B: float, T: float = 1500.0, frames: int = 300, beads: int = 31,
-                    mobility: Mobility = "rpy") -> TransientPoint:
-    """Run the planar transient from straight (no noise, tolerance 1e-6) to T; 3–8 s per B."""
-    times, P = stability.planar_transient(B, T, frames, beads, mobility)
+                    mobility: Mobility = "rpy", overrides: dict | None = None) -> TransientPoint:
+    """Run the planar transient from straight (no noise, tolerance 1e-6) to T; 3–8 s per B.
+
+    ``overrides``: further config keys (:func:`openmm_sedim.experiments.stability.single_filament_config`).
+    """
+    times, P = stability.planar_transient(B, T, frames, beads, mobility, overrides=overrides)
     chi = mode_amplitudes(P, beads)[:, 0]  # (T, 7, 3)
     c4 = chi[:, 4, 2]
     w = central_curvature(P, beads)

@@ -60,6 +60,8 @@ __all__ = [
     "mode_mobility",
     "delta_v_far_field",
     "delta_v_full",
+    "NORMALISATIONS",
+    "appendix_delta_v",
     "fit_power_law",
     "common_prefactor",
     "FIXED_SHAPE_COLUMNS",
@@ -294,6 +296,65 @@ def delta_v_full(
     rates = bending_rates(5, L, kappa)
     dv = np.einsum("nij,n,nj->i", H21 - H12, rates, lower) / math.sqrt(L)
     return float(dv[2])
+
+
+#: Eigenfunction normalisations accepted by :func:`appendix_delta_v`.
+NORMALISATIONS = ("s", "x")
+
+
+def appendix_delta_v(chi2z, d, L: float, chi4z=0.0, *, normalisation: str = "s", n_modes: int = 5,
+                     n_quad: int = 48, kappa: float = KAPPA, eta: float = VISCOSITY) -> float:
+    """The last equation of the paper's appendix B evaluated exactly as printed.
+
+        Δv = (3/4) (L²/d²) Σ_{n≥1} (1/τₙ) (χₙ/√L) ∫∫_{−1/2}^{1/2} dx dx' φₙ(x) [Ξ(x, x')·Δr_cm/d] φ₀(x'),
+        Ξ(x, x') = Σ_{m≥1} χₘ (φₘ(x) − φₘ(x')),   x = s/L,   γ = 3πη,   γ/τₙ = κζₙ⁴,
+
+    for two identical shapes r(s) = s eₓ + χ₂,z φ₂ e_z + χ₄,z φ₄ e_z stacked along z
+    (Δr_cm = d ẑ, so Ξ·Δr_cm/d = Ξ_z).  The
+    double integral is done by Gauss–Legendre quadrature, not by orthogonality.  n = 1
+    adds nothing: the rotation mode carries no bending force (1/τ₁ = 0 here; the paper's
+    τ₁ = γL³/24k_BT is a thermal rotational time) and has no z component.
+
+    ``normalisation`` says what φ and χ mean after the substitution x = s/L (the
+    appendix does not say; the amplitudes χ are taken in the same normalisation as the φ):
+
+    * ``"s"``: φₙ(x) is the s-normalised function at s = Lx (∫ φₙ² ds = 1, the printed
+      1/√L prefactors) and χₙ = ∫ r φₙ ds.  This equals :func:`delta_v_far_field` with the
+      scalar kernel: the printed L² is exactly the Jacobian of the substitution.
+    * ``"x"``: φₙ(x) normalised on x (∫ φₙ² dx = 1, i.e. √L × the s function at s = Lx)
+      and χₙ = ∫ r φₙ dx = χₙ^(s)/√L.  For the same physical shape the printed formula then
+      gives √L × the ``"s"`` value (it is not invariant: its prefactors belong to "s").
+
+    Parameters
+    ----------
+    chi2z, chi4z : float  amplitudes of the shape in the named normalisation [b^(3/2) for "s", b for "x"]
+    d : float  centroid separation [b];  L : float  contour length [b]
+    normalisation : {"s", "x"}
+    n_modes, n_quad : int  modes n = 0 … n_modes − 1; quadrature nodes per integral
+    kappa, eta : float  [κ], [γ₀/b]
+
+    Returns
+    -------
+    float [κ/(γ₀ b²)], Δv = v_z(lower) − v_z(upper) (> 0: attraction).
+    """
+    if normalisation not in NORMALISATIONS:
+        raise ValueError(f"normalisation: unknown normalisation {normalisation!r}; allowed: {', '.join(NORMALISATIONS)}")
+    d = _positive(d, "d")
+    L = _positive(L, "L")
+    kappa = _positive(kappa, "kappa")
+    eta = _positive(eta, "eta")
+    x, w = _quadrature(1.0, n_quad)  # Gauss–Legendre nodes and weights on x ∈ [−1/2, 1/2]
+    scale = math.sqrt(L) if normalisation == "x" else 1.0  # φ(x) = scale · φ^(s)(Lx)
+    phi = np.stack([scale * eigenfunction(n, L * x, L) for n in range(int(n_modes))])  # (n, q)
+    chi_z = np.zeros(int(n_modes))
+    chi_z[2] = float(chi2z)
+    if n_modes > 4:
+        chi_z[4] = float(chi4z)
+    gamma = 3.0 * math.pi * eta
+    inv_tau = bending_rates(int(n_modes), L, kappa) / gamma
+    xi_z = np.einsum("m,mq->q", chi_z[1:], phi[1:])[:, None] - np.einsum("m,mp->p", chi_z[1:], phi[1:])[None, :]  # Ξ_z(x, x')
+    integral = np.einsum("nq,q,qp,p,p->n", phi, w, xi_z, w, phi[0])  # ∫∫ φₙ(x) (Ξ·Δr_cm/d) φ₀(x'), Δr_cm = d ẑ
+    return float(0.75 * L * L / (d * d) * np.sum(inv_tau * chi_z / math.sqrt(L) * integral))
 
 
 def fit_power_law(x, y, x_min: float | None = None):
