@@ -408,7 +408,8 @@ def reproduce(out, quick: bool = False, grid: Grid | None = None, mapper=None, l
     ``mapper(func, items) -> list`` runs the points (default :func:`serial_mapper`; the CLI
     passes a Dask mapper).  Returns the report dict (the content of report.json).
     """
-    from openmm_sedim.io.fileio import git_revision, package_version, write_text_atomic
+    from openmm_sedim._version import package_version
+    from openmm_sedim.io.fileio import git_revision, write_text_atomic
 
     grid = grid or (QUICK if quick else FULL)
     check_grid(grid)

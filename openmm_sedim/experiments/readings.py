@@ -32,6 +32,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from openmm_sedim.config.params import Mobility
 from openmm_sedim.experiments import stability
 from openmm_sedim.experiments.single_filament import transient_point
 
@@ -58,7 +59,7 @@ class Reading:
 
     name: str = "baseline"
     beads: int = 31
-    mobility: str = "rpy"
+    mobility: Mobility = "rpy"
     radius: float = 0.5
     bond_stiffness: float = 100.0
     bending_form: str = "harmonic"
@@ -82,7 +83,7 @@ class Reading:
         return asdict(self)
 
 
-#: The project's model (CONVENTIONS.md): N = 31, RPY with a = b/2, k_b = 100, eq. 2 bending.
+#: The project's model (docs/conventions.md): N = 31, RPY with a = b/2, k_b = 100, eq. 2 bending.
 BASELINE = Reading()
 
 
