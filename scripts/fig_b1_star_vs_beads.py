@@ -22,8 +22,8 @@ from openmm_sedim.io.fileio import atomic_path, provenance
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--beads", type=int, nargs="+", default=[11, 21, 31, 41, 61, 81, 101],
-                   help="bead numbers N (default 11 21 31 41 61 81 101)")
+    p.add_argument("--beads", type=int, nargs="+", default=[11, 21, 31],
+                   help="bead numbers N (default 11 21 31; from N = 41 the start at small B is slow: ~1 min of CPU to reach B = 300)")
     p.add_argument("--mobility", choices=("rpy", "oseen"), default="rpy", help="mobility (default rpy)")
     p.add_argument("--B-max", type=float, default=1e5, dest="B_max", help="give up above this B (default 1e5)")
     p.add_argument("--out", default="runs/fig_b1_star", help="output folder (default runs/fig_b1_star)")

@@ -105,8 +105,18 @@ class Diagram:
 
 def planar_branch(problem: RelativeEquilibriumProblem, continuation: Continuation, B_start: float, B_max: float,
                   stop=None, log=None) -> Branch:
-    """The planar branch from a nearly straight chain at ``B_start`` up to ``B_max``."""
-    re = problem.solve(problem.straight(B_start), B_start)
+    """The planar branch from a nearly straight chain at ``B_start`` up to ``B_max``.
+
+    The first state is reached by Newton from the straight chain at B = 1 and natural
+    steps of ×√10 up to ``B_start`` (from straight directly, Newton fails at B = 10 for
+    N = 21), keeping the end-swap symmetry of the planar branch (see
+    :meth:`RelativeEquilibriumProblem.solve`).
+    """
+    B = min(1.0, B_start)
+    re = problem.solve(problem.straight(B), B, symmetric=True)
+    while B < B_start:
+        B = min(B * math.sqrt(10.0), B_start)
+        re = problem.solve(problem.pack(re.positions, re.V, re.omega), B, symmetric=True)
     u = problem.pack(re.positions, re.V, re.omega)
     up = np.zeros(problem.size + 1)
     up[-1] = 1.0

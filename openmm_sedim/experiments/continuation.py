@@ -63,20 +63,22 @@ class NewtonResult:
 
 
 def newton(fun, jac, x0, tol: float, maxiter: int = 20, halvings: int = 6, J0=None,
-           chord_iterations: int = 12) -> NewtonResult:
+           chord_iterations: int = 12, project=None) -> NewtonResult:
     """Newton's method; converged when ‖fun‖∞ ≤ tol.
 
     With ``J0`` (a Jacobian near x0, e.g. at the previous point of a branch) the
     first ``chord_iterations`` iterations reuse its LU factors (chord method: no new
     Jacobian, linear convergence at a rate ~ the change of the Jacobian); if they do
     not converge, full Newton goes on from the best iterate.  A full Newton step that
-    raises the residual is halved up to ``halvings`` times; if none of them lowers
-    it the full step is taken (the first step from a rough guess often raises the
-    max-norm before the quadratic phase).
+    raises the max-norm of the residual more than 100-fold is halved up to
+    ``halvings`` times (the first step from a rough guess often raises it a little
+    before the quadratic phase; damping those steps slows Newton down to a crawl).  ``project(x)``, if given, maps every new
+    iterate onto a subspace (e.g. a symmetry class) that holds the solution.
     """
     from scipy.linalg import lu_factor, lu_solve
 
-    x = np.array(x0, dtype=np.float64)
+    P = project or (lambda y: y)
+    x = P(np.array(x0, dtype=np.float64))
     R = fun(x)
     res = float(np.max(np.abs(R)))
     its = 0
@@ -85,7 +87,7 @@ def newton(fun, jac, x0, tol: float, maxiter: int = 20, halvings: int = 6, J0=No
         for _ in range(chord_iterations):
             if res <= tol:
                 return NewtonResult(x, res, its, True)
-            xt = x + lu_solve(lu, -R)
+            xt = P(x + lu_solve(lu, -R))
             Rt = fun(xt)
             rt = float(np.max(np.abs(Rt)))
             its += 1
@@ -102,15 +104,15 @@ def newton(fun, jac, x0, tol: float, maxiter: int = 20, halvings: int = 6, J0=No
         except np.linalg.LinAlgError:
             break
         its += 1
-        full = x + dx
+        full = P(x + dx)
         Rf = fun(full)
         best = (full, Rf, float(np.max(np.abs(Rf))))
         step = 1.0
-        for _ in range(halvings + 1):  # the first step that lowers the residual, else the full step
-            xt = x + step * dx
+        for _ in range(halvings + 1):  # the full step unless it raises the residual 100-fold
+            xt = full if step == 1.0 else P(x + step * dx)
             Rt = Rf if step == 1.0 else fun(xt)
             rt = float(np.max(np.abs(Rt)))
-            if rt < res:
+            if rt < 100.0 * res:
                 best = (xt, Rt, rt)
                 break
             step *= 0.5

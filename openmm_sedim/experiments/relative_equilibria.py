@@ -190,11 +190,24 @@ class RelativeEquilibriumProblem:
         return out
 
     # ------------------------------------------------------------------ solve and stability
+    def mirror(self, u: np.ndarray) -> np.ndarray:
+        """The end-swap mirror image: beads in reverse order, x → −x (V_x → −V_x, ω → −ω)."""
+        r, V, w = self.unpack(u)
+        s = np.array([-1.0, 1.0, 1.0])
+        return self.pack(r[::-1] * s, V * s, -w)
+
     def solve(self, u0: np.ndarray, B: float, ref: np.ndarray | None = None, tol: float = TOLERANCE,
-              maxiter: int = 30) -> RelativeEquilibrium:
-        """Newton from u0 at fixed B (``ref`` defaults to u0).  Raises RuntimeError if not converged."""
+              maxiter: int = 30, symmetric: bool = False) -> RelativeEquilibrium:
+        """Newton from u0 at fixed B (``ref`` defaults to u0).  Raises RuntimeError if not converged.
+
+        ``symmetric``: keep every iterate invariant under :meth:`mirror` (u ← (u + mirror u)/2).
+        At small B the tilt of the whole shape in its plane is almost a zero mode (rate ∝ B²),
+        and without the projection round-off in that direction is amplified into large tilts.
+        """
         ref = np.array(u0, dtype=np.float64) if ref is None else ref
-        res = newton(lambda u: self.residual(u, B, ref), lambda u: self.jacobian(u, B, ref), u0, tol, maxiter)
+        project = (lambda u: 0.5 * (u + self.mirror(u))) if symmetric else None
+        res = newton(lambda u: self.residual(u, B, ref), lambda u: self.jacobian(u, B, ref), u0, tol, maxiter,
+                     project=project)
         if not res.converged:
             raise RuntimeError(f"relative equilibrium at B = {B:g}: Newton did not converge "
                                f"(residual {res.residual:.3g} after {res.iterations} iterations)")
