@@ -32,15 +32,16 @@ __all__ = ["LAYOUTS", "REGIMES", "REGIME_COLUMNS", "layout_filaments", "classify
 #: Regime names of :func:`classify`.
 REGIMES = ("periodic bundle", "stationary bundle", "late bundle", "one left behind", "separation")
 
-#: Layouts of :func:`layout_filaments`: (centre offsets in units of the spacing s, rotations [deg]).
-#: Centres are (x/s, z/s) in the xz plane, filament 0 on top.
+#: Layouts of :func:`layout_filaments`: (centre offsets (x/s, y/s, z/s) in units of the spacing s,
+#: rotations about z [deg]); filament 0 on top.  Filaments at one height sit side by side in y
+#: (along x they would overlap: each is L = 30 b long along x).
 LAYOUTS = {
-    "stack": (((0.0, 0.0), (0.0, -1.0), (0.0, -2.0)), (0.0, 0.0, 0.0)),
-    "stack crossed": (((0.0, 0.0), (0.0, -1.0), (0.0, -2.0)), (0.0, 90.0, 0.0)),
-    "stack rotated 30": (((0.0, 0.0), (0.0, -1.0), (0.0, -2.0)), (0.0, 30.0, 60.0)),
-    "stack offset": (((0.0, 0.0), (0.25, -1.0), (0.5, -2.0)), (0.0, 0.0, 0.0)),
-    "triangle": (((0.0, 0.0), (-0.6, -1.0), (0.6, -1.0)), (0.0, 0.0, 0.0)),
-    "inverted triangle": (((-0.6, 0.0), (0.6, 0.0), (0.0, -1.0)), (0.0, 0.0, 0.0)),
+    "stack": (((0.0, 0.0, 0.0), (0.0, 0.0, -1.0), (0.0, 0.0, -2.0)), (0.0, 0.0, 0.0)),
+    "stack crossed": (((0.0, 0.0, 0.0), (0.0, 0.0, -1.0), (0.0, 0.0, -2.0)), (0.0, 90.0, 0.0)),
+    "stack rotated 30": (((0.0, 0.0, 0.0), (0.0, 0.0, -1.0), (0.0, 0.0, -2.0)), (0.0, 30.0, 60.0)),
+    "stack offset": (((0.0, 0.0, 0.0), (0.25, 0.0, -1.0), (0.5, 0.0, -2.0)), (0.0, 0.0, 0.0)),
+    "triangle": (((0.0, 0.0, 0.0), (0.0, -0.6, -1.0), (0.0, 0.6, -1.0)), (0.0, 0.0, 0.0)),
+    "inverted triangle": (((0.0, -0.6, 0.0), (0.0, 0.6, 0.0), (0.0, 0.0, -1.0)), (0.0, 0.0, 0.0)),
 }
 
 #: Keys of :func:`three_filament_point` rows.
@@ -53,8 +54,8 @@ def layout_filaments(layout: str, spacing: float) -> list:
     if layout not in LAYOUTS:
         raise ValueError(f"unknown layout {layout!r}; allowed: {', '.join(LAYOUTS)}")
     centres, rot = LAYOUTS[layout]
-    return [{"center": [float(cx * spacing), 0.0, float(cz * spacing)], "rotation": float(r)}
-            for (cx, cz), r in zip(centres, rot)]
+    return [{"center": [float(cx * spacing), float(cy * spacing), float(cz * spacing)], "rotation": float(r)}
+            for (cx, cy, cz), r in zip(centres, rot)]
 
 
 def classify(bundle, min_amplitude: float = 0.05) -> dict:
