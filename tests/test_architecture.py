@@ -51,6 +51,18 @@ def test_mypy_finds_no_errors():
     assert out.returncode == 0, out.stdout + out.stderr
 
 
+def test_no_undefined_names():
+    """pyflakes finds no undefined name in the package or the scripts.
+
+    mypy does not look inside unannotated functions, and two parallel changes once left a
+    ``raise ConfigError(...)`` without its import (a NameError instead of exit 2).
+    """
+    pytest.importorskip("pyflakes", reason="pyflakes is not installed (pip install '.[test]')")
+    out = _run([sys.executable, "-m", "pyflakes", "openmm_sedim", "scripts"])
+    bad = [line for line in out.stdout.splitlines() if "undefined name" in line or "undefined local" in line]
+    assert not bad, "\n".join(bad)
+
+
 @pytest.mark.parametrize("name", KERNELS)
 def test_kernels_do_not_use_the_cli_error(name):
     assert not hasattr(importlib.import_module(name), "ConfigError"), f"{name} imports ConfigError"
