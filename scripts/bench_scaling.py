@@ -15,13 +15,25 @@ Writes, under ``--out`` (default ``runs/bench_scaling/``):
   rel_err (against dense where it ran, else against numba), ratio against dense
   measured in the same run;
 * ``bench_scaling.png``: log-log time against N with O(N²) and O(N) guides;
+* ``bench_peer.csv``: the product against PyStokes' ``Rbm.mobilityTT`` (the
+  RPY product a user of PyStokes/PyFilaments gets) at 31, 310 and 3100 beads,
+  when ``pystokes`` is installed (``pip install pystokes``: a source build of a
+  few minutes).  PyStokes uses the far-field RPY form for every pair, so pairs
+  closer than 2a (bond fluctuations, a = b/2) differ from ours, which uses the
+  overlap form there; its printed difference says how much;
 * ``summary.txt``: machine, threads, numba compile/cache-load time, and the
   100 × 31-bead product (the engine's target: ≥ 50 steps/s on one core, so
   the product must stay well under 20 ms);
-* ``bench_step_scaling.csv`` and the right panel of the PNG: the cost of one
+* ``bench_step_scaling.csv`` and the middle panel of the PNG: the cost of one
   whole simulation step (explicit Euler through ``SedimentationSimulation``:
   OpenMM forces on the CPU platform, the product by each
-  ``hydrodynamics.method``, the state checks) against N.
+  ``hydrodynamics.method``, the state checks) against N;
+* ``bench_implicit_scaling.csv`` and the right panel: the cost of one accepted
+  step of the default implicit integrator (adaptive ROS2 Rosenbrock-W, tolerance
+  1e-4, ``integrator.linear_solver = "auto"``: the dense direct solve below
+  200 beads per filament, GMRES with the banded preconditioner above) for one
+  filament of 31 … 10⁴ beads and for 1 … 1000 filaments of 31 beads, next to one
+  numba product at the same N and the step cost in units of that product.
 
 Run: ``OMP_NUM_THREADS=1 python scripts/bench_scaling.py`` (a few minutes; the
 largest numba product, 31 000 beads, takes ~1–2 s) or ``--quick`` (seconds).
@@ -135,6 +147,49 @@ def step_cost(n_fil: int, method: str, n_steps: int) -> float:
     return (time.perf_counter() - t0) / n_steps
 
 
+IMPLICIT_BEADS = (31, 100, 316, 1000, 3162, 10000)
+QUICK_IMPLICIT_BEADS = (31, 316, 1000)
+IMPLICIT_FILAMENTS = (1, 10, 100, 1000)
+QUICK_IMPLICIT_FILAMENTS = (1, 10, 100)
+
+
+def implicit_step_cost(n_fil: int, beads: int, budget_s: float) -> dict:
+    """One accepted step of the default Rosenbrock-W integrator (B = 1000, seeded 1e-3 b kick).
+
+    Filaments are stacked 60 b apart in z (the many-filament benchmark's layout).
+    Returns seconds per step, one numba product at the same N, their ratio, the
+    mobility products per step (velocity evaluations + Krylov iterations) and the
+    mean step size.
+    """
+    from openmm_sedim import SedimentationSimulation, build_model, config_from_dict
+    from openmm_sedim.hydro.dispatch import mobility_apply
+
+    cfg = config_from_dict({
+        "model": {"filaments": n_fil, "beads": beads, "field": 1000.0},
+        "hydrodynamics": {"method": "numba"},
+        "initial": {"separation": 60.0},
+        "run": {"platform": "CPU", "threads": 1, "time": 1e6, "report_interval": 1e6},
+    })
+    sim = SedimentationSimulation(build_model(cfg))
+    sim.positions = sim.positions + 1e-3 * np.random.default_rng(1).standard_normal(sim.positions.shape)
+    sim.step(2)  # compile, first factorisation, first step-size guess
+    pos = sim.positions
+    F = sim.dynamics.forces(pos)
+    _, t_prod, _, _ = timed(lambda: mobility_apply(pos, F, "rpy", "numba"), budget_s=0.2)
+    solver = getattr(sim.integrator, "solver", None)
+    n0, it0, t_start = sim.dynamics.n_force_evals, getattr(solver, "n_iterations", 0), sim.time
+    steps, t0 = 0, time.perf_counter()
+    while steps < 2 or (time.perf_counter() - t0 < budget_s and steps < 200):
+        sim.step(1)
+        steps += 1
+    sec = (time.perf_counter() - t0) / steps
+    products = (sim.dynamics.n_force_evals - n0 + getattr(solver, "n_iterations", 0) - it0) / steps
+    return dict(n_filaments=n_fil, beads_per_filament=beads, n_beads=n_fil * beads,
+                solver=type(solver).__name__ if solver is not None else "", seconds_per_step=sec,
+                seconds_per_product=t_prod, step_over_product=sec / t_prod, products_per_step=products,
+                mean_dt=(sim.time - t_start) / steps, steps_timed=steps)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="small sizes only, a few seconds")
@@ -201,6 +256,57 @@ def main(argv=None) -> int:
         w.writeheader()
         w.writerows(step_rows)
 
+    # the peer's product: PyStokes Rbm.mobilityTT (component-major arrays, mu0 = 1/(6 pi eta a))
+    peer_rows = []
+    try:
+        import pystokes
+    except ImportError:
+        pystokes = None
+        print("pystokes not installed: skipping the peer product (pip install pystokes)", file=sys.stderr)
+    if pystokes is not None:
+        a = 0.5
+        for n_fil in (1, 10, 100):
+            pos = bundle(n_fil, rng)
+            f = rng.normal(size=pos.shape)
+            n = len(pos)
+            rbm = pystokes.unbounded.Rbm(radius=a, particles=n, viscosity=1.0 / (6.0 * np.pi * a))
+            r_cm, f_cm, v_cm = pos.T.ravel().copy(), f.T.ravel().copy(), np.zeros(3 * n)
+
+            def peer():
+                v_cm[:] = 0.0
+                rbm.mobilityTT(v_cm, r_cm, f_cm)
+                return v_cm.reshape(3, n).T.copy()
+
+            v_peer, t_peer, _, _ = timed(peer, budget_s=budget)
+            v_ours, t_ours, _, _ = timed(lambda: nk.rpy_apply(pos, f), budget_s=budget)
+            far = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
+            np.fill_diagonal(far, np.inf)
+            err = float(np.linalg.norm(v_peer - v_ours) / np.linalg.norm(v_ours))
+            peer_rows.append(dict(n_beads=n, pystokes_seconds=t_peer, numba_seconds=t_ours, pystokes_over_numba=t_peer / t_ours,
+                                  rel_diff=err, pairs_closer_than_2a=int(np.sum(far < 2 * a) // 2),
+                                  pystokes_version=getattr(pystokes, "__version__", "?")))
+            print(f"peer N={n:6d} pystokes {t_peer * 1e3:9.3f} ms  numba {t_ours * 1e3:9.3f} ms  ratio {t_peer / t_ours:6.1f}"
+                  f"  rel. difference {err:.1e} ({peer_rows[-1]['pairs_closer_than_2a']} pairs closer than 2a)", flush=True)
+        with atomic_path(str(args.out / "bench_peer.csv")) as tmp, open(tmp, "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=list(peer_rows[0]))
+            w.writeheader()
+            w.writerows(peer_rows)
+
+    # whole implicit steps: one long filament, and many 31-bead filaments
+    imp_rows = []
+    cases = [(1, n) for n in (QUICK_IMPLICIT_BEADS if args.quick else IMPLICIT_BEADS)]
+    cases += [(m, BEADS) for m in (QUICK_IMPLICIT_FILAMENTS if args.quick else IMPLICIT_FILAMENTS) if m > 1]
+    for n_fil, beads in cases:
+        r = implicit_step_cost(n_fil, beads, budget_s=0.5 if args.quick else 3.0)
+        imp_rows.append(r)
+        print(f"implicit {n_fil:5d} x {beads:6d} beads ({r['solver']}): {r['seconds_per_step'] * 1e3:10.2f} ms/step"
+              f" = {r['step_over_product']:.1f} products of {r['seconds_per_product'] * 1e3:.3f} ms"
+              f" ({r['products_per_step']:.1f} product calls/step, mean dt {r['mean_dt']:.3g})", flush=True)
+    with atomic_path(str(args.out / "bench_implicit_scaling.csv")) as tmp, open(tmp, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(imp_rows[0]))
+        w.writeheader()
+        w.writerows(imp_rows)
+
     # the engine's target case: 100 filaments × 31 beads
     pos = bundle(100, rng)
     f = rng.normal(size=pos.shape)
@@ -222,7 +328,7 @@ def main(argv=None) -> int:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4.5))
+    fig, (ax, ax2, ax3) = plt.subplots(1, 3, figsize=(16, 4.5))
     for path, marker in (("dense", "s"), ("numba", "o"), ("fmm", "^")):
         pts = [(r["n_beads"], r["seconds_min"]) for r in rows if r["path"] == path]
         if pts:
@@ -254,9 +360,25 @@ def main(argv=None) -> int:
     ax2.set_ylabel("seconds per simulation step (Euler, CPU platform)")
     ax2.set_title("whole step: forces + H·F + checks")
     ax2.legend()
+    for label, pick, marker in (("one filament of N beads", lambda r: r["n_filaments"] == 1, "o"),
+                                ("N/31 filaments of 31 beads", lambda r: r["beads_per_filament"] == BEADS, "s")):
+        pts = sorted((r["n_beads"], r["seconds_per_step"], r["seconds_per_product"]) for r in imp_rows if pick(r))
+        if len(pts) > 1:
+            x, y, p = np.array(pts).T
+            line, = ax3.loglog(x, y, marker + "-", label=f"implicit step, {label}")
+            ax3.loglog(x, p, marker + ":", color=line.get_color(), alpha=0.6, label=f"one product, {label}")
+    ni = np.array(sorted({r["n_beads"] for r in imp_rows}), dtype=float)
+    a = max(imp_rows, key=lambda r: r["n_beads"])
+    ax3.loglog(ni, a["seconds_per_step"] * (ni / a["n_beads"]) ** 2, "k--", lw=0.8, label="∝ N²")
+    ax3.loglog(ni, a["seconds_per_step"] * (ni / a["n_beads"]), "k-.", lw=0.8, label="∝ N")
+    ax3.set_xlabel("beads N")
+    ax3.set_ylabel("seconds (one core)")
+    ax3.set_title("default implicit step (ROS2, tol 1e-4) vs one product")
+    ax3.legend(fontsize=7)
     fig.tight_layout()
     save_figure(fig, str(args.out / "bench_scaling.png"))
-    print(f"wrote {args.out}/bench_scaling.csv, bench_step_scaling.csv, bench_scaling.png, summary.txt")
+    print(f"wrote {args.out}/bench_scaling.csv, bench_step_scaling.csv, bench_implicit_scaling.csv, "
+          "bench_scaling.png, summary.txt")
     return 0
 
 

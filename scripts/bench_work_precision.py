@@ -13,7 +13,15 @@ Runs, all on one thread (BLAS, OpenMM, numba pinned before import):
 * ``scipy.integrate.solve_ivp`` with ``Radau`` and ``BDF`` given the same
   Jacobian information as the package's integrators (``jac = −H K``, the analytic
   bonded Hessian times the mobility), ``rtol`` 1e-2 … 1e-8 and ``atol = rtol``
-  (positions are O(10) b), frames by ``t_eval``: what a user who writes this with SciPy would pick.
+  (positions are O(10) b), frames by ``t_eval``: what a user who writes this with SciPy would pick;
+* the peer's set-up, when ``pystokes`` is installed: the same forces (the
+  package's OpenMM forces) through PyStokes' RPY product ``Rbm.mobilityTT``
+  inside ``solve_ivp`` BDF with its own finite-difference Jacobian (``jac``
+  not given: what a PyStokes/PyFilaments user writes).  PyStokes uses the
+  far-field RPY form also for pairs closer than 2a, so it is a slightly
+  different model: its error is measured against its own reference (Radau,
+  rtol 1e-10, same product), and the distance between the two references is
+  printed.
 
 Prints a table (wall, steps, error) and, per B, the wall time of each method
 interpolated in log–log at an error of 1e-4 with the ratios of the package's
@@ -75,7 +83,25 @@ def run_package(B, integrator, T, interval):
     return time.perf_counter() - t, sim.currentStep, np.array(rec.chi)
 
 
-def run_scipy(B, method, rtol, T, interval):
+def peer_velocity(dyn):
+    """v(y) = PyStokes RPY product of the package's forces (a = b/2, mu0 = 1), or None without pystokes."""
+    try:
+        import pystokes
+    except ImportError:
+        return None
+    a = 0.5
+    rbm = pystokes.unbounded.Rbm(radius=a, particles=N, viscosity=1.0 / (6.0 * np.pi * a))
+
+    def f(t, y):
+        p = y.reshape(-1, 3)
+        v = np.zeros(3 * N)
+        rbm.mobilityTT(v, p.T.ravel().copy(), dyn.forces(p).T.ravel().copy())
+        return v.reshape(3, N).T.ravel()
+
+    return f
+
+
+def run_scipy(B, method, rtol, T, interval, peer=False):
     sim = simulation(B, None)
     dyn, y0 = sim.dynamics, sim.positions.ravel().copy()
 
@@ -86,6 +112,8 @@ def run_scipy(B, method, rtol, T, interval):
         p = y.reshape(-1, 3)
         return -dyn.filament_mobility(p, 0) @ dyn.stiffness(p, 0)
 
+    if peer:
+        f, jac = peer_velocity(dyn), None
     times = np.arange(0.0, T + 1e-9, interval)
     t = time.perf_counter()
     sol = solve_ivp(f, (0.0, T), y0, method=method, rtol=rtol, atol=rtol, jac=jac, t_eval=times)
@@ -131,30 +159,41 @@ def main():
         _, _, chk = run_scipy(B, "Radau", 1e-10, T, iv)
         print(f"\nB = {B:g}, t <= {T:g}, frames every {iv:g}: reference ros34pw2 tol 1e-10 vs Radau rtol 1e-10: "
               f"max |d chi2z| = {np.max(np.abs(ref - chk)):.1e} (max |chi2z| = {np.max(np.abs(ref)):.3g})")
-        print(f"{'method':>10s} {'setting':>9s} {'wall s':>8s} {'steps/nfev':>10s} {'max err':>9s} {'load':>5s}")
+        print(f"{'method':>12s} {'setting':>9s} {'wall s':>8s} {'steps/nfev':>10s} {'max err':>9s} {'at t':>8s} {'load':>5s}")
         runs = [("euler", dt, lambda dt=dt: run_package(B, ExplicitEuler(dt), T, iv)) for dt in euler]
         for scheme in ("ros2", "ros34pw2"):
             runs += [(scheme, tol, lambda s=scheme, tol=tol: run_package(B, RosenbrockW(0.01, tol, scheme=s), T, iv))
                      for tol in tols]
         for method in ("Radau", "BDF"):
             runs += [(method, tol, lambda m=method, tol=tol: run_scipy(B, m, tol, T, iv)) for tol in tols]
+        refs = {}
+        if peer_velocity(simulation(B, None).dynamics) is not None:
+            _, _, refs["pystokes BDF"] = run_scipy(B, "Radau", 1e-10, T, iv, peer=True)
+            print(f"peer reference (PyStokes product, Radau rtol 1e-10) vs ours: max |d chi2z| = "
+                  f"{np.max(np.abs(refs['pystokes BDF'] - ref)):.1e}")
+            runs += [("pystokes BDF", tol, lambda tol=tol: run_scipy(B, "BDF", tol, T, iv, peer=True)) for tol in tols]
         for name, setting, fn in runs:
             load = os.getloadavg()[0]
             wall, steps, chi = fn()
-            err = None if chi is None or len(chi) != len(ref) else float(np.max(np.abs(chi - ref)))
+            r_ = refs.get(name, ref)
+            err = None if chi is None or len(chi) != len(r_) else float(np.max(np.abs(chi - r_)))
+            t_err = None if err is None else float(np.argmax(np.abs(chi - r_)) * iv)  # where the error peaks
             load = (load + os.getloadavg()[0]) / 2
             rows.append({"B": B, "method": name, "setting": setting, "wall_s": wall, "steps": steps, "max_err": err,
-                         "load": load})
-            print(f"{name:>10s} {setting:9.0e} {wall:8.2f} {steps:10d} {err if err is not None else float('nan'):9.1e} "
-                  f"{load:5.1f}", flush=True)
+                         "t_of_max_err": t_err, "load": load})
+            print(f"{name:>12s} {setting:9.0e} {wall:8.2f} {steps:10d} {err if err is not None else float('nan'):9.1e} "
+                  f"{t_err if t_err is not None else float('nan'):8.0f} {load:5.1f}", flush=True)
         at = {m: at_error([(r["wall_s"], r["max_err"]) for r in rows if r["B"] == B and r["method"] == m], 1e-4)
-              for m in ("ros2", "ros34pw2", "Radau", "BDF")}
+              for m in ("ros2", "ros34pw2", "Radau", "BDF", "pystokes BDF")}
         eul = [r for r in rows if r["B"] == B and r["method"] == "euler" and r["max_err"] is not None]
         print("wall at an error of 1e-4: " + ", ".join(f"{m} {w:.2f} s" if w else f"{m} not bracketed"
                                                       for m, w in at.items()))
         sp = [w for w in (at["Radau"], at["BDF"]) if w]
         if at["ros2"] and sp:
             print(f"ros2 vs the faster of Radau/BDF: {min(sp) / at['ros2']:.1f}x")
+        if at["ros2"] and at["pystokes BDF"]:
+            print(f"ros2 vs the peer (PyStokes product in BDF, finite-difference Jacobian): "
+                  f"{at['pystokes BDF'] / at['ros2']:.1f}x")
         if at["ros2"] and eul:
             best = min(eul, key=lambda r: r["wall_s"])
             print(f"ros2 vs Euler dt = {best['setting']:g} (error {best['max_err']:.1e}): {best['wall_s'] / at['ros2']:.0f}x")
@@ -169,7 +208,8 @@ def main():
 
     fig, axes = plt.subplots(1, len(args.fields), figsize=(5.5 * len(args.fields), 4.2), squeeze=False)
     for ax, B in zip(axes[0], args.fields):
-        for m, style in (("euler", "ks"), ("ros2", "o-"), ("ros34pw2", "^-"), ("Radau", "s--"), ("BDF", "d--")):
+        for m, style in (("euler", "ks"), ("ros2", "o-"), ("ros34pw2", "^-"), ("Radau", "s--"), ("BDF", "d--"),
+                         ("pystokes BDF", "x:")):
             pts = [(r["wall_s"], r["max_err"]) for r in rows if r["B"] == B and r["method"] == m and r["max_err"]]
             if pts:
                 ax.loglog(*zip(*pts), style, label=m)
