@@ -51,9 +51,9 @@ def _reference(term, pos, nf, N, kb, kappa, B, eps, lam, rc):
 @pytest.fixture(params=CASES, ids=lambda c: f"nf{c[0]}-N{c[1]}")
 def case(request, model_factory, rng):
     nf, N, kb, kappa, B, eps, lam, rc = request.param
+    yukawa = dict(yukawa_strength=eps, yukawa_screening=lam, yukawa_cutoff=rc) if nf > 1 else {}  # refused for one
     model = model_factory(
-        model=dict(beads=N, filaments=nf, bond_stiffness=kb, bending=kappa, field=B,
-                   yukawa_strength=eps, yukawa_screening=lam, yukawa_cutoff=rc),
+        model=dict(beads=N, filaments=nf, bond_stiffness=kb, bending=kappa, field=B, **yukawa),
         initial=dict(separation=1.5),
     )
     pos = ref.filament_positions(nf, N, rng, jitter=0.15, spacing=1.3)

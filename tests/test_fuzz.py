@@ -370,7 +370,9 @@ def layouts(draw):
     The expected outcome is ``None`` (valid) or the set of keys one of which the refusal must name.
     """
     N, n = draw(st.integers(3, 8)), draw(st.integers(1, 3))
-    d = {"model": {"beads": N, "filaments": n}, "run": {"min_distance": draw(st.sampled_from([0.0, 0.5, 2.0]))}}
+    d = {"model": {"beads": N, "filaments": n}, "run": {}}
+    if n > 1:  # min_distance acts between filaments: refused for one
+        d["run"]["min_distance"] = draw(st.sampled_from([0.0, 0.5, 2.0]))
     ini = {}
     layout = draw(st.sampled_from([None, "straight", "file", "FILE"]))
     if layout is not None:

@@ -170,6 +170,34 @@ def test_radius_with_free_draining_names_both_keys():
         assert config_from_dict(cfg.to_dict()) == cfg
 
 
+@pytest.mark.parametrize("method", ["euler", "theta"])
+@pytest.mark.parametrize("key,value", [("tolerance", 1e-6), ("dt_min", 1e-5), ("dt_max", 5.0), ("scheme", "ros34pw2")])
+def test_rosenbrock_keys_with_a_fixed_step_method_name_both_keys(method, key, value):
+    """tolerance, dt_min, dt_max and scheme set only the adaptive method: with euler or theta
+    they are refused naming both keys; their defaults pass, so a resolved config round-trips."""
+    with pytest.raises(ConfigError) as e:
+        config_from_dict({"integrator": {"method": method, key: value}})
+    assert e.value.key == f"integrator.{key}" and "integrator.method" in str(e.value) and method in str(e.value)
+    cfg = config_from_dict({"integrator": {"method": method, "dt": 0.002}})
+    assert config_from_dict(cfg.to_dict()) == cfg
+    assert config_from_dict({"integrator": {"method": "rosenbrock", key: value}}).integrator.method == "rosenbrock"
+
+
+@pytest.mark.parametrize("section,key,value", [("model", "yukawa_strength", 1.0), ("model", "yukawa_screening", 2.0),
+                                               ("model", "yukawa_cutoff", 4.0), ("run", "min_distance", 1.0)])
+def test_between_filament_keys_with_one_filament_name_both_keys(section, key, value):
+    """The Yukawa keys and run.min_distance act between beads of different filaments: refused
+    for one filament (naming model.filaments), accepted for two, defaults round-trip for one."""
+    with pytest.raises(ConfigError) as e:
+        config_from_dict({section: {key: value}})
+    assert e.value.key == f"{section}.{key}" and "model.filaments = 1" in str(e.value)
+    d = {"model": {"filaments": 2}, "run": {}}
+    d[section][key] = value
+    two = config_from_dict(d)
+    assert getattr(getattr(two, section), key) == value
+    assert config_from_dict(Config().to_dict()) == Config()
+
+
 def test_replace_validates():
     cfg = Config().replace("model", field=1500.0)
     assert cfg.model.field == 1500.0 and Config().model.field == 1000.0

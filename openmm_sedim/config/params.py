@@ -192,6 +192,13 @@ class Config:
         return ("flexible",) * self.model.filaments
 
 
+#: ``[integrator]`` keys that only the adaptive Rosenbrock-W method reads (refused with euler and theta).
+ROSENBROCK_ONLY = ("tolerance", "dt_min", "dt_max", "scheme")
+#: Keys that act only between beads of different filaments (refused for a single filament).
+BETWEEN_FILAMENTS = (("model", "yukawa_strength"), ("model", "yukawa_screening"), ("model", "yukawa_cutoff"),
+                     ("run", "min_distance"))
+
+
 def _plain(v):
     if isinstance(v, tuple):
         return [_plain(x) for x in v]
@@ -332,10 +339,11 @@ def config_from_dict(d: dict) -> Config:
         raise ConfigError("run.report_interval", f"{run.report_interval:g} exceeds run.time = {run.time:g}")
     if integ.dt_min > integ.dt_max:
         raise ConfigError("integrator.dt_min", f"{integ.dt_min:g} exceeds integrator.dt_max = {integ.dt_max:g}")
-    for key in ("scheme",):
+    for key in ROSENBROCK_ONLY:
         if integ.method != "rosenbrock" and getattr(integ, key) != getattr(IntegratorParams, key):
-            raise ConfigError(f"integrator.{key}", f"has no effect with integrator.method = \"{integ.method}\" "
-                              "(it sets the adaptive Rosenbrock-W method); drop the key or use method = \"rosenbrock\"")
+            raise ConfigError(f"integrator.{key}", f"= {getattr(integ, key)!r} has no effect with integrator.method = "
+                              f"\"{integ.method}\" (a fixed-step method: only integrator.dt sets it; the key sets the "
+                              "adaptive Rosenbrock-W method); drop the key or use method = \"rosenbrock\"")
     if secs["noise"].kT > 0 and integ.method == "rosenbrock":
         raise ConfigError("integrator.method", "thermal noise (noise.kT > 0) needs method = \"theta\" (or \"euler\" with a small dt): "
                           "the adaptive step grows past the bond relaxation time and breaks equipartition")
@@ -347,6 +355,13 @@ def config_from_dict(d: dict) -> Config:
                           "(free draining has no bead radius); drop the key or use mobility = \"rpy\" or \"oseen\"")
     if n > 1 and model.yukawa_cutoff <= 0:
         raise ConfigError("model.yukawa_cutoff", "must be > 0")
+    if n == 1:
+        for sec, key in BETWEEN_FILAMENTS:
+            value = getattr(secs[sec], key)
+            if value != getattr(SECTIONS[sec], key):
+                raise ConfigError(f"{sec}.{key}", f"= {value!r} has no effect with model.filaments = 1 (it acts between "
+                                  "beads of different filaments); drop the key or add filaments")
+
     return Config(filament=filament, **secs)
 
 
