@@ -21,7 +21,8 @@ Writes, under ``--out`` (default ``runs/bench_scaling/``):
   few minutes).  PyStokes uses the far-field RPY form for every pair, so pairs
   closer than 2a (bond fluctuations, a = b/2) differ from ours, which uses the
   overlap form there; its printed difference says how much;
-* ``summary.txt``: machine, threads, numba compile/cache-load time, and the
+* ``summary.txt``: the numba product on 2 threads against the serial kernel
+  (3100 and 31 000 beads, in a subprocess with NUMBA_NUM_THREADS = 2), machine, threads, numba compile/cache-load time, and the
   100 × 31-bead product (the engine's target: ≥ 50 steps/s on one core, so
   the product must stay well under 20 ms);
 * ``bench_step_scaling.csv`` and the middle panel of the PNG: the cost of one
@@ -190,6 +191,40 @@ def implicit_step_cost(n_fil: int, beads: int, budget_s: float) -> dict:
                 mean_dt=(sim.time - t_start) / steps, steps_timed=steps)
 
 
+THREADS_WORKER = r"""
+import json, sys, time
+import numpy as np
+from openmm_sedim.hydro import numba_kernels as nk
+out = {}
+rng = np.random.default_rng(3)
+for n in (3100, 31000):
+    pos = np.c_[np.arange(n) % 31, (np.arange(n) // 31) % 10 * 5.0, np.arange(n) // 310 * 5.0] + rng.normal(scale=0.05, size=(n, 3))
+    f = rng.normal(size=(n, 3))
+    ser = nk.rpy_apply(pos, f)
+    par = nk.rpy_apply(pos, f, parallel=True, threads=2)
+    best = {}
+    for rep in range(3 if n > 10000 else 15):  # interleaved, minimum of each
+        for name, kw in (("serial", {}), ("2 threads", {"parallel": True, "threads": 2})):
+            t = time.perf_counter()
+            nk.rpy_apply(pos, f, **kw)
+            best[name] = min(best.get(name, 1e9), time.perf_counter() - t)
+    out[n] = {"serial": best["serial"], "parallel": best["2 threads"], "ratio": best["serial"] / best["2 threads"],
+              "rel_diff": float(np.linalg.norm(par - ser) / np.linalg.norm(ser))}
+print(json.dumps(out))
+"""
+
+
+def threads_check() -> dict:
+    """The numba RPY product on 2 threads against the serial kernel at 3100 and 31 000 beads
+    (a subprocess with NUMBA_NUM_THREADS = 2; everything else pinned to one thread)."""
+    import json
+    import subprocess
+
+    env = dict(os.environ, NUMBA_NUM_THREADS="2", OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    res = subprocess.run([sys.executable, "-c", THREADS_WORKER], env=env, capture_output=True, text=True, check=True)
+    return {int(k): v for k, v in json.loads(res.stdout.strip().splitlines()[-1]).items()}
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="small sizes only, a few seconds")
@@ -312,6 +347,9 @@ def main(argv=None) -> int:
     f = rng.normal(size=pos.shape)
     _, t_rpy, t_rpy_med, _ = timed(lambda: nk.rpy_apply(pos, f), min_repeats=10, budget_s=budget)
     _, t_os, t_os_med, _ = timed(lambda: nk.oseen_apply(pos, f), min_repeats=10, budget_s=budget)
+    load0 = os.getloadavg()[0]
+    thr = threads_check()
+    load = (load0 + os.getloadavg()[0]) / 2
     summary = [
         f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cpus, python {platform.python_version()}",
         "threads: " + ", ".join(f"{k}={os.environ[k]}" for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")),
@@ -319,7 +357,9 @@ def main(argv=None) -> int:
         f"FMM eps: {args.eps:g}",
         f"100 x 31 beads ({len(pos)}): numba RPY {t_rpy * 1e3:.2f} ms (median {t_rpy_med * 1e3:.2f}), "
         f"numba Oseen {t_os * 1e3:.2f} ms (median {t_os_med * 1e3:.2f}); target well under 20 ms",
-    ]
+    ] + [f"numba RPY product, 2 threads vs serial, {n} beads: {r['serial'] * 1e3:.2f} / {r['parallel'] * 1e3:.2f} ms = "
+         f"{r['ratio']:.2f}x (relative difference {r['rel_diff']:.1e}; load average {load:.1f} on {os.cpu_count()} cores)"
+         for n, r in thr.items()]
     write_text_atomic(str(args.out / "summary.txt"), "\n".join(summary) + "\n")
     print("\n".join(summary))
 
