@@ -94,6 +94,24 @@ def test_spectrum_contains_the_out_of_plane_block_and_no_symmetry_modes():
         assert np.abs(lam - mu).min() < 1e-8 * max(1.0, abs(mu))
 
 
+def test_spectrum_vectors_are_eigenvectors_of_the_full_linearisation():
+    """ψ of ``spectrum`` satisfies Aψ = λψ for A = ∂v/∂r − ω(I⊗[ẑ×]) in the full 3N space (the group
+    part included), here on the planar branch."""
+    P = RelativeEquilibriumProblem(beads=9)
+    re = _planar(P, [100.0, 300.0])
+    u = P.pack(re.positions, re.V, re.omega)
+    lam, psi = P.spectrum(u, 300.0)
+    assert np.allclose(lam, P.eigenvalues(u, 300.0), rtol=1e-10, atol=1e-12)
+    from openmm_sedim.experiments.relative_equilibria import _ZX
+
+    A = P.velocity_jacobian(re.positions, 300.0) - re.omega * np.kron(np.eye(9), _ZX)
+    for j in range(len(lam)):
+        v = psi[:, j]
+        assert np.linalg.norm(A @ v - lam[j] * v) < 1e-7 * max(1.0, abs(lam[j])) * np.linalg.norm(v)  # Qy alone: ~1e-4
+    trans = np.tile(np.eye(3), (9, 1)) / 3.0  # orthonormal translations: part of the eigenvectors (not only Qy)
+    assert max(np.linalg.norm(trans.T @ psi[:, j]) for j in range(len(lam))) > 1e-3
+
+
 def test_continuation_finds_the_fold_of_a_normal_form():
     """G = u² + B/1000 = 0: the fold at B = 0 is located to 1e-9."""
 

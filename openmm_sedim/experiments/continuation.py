@@ -51,6 +51,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import brentq
 
+from openmm_sedim.engine.linsolve import LinearSolveError
+
 __all__ = ["NewtonResult", "newton", "Point", "Bifurcation", "Branch", "Continuation"]
 
 
@@ -73,7 +75,11 @@ def newton(fun, jac, x0, tol: float, maxiter: int = 20, halvings: int = 6, J0=No
     raises the max-norm of the residual more than 100-fold is halved up to
     ``halvings`` times (the first step from a rough guess often raises it a little
     before the quadratic phase; damping those steps slows Newton down to a crawl).  ``project(x)``, if given, maps every new
-    iterate onto a subspace (e.g. a symmetry class) that holds the solution.
+    iterate onto a subspace (e.g. a symmetry class) that holds the solution.  ``jac(x)`` returns the
+    Jacobian matrix, or a function ``solve(b)`` → dx with J dx ≈ b (matrix-free Newton–Krylov, e.g.
+    the shooting of :mod:`openmm_sedim.experiments.periodic_orbits`); a solve that fails
+    (:class:`numpy.linalg.LinAlgError` or :class:`~openmm_sedim.engine.linsolve.LinearSolveError`)
+    ends the iteration unconverged.
     """
     from scipy.linalg import lu_factor, lu_solve
 
@@ -100,8 +106,9 @@ def newton(fun, jac, x0, tol: float, maxiter: int = 20, halvings: int = 6, J0=No
         if it == maxiter or not math.isfinite(res):
             break
         try:
-            dx = np.linalg.solve(jac(x), -R)
-        except np.linalg.LinAlgError:
+            J = jac(x)
+            dx = J(-R) if callable(J) else np.linalg.solve(J, -R)
+        except (np.linalg.LinAlgError, LinearSolveError):
             break
         its += 1
         full = P(x + dx)

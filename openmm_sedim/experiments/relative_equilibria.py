@@ -216,6 +216,14 @@ class RelativeEquilibriumProblem:
 
     def eigenvalues(self, u: np.ndarray, B: float) -> np.ndarray:
         """The 3N − 4 eigenvalues of the relative equilibrium (symmetry modes removed), by decreasing real part."""
+        return self.spectrum(u, B, vectors=False)[0]
+
+    def spectrum(self, u: np.ndarray, B: float, vectors: bool = True):
+        """(eigenvalues, eigenvectors): the 3N − 4 eigenvalues by decreasing real part and, with
+        ``vectors``, their eigenvectors ψ of A as perturbations of the bead positions, (3N, 3N − 4)
+        complex (None without).  With y an eigenvector of QᵀAQ, ψ = Qy + Gc where G (orthonormal)
+        spans the group directions and c = (λ − GᵀAG)⁻¹ GᵀAQy: the motion along the group that a
+        perturbation Qy drags with it (A maps span G into itself)."""
         N = self.beads
         r, _, w = self.unpack(u)
         A = self.velocity_jacobian(r, B) - w * np.kron(np.eye(N), _ZX)
@@ -223,6 +231,14 @@ class RelativeEquilibriumProblem:
         for c in range(3):
             G[c::3, c] = 1.0
         G[:, 3] = _cross_z(r - r.mean(axis=0)).reshape(-1)
-        Q = np.linalg.qr(G, mode="complete")[0][:, 4:]
-        lam = np.linalg.eigvals(Q.T @ A @ Q)
-        return lam[np.argsort(-lam.real, kind="stable")]
+        QQ = np.linalg.qr(G, mode="complete")[0]
+        Gq, Q = QQ[:, :4], QQ[:, 4:]
+        if not vectors:
+            lam = np.linalg.eigvals(Q.T @ A @ Q)
+            return lam[np.argsort(-lam.real, kind="stable")], None
+        lam, Y = np.linalg.eig(Q.T @ A @ Q)
+        order = np.argsort(-lam.real, kind="stable")
+        lam, Y = lam[order], Y[:, order]
+        AG, AQ = Gq.T @ A @ Gq, Gq.T @ A @ Q
+        C = np.column_stack([np.linalg.solve(lam[j] * np.eye(4) - AG, AQ @ Y[:, j]) for j in range(len(lam))])
+        return lam, Q @ Y + Gq @ C

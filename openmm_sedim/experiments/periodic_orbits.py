@@ -1,0 +1,417 @@
+"""Relative periodic orbits of one sedimenting filament: shapes periodic in a moving, rotating frame.
+
+A state of the runs that is time-periodic in the co-moving, co-rotating frame is a
+*relative periodic orbit* (RPO): after one period T the shape is the initial one,
+rotated about z by φ and translated by Δ,
+
+    Φ_T(x) = R_φ x + Δ,        x centred (Σ x_i = 0),
+
+with Φ_t the flow of dr/dt = v(r) = H(r)·F(r) (the velocity of
+:class:`~openmm_sedim.experiments.relative_equilibria.RelativeEquilibriumProblem`) and
+R_φ the rotation about z.  Relative equilibria are the special case of any T with
+φ = ωT, Δ = VT; RPOs are born at their Hopf points.
+
+**Shooting.**  Unknowns u = (x (3N), T, φ, Δ (3)) — 3N + 5 — and the 3N equations
+above plus five phase conditions that pick one orbit point of the family generated
+by the symmetries and the time shift: the centroid at the origin (3),
+⟨ẑ × x_ref, x⟩ = 0 (no rotation about z relative to a reference x_ref, 1) and
+⟨ẋ_ref, x − x_ref⟩ = 0 (no shift along the orbit, 1; ẋ_ref = v(x_ref) with the
+translations and the rotation projected out).  The reference is the previous orbit
+of a continuation (or the initial guess).  The flow is integrated in a frame
+translating with the constant velocity c = Δ_ref/T_ref (exact: the dynamics is
+translation invariant), so the positions stay O(L) and a relative tolerance means the
+same on the shape at every time.
+
+**Newton–Krylov.**  ∂Φ_T/∂x (the monodromy matrix M, 3N × 3N) costs 3N integrations
+over a period by differences — 93 at N = 31, each a few seconds — but it is
+numerically of very low rank: the filament is strongly dissipative and every mode
+but a handful decays by many orders of magnitude over one period (at the Hopf point
+of N = 31 the third Floquet multiplier is 5·10⁻¹²).  So Newton's linear systems
+are solved by right-preconditioned GMRES (:func:`openmm_sedim.engine.linsolve.gmres`)
+on J·δu with M·δx by a forward difference of the flow (one integration per product)
+and the preconditioner the exact Jacobian without M (dense, cheap: −R_φ plus the
+bordering columns and phase rows): J·P⁻¹ = I + (low rank), and GMRES converges in
+about as many iterations as there are non-negligible multipliers plus the group
+directions (≈ 10 at N = 31).  ``continuation.newton`` is the Newton iteration.
+
+**Integration.**  :func:`scipy.integrate.solve_ivp` (``BDF`` by default) with the
+analytic Jacobian −H·K (mobility times the bonded Hessian; the ∂H/∂r·F term is left
+out, which costs Newton iterations inside the integrator, not accuracy) — of BDF, Radau
+and the package's ROS34PW2 at tight tolerances BDF reached a given accuracy of the
+period map fastest; ``rtol`` = ``atol`` = ``tolerance``.  The error of the period map, and so the attainable
+residual, is set by that tolerance.
+
+**Floquet multipliers.**  The linearised period map L = R_{−φ} M has the
+trivial multipliers of the symmetry group and the time shift: 1 on the z
+translation, e^{±iφ} on the horizontal ones, 1 on the rotation (up to a translation)
+and 1 on the flow direction.  Their span is L-invariant, so the non-trivial
+multipliers are the eigenvalues of L on the quotient: Qᵀ L Q with Q an orthonormal
+basis of the orthogonal complement of those five directions (ARPACK's
+:func:`scipy.sparse.linalg.eigs` for the leading ones, each product one
+integration).  The orbit is stable when all of them lie inside the unit circle.
+
+**Helix.**  The centroid after k periods is g^k(0) for the screw motion
+g(x) = R_φ x + Δ.  A screw motion about z is a rotation about a vertical axis
+through p = (I − R_φ)⁻¹ Δ_⊥ (2-D) plus the shift Δ_z: the points lie on a helix of
+radius |p| = |Δ_⊥| / (2 |sin(φ/2)|) (|(I − R_φ) w| = 2|sin(φ/2)| |w| in the plane)
+and pitch 2π|Δ_z|/|φ| (Δ_z per turn φ).  φ is the unwrapped rotation of the orbit,
+not φ mod 2π (the winding is kept by continuity from the Hopf point or the guess).
+
+Units: b = κ = γ₀ = 1; T [γ₀b³/κ], φ [rad], Δ [b].
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+from openmm_sedim.config.params import Mobility
+from openmm_sedim.engine.linsolve import gmres
+from openmm_sedim.errors import BlowUpError
+from openmm_sedim.experiments.continuation import newton
+from openmm_sedim.experiments.helix import helix_angles
+from openmm_sedim.experiments.relative_equilibria import RelativeEquilibriumProblem, _cross_z
+
+__all__ = ["RelativePeriodicOrbit", "RelativePeriodicOrbitProblem", "helix_geometry", "rotation_z",
+           "filament_orbit_problem"]
+
+#: Default Newton tolerance: max-norm of the shooting residual [b].  The period map itself
+#: is accurate to ~10⁻⁹ b at the default integration tolerance (measured, N = 31).
+TOLERANCE = 1e-8
+
+def rotation_z(phi: float) -> np.ndarray:
+    """The 3 × 3 rotation about z by φ [rad]."""
+    c, s = math.cos(phi), math.sin(phi)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def helix_geometry(rotation: float, drift) -> dict:
+    """Pitch, radius and both helix angles of the centroid path of an RPO (module docstring).
+
+    ``rotation`` φ [rad] and ``drift`` Δ (3,) [b] per period: pitch = 2π|Δ_z|/|φ|,
+    radius = |Δ_⊥| / (2|sin(φ/2)|), angles [degrees] as in
+    :func:`openmm_sedim.experiments.helix.helix_angles` (tan α = pitch/(2πR) and pitch/R).
+    NaN where undefined (φ = 0: a straight path).
+    """
+    d = np.asarray(drift, dtype=np.float64)
+    dperp = math.hypot(d[0], d[1])
+    if rotation == 0.0 or math.sin(0.5 * rotation) == 0.0:
+        return {"pitch": math.nan, "radius": math.nan, "alpha_2piR": math.nan, "alpha_R": math.nan}
+    pitch = 2.0 * math.pi * abs(d[2]) / abs(rotation)
+    radius = dperp / (2.0 * abs(math.sin(0.5 * rotation)))
+    ang = helix_angles(radius, 0.0, pitch, 0.0) if radius > 0 else {"alpha_2piR": 90.0, "alpha_R": 90.0}
+    return {"pitch": pitch, "radius": radius, "alpha_2piR": ang["alpha_2piR"], "alpha_R": ang["alpha_R"]}
+
+
+@dataclass(frozen=True)
+class RelativePeriodicOrbit:
+    """A converged relative periodic orbit.
+
+    Attributes
+    ----------
+    B : float  field strength (the problem's parameter)
+    positions : ndarray (N, 3)  the shape at t = 0, centroid at the origin [b]
+    period : float  T [γ₀b³/κ]
+    rotation : float  φ, rotation about z per period (unwrapped) [rad]
+    drift : ndarray (3,)  Δ, centroid displacement per period [b]
+    residual : float  max-norm of the shooting residual [b]
+    iterations : int  Newton iterations
+    multipliers : ndarray complex or None  the leading non-trivial Floquet multipliers, by decreasing |μ|
+    """
+
+    B: float
+    positions: np.ndarray
+    period: float
+    rotation: float
+    drift: np.ndarray
+    residual: float
+    iterations: int
+    multipliers: np.ndarray | None = field(default=None, compare=False)
+
+    @property
+    def max_multiplier(self) -> float:
+        """Largest |μ| of the non-trivial multipliers (NaN before :meth:`RelativePeriodicOrbitProblem.floquet`)."""
+        return float(np.abs(self.multipliers[0])) if self.multipliers is not None and len(self.multipliers) else math.nan
+
+    @property
+    def stable(self) -> bool:
+        return self.max_multiplier < 1.0
+
+    @property
+    def helix(self) -> dict:
+        return helix_geometry(self.rotation, self.drift)
+
+
+class RelativePeriodicOrbitProblem:
+    """Shooting for relative periodic orbits of dx/dt = v(x; B), x (N, 3), equivariant under
+    translations and rotations about z (see the module docstring).
+
+    Parameters
+    ----------
+    velocity : callable (x (N, 3), B) → v (N, 3)
+    beads : int  N
+    stiff_jacobian : callable (x (N, 3), B) → (3N, 3N) or None
+        An approximation of ∂v/∂x for the implicit integrator (None: its own differences).
+    tolerance : float  ``rtol`` = ``atol`` of the integration [b]
+    method : str  :func:`scipy.integrate.solve_ivp` method (``"BDF"`` or ``"Radau"``)
+    fd_step : float  length of the perturbation in the difference quotients of the flow [b]
+    krylov_rtol : float  GMRES stops at ‖J δu − b‖ ≤ krylov_rtol ‖b‖
+    """
+
+    def __init__(self, velocity: Callable, beads: int, stiff_jacobian: Callable | None = None,
+                 tolerance: float = 1e-11, method: str = "BDF", fd_step: float = 1e-5, krylov_rtol: float = 1e-7):
+        self._velocity = velocity
+        self._jac = stiff_jacobian
+        self.beads = int(beads)
+        self.size = 3 * self.beads + 5
+        self.tolerance = float(tolerance)
+        self.method = method
+        self.fd_step = float(fd_step)
+        self.krylov_rtol = float(krylov_rtol)
+        self.n_flows = 0  # integrations over a period so far (the cost unit)
+        self.last_krylov_iterations: list = []
+        self._ref_cache: tuple[Any, Any] = (None, None)
+
+    # ------------------------------------------------------------------ packing
+    def pack(self, positions, period: float, rotation: float, drift) -> np.ndarray:
+        return np.concatenate([np.asarray(positions, dtype=np.float64).reshape(-1), [float(period), float(rotation)],
+                               np.asarray(drift, dtype=np.float64)])
+
+    def unpack(self, u: np.ndarray):
+        """(positions (N, 3), T, φ, Δ (3,)) of u (views)."""
+        n = 3 * self.beads
+        return u[:n].reshape(self.beads, 3), float(u[n]), float(u[n + 1]), u[n + 2:n + 5]
+
+    def orbit(self, u: np.ndarray, B: float, residual: float = math.nan, iterations: int = 0) -> RelativePeriodicOrbit:
+        x, T, phi, d = self.unpack(u)
+        return RelativePeriodicOrbit(float(B), x.copy(), T, phi, d.copy(), residual, iterations)
+
+    # ------------------------------------------------------------------ the flow
+    def velocity(self, x: np.ndarray, B: float) -> np.ndarray:
+        return self._velocity(np.asarray(x, dtype=np.float64).reshape(self.beads, 3), B)
+
+    def flow(self, x: np.ndarray, T: float, B: float, frame=None, samples: int = 0):
+        """Φ_T(x) (N, 3), integrated in the frame translating with ``frame`` (3,) (default 0).
+
+        With ``samples`` > 0 also returns the times and positions (samples + 1, N, 3) at
+        T·k/samples (lab frame).
+        """
+        c = np.zeros(3) if frame is None else np.asarray(frame, dtype=np.float64)
+        N = self.beads
+
+        def fun(t, y):
+            return (self._velocity(y.reshape(N, 3), B) - c).reshape(-1)
+
+        options: dict = {}
+        if self._jac is not None:
+            options["jac"] = lambda t, y: self._jac(y.reshape(N, 3), B)
+        t_eval = np.linspace(0.0, T, samples + 1) if samples else None
+        sol = solve_ivp(fun, (0.0, T), np.asarray(x, dtype=np.float64).reshape(-1), method=self.method,
+                        rtol=self.tolerance, atol=self.tolerance, t_eval=t_eval, **options)
+        self.n_flows += 1
+        if not sol.success:
+            raise RuntimeError(f"integration over T = {T:g} at B = {B:g} failed: {sol.message}")
+        end = sol.y[:, -1].reshape(N, 3) + c * T
+        if not samples:
+            return end
+        path = sol.y.T.reshape(-1, N, 3) + sol.t[:, None, None] * c
+        return end, sol.t, path
+
+    # ------------------------------------------------------------------ the equations
+    def _reference(self, ref: np.ndarray, B: float):
+        """(x_ref centred, ẑ × x_ref / ‖·‖, time-phase direction / ‖·‖, frame velocity) of a reference u."""
+        key = (float(B), ref.tobytes())
+        if self._ref_cache[0] != key:
+            x, T, _, d = self.unpack(ref)
+            x = x - x.mean(axis=0)
+            rot = _cross_z(x).reshape(-1)
+            G = self._group_basis(x)
+            w = self.velocity(x, B).reshape(-1)
+            w = w - G @ (G.T @ w)
+            self._ref_cache = (key, (x, rot / np.linalg.norm(rot), w / np.linalg.norm(w), np.asarray(d) / T))
+        return self._ref_cache[1]
+
+    def _group_basis(self, x: np.ndarray) -> np.ndarray:
+        """Orthonormal basis (3N, 4) of the translations and the rotation ẑ × x of a centred shape x."""
+        G = np.zeros((3 * self.beads, 4))
+        for c in range(3):
+            G[c::3, c] = 1.0
+        G[:, 3] = _cross_z(x - x.mean(axis=0)).reshape(-1)
+        return np.linalg.qr(G)[0]
+
+    def _phase(self, x: np.ndarray, xr: np.ndarray, rot: np.ndarray, tdir: np.ndarray) -> np.ndarray:
+        return np.concatenate([x.mean(axis=0), [rot @ x.reshape(-1), tdir @ (x - xr).reshape(-1)]])
+
+    def residual(self, u: np.ndarray, B: float, ref: np.ndarray, end: np.ndarray | None = None) -> np.ndarray:
+        """Φ_T(x) − R_φ x − Δ (3N), then the five phase conditions ([b]).  ``end``: Φ_T(x) if known."""
+        x, T, phi, d = self.unpack(u)
+        xr, rot, tdir, c = self._reference(ref, B)
+        if end is None:
+            end = self.flow(x, T, B, c)
+        F = end - x @ rotation_z(phi).T - d
+        return np.concatenate([F.reshape(-1), self._phase(x, xr, rot, tdir)])
+
+    def linearization(self, u: np.ndarray, B: float, ref: np.ndarray, end: np.ndarray, with_B: bool = False):
+        """(apply, P) for Newton–Krylov: apply(δu) = J δu (δu of length n, or n + 1 with δB when
+        ``with_B``) by a forward difference of the flow, P the dense Jacobian without the
+        monodromy term (the preconditioner, (n, n))."""
+        N, n = self.beads, 3 * self.beads
+        x, T, phi, d = self.unpack(u)
+        xr, rot, tdir, c = self._reference(ref, B)
+        R = rotation_z(phi)
+        vT = self.velocity(end, B).reshape(-1)
+        dphi = -_cross_z(x @ R.T).reshape(-1)
+        P = np.zeros((self.size, self.size))
+        P[:n, :n] = -np.kron(np.eye(N), R)
+        P[:n, n] = vT
+        P[:n, n + 1] = dphi
+        P[:n, n + 2:] = -np.tile(np.eye(3), (N, 1))
+        P[n:n + 3, :n] = np.tile(np.eye(3), (1, N)) / N
+        P[n + 3, :n] = rot
+        P[n + 4, :n] = tdir
+        scale = max(1.0, float(np.linalg.norm(x)))
+
+        def apply(du):
+            dx = du[:n]
+            dB = float(du[-1]) if with_B else 0.0
+            size = math.sqrt(float(dx @ dx) + (dB / max(abs(B), 1.0)) ** 2 * scale ** 2)
+            out = P @ du[:self.size]
+            if size > 0.0:
+                h = self.fd_step / size
+                moved = self.flow(x + h * dx.reshape(N, 3), T, B + h * dB, c)
+                out[:n] += ((moved - end) / h).reshape(-1)
+            return out
+
+        return apply, P
+
+    def newton_solver(self, u: np.ndarray, B: float, ref: np.ndarray, end: np.ndarray):
+        """The function b ↦ δu with J δu ≈ b (right-preconditioned GMRES)."""
+        from scipy.linalg import lu_factor, lu_solve
+
+        apply, P = self.linearization(u, B, ref, end)
+        lu = lu_factor(P)
+
+        def solve(b):
+            x, its = gmres(apply, lambda v: lu_solve(lu, v), b, self.krylov_rtol * float(np.linalg.norm(b)),
+                           restart=60, max_iter=60)
+            self.last_krylov_iterations.append(its)
+            return x
+
+        return solve
+
+    def solve(self, u0: np.ndarray, B: float, ref: np.ndarray | None = None, tol: float = TOLERANCE,
+              maxiter: int = 12) -> RelativePeriodicOrbit:
+        """Newton–Krylov from u0 at fixed B (``ref`` defaults to u0).  Raises RuntimeError if not converged."""
+        ref = np.array(u0, dtype=np.float64) if ref is None else np.asarray(ref, dtype=np.float64)
+        cache: dict = {}
+
+        def fun(u):
+            x, T, _, _ = self.unpack(u)
+            try:
+                end = self.flow(x, T, B, self._reference(ref, B)[3])
+            except (BlowUpError, RuntimeError):  # a wild Newton step: the step is halved
+                return np.full(self.size, np.nan)
+            cache["u"], cache["end"] = u.copy(), end
+            return self.residual(u, B, ref, end)
+
+        def jac(u):
+            end = cache["end"] if np.array_equal(cache.get("u"), u) else self.flow(*self.unpack(u)[:2], B, self._reference(ref, B)[3])
+            return self.newton_solver(u, B, ref, end)
+
+        res = newton(fun, jac, np.asarray(u0, dtype=np.float64), tol, maxiter)
+        if not res.converged:
+            raise RuntimeError(f"relative periodic orbit at B = {B:g}: Newton did not converge "
+                               f"(residual {res.residual:.3g} after {res.iterations} iterations)")
+        return self.orbit(res.x, B, res.residual, res.iterations)
+
+    def solve_extended(self, z0: np.ndarray, ref: np.ndarray, row: np.ndarray, rhs: float, tol: float = TOLERANCE,
+                       maxiter: int = 12):
+        """Newton–Krylov on z = (u, B): the shooting equations plus rowᵀz = rhs (an amplitude or
+        pseudo-arclength condition).  Returns (orbit, NewtonResult) — the result unconverged on failure."""
+        from scipy.linalg import lu_factor, lu_solve
+
+        n = self.size
+        cache: dict = {}
+
+        def ends(z):
+            if not np.array_equal(cache.get("z"), z):
+                x, T, _, _ = self.unpack(z[:n])
+                cache["z"], cache["end"] = z.copy(), self.flow(x, T, float(z[n]), self._reference(ref, float(z[n]))[3])
+            return cache["end"]
+
+        def fun(z):
+            try:
+                return np.concatenate([self.residual(z[:n], float(z[n]), ref, ends(z)), [float(row @ z) - rhs]])
+            except (BlowUpError, RuntimeError):  # a wild Newton step: the step is halved
+                return np.full(n + 1, np.nan)
+
+        def jac(z):
+            u, B = z[:n], float(z[n])
+            end = ends(z)
+            apply, P = self.linearization(u, B, ref, end, with_B=True)
+            x, T, _, _ = self.unpack(u)
+            dB = 1e-6 * max(abs(B), 1.0)
+            GB = np.zeros(n)
+            GB[:3 * self.beads] = ((self.flow(x, T, B + dB, self._reference(ref, B)[3]) - end) / dB).reshape(-1)
+            Pz = np.zeros((n + 1, n + 1))
+            Pz[:n, :n], Pz[:n, n], Pz[n] = P, GB, row
+            lu = lu_factor(Pz)
+
+            def solve(b):
+                dz, its = gmres(lambda v: np.concatenate([apply(v), [float(row @ v)]]), lambda v: lu_solve(lu, v), b,
+                                self.krylov_rtol * float(np.linalg.norm(b)), restart=60, max_iter=60)
+                self.last_krylov_iterations.append(its)
+                return dz
+
+            return solve
+
+        res = newton(fun, jac, np.asarray(z0, dtype=np.float64), tol, maxiter)
+        return self.orbit(res.x[:n], float(res.x[n]), res.residual, res.iterations), res
+
+    # ------------------------------------------------------------------ stability
+    def floquet(self, orbit: RelativePeriodicOrbit, k: int = 6) -> RelativePeriodicOrbit:
+        """The orbit with its ``k`` leading non-trivial Floquet multipliers (by decreasing |μ|)."""
+        from scipy.sparse.linalg import LinearOperator, eigs
+
+        N, n = self.beads, 3 * self.beads
+        x, T, B = orbit.positions, orbit.period, orbit.B
+        c = orbit.drift / T
+        end = self.flow(x, T, B, c)
+        Rinv = rotation_z(-orbit.rotation)
+        G = np.concatenate([self._group_basis(x), self.velocity(x, B).reshape(-1, 1)], axis=1)
+        Q = np.linalg.qr(G, mode="complete")[0][:, 5:]
+
+        def apply(y):
+            dx = Q @ y
+            h = self.fd_step / max(float(np.linalg.norm(dx)), 1e-300)
+            moved = self.flow(x + h * dx.reshape(N, 3), T, B, c)
+            return Q.T @ (((moved - end) / h) @ Rinv.T).reshape(-1)
+
+        m = n - 5
+        if m <= 2 * k + 2:  # small: the dense quotient map
+            L = np.column_stack([apply(e) for e in np.eye(m)])
+            mu = np.linalg.eigvals(L)
+        else:
+            op = LinearOperator((m, m), matvec=apply, dtype=np.float64)
+            mu = eigs(op, k=k, which="LM", ncv=min(m, 2 * k + 4), tol=1e-8,
+                      v0=np.random.default_rng(0).standard_normal(m))[0]
+        mu = mu[np.argsort(-np.abs(mu), kind="stable")]
+        return RelativePeriodicOrbit(orbit.B, orbit.positions, orbit.period, orbit.rotation, orbit.drift,
+                                     orbit.residual, orbit.iterations, mu[:k])
+
+
+def filament_orbit_problem(beads: int = 31, mobility: Mobility = "rpy", bond_stiffness: float = 100.0,
+                           radius: float | None = None, **kwargs):
+    """(RelativePeriodicOrbitProblem, RelativeEquilibriumProblem) of one filament: the velocity
+    H(r)·F(r) of the relative-equilibrium problem and the integrator Jacobian −H·K."""
+    re = RelativeEquilibriumProblem(beads, mobility, bond_stiffness, radius=radius)
+    dyn = re.dynamics
+
+    def jac(x, B):
+        return -dyn.filament_mobility(x, 0) @ dyn.stiffness(x, 0)
+
+    return RelativePeriodicOrbitProblem(re.velocity, beads, jac, **kwargs), re
