@@ -63,7 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--radius", type=float, default=None, help="hydrodynamic bead radius a [b] (hydrodynamics.radius; default b/2)")
     b.add_argument("--B-max", type=float, default=1e4, dest="B_max", help="largest field strength (default 1e4)")
     rp = sub.add_parser("reproduce", help="run every experiment of the paper and write DIR/REPORT.md and DIR/report.json")
-    rp.add_argument("--out", required=True, help="report directory (REPORT.md, report.json, figures/)")
+    rp.add_argument("--out", required=True, help="report directory (REPORT.md, report.json, report/ with the figures)")
     rp.add_argument("--quick", action="store_true", help="coarse grids and short runs (minutes), the same code paths")
     add_cluster_arguments(rp)
     rp.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -186,7 +186,13 @@ def cmd_reproduce(args) -> int:
 
     check_out(args.out)
     with sweep_client(None, args.workers, args.threads_per_worker, args.scheduler, log=log) as client:
-        rep = reproduce(args.out, quick=args.quick, mapper=client_mapper(client, progress=not args.no_progress), log=log)
+        command = (f"openmm-sedim reproduce --out {args.out}" + (" --quick" if args.quick else "")
+                   + (f" --workers {args.workers}" if args.workers else "")
+                   + (f" --scheduler {args.scheduler}" if args.scheduler else "")
+                   + (f" --threads-per-worker {args.threads_per_worker}" if args.threads_per_worker != 1 else ""))
+        workers = len(client.scheduler_info().get("workers", {})) or args.workers
+        rep = reproduce(args.out, quick=args.quick, mapper=client_mapper(client, progress=not args.no_progress), log=log,
+                        command=command, workers=workers)
     print(f"{os.path.join(args.out, 'REPORT.md')}: B1* = {rep['B1_star']}, B2* = {rep['B2_star']}, {rep['wall_s']:.0f} s")
     return EXIT_OK
 

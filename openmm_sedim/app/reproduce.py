@@ -6,7 +6,7 @@
 
 * ``DIR/report.json`` — every number, machine-readable (:data:`REPORT_KEYS` at least);
 * ``DIR/REPORT.md`` — per section of the paper a table *claim | paper | ours | agrees? |
-  command*, the figures (``DIR/figures/*.png``) and a paragraph per disagreement
+  command*, the figures (``DIR/report/*.png``) and a paragraph per disagreement
   saying what was tested and what explains it.
 
 Nothing here computes physics: the numbers come from the experiment functions named
@@ -27,7 +27,7 @@ import numpy as np
 
 from openmm_sedim.errors import BlowUpError, ConfigError
 
-__all__ = ["Grid", "FULL", "QUICK", "PAPER", "CRITERIA", "REPORT_KEYS", "reproduce", "render_markdown"]
+__all__ = ["Grid", "FULL", "QUICK", "PAPER", "CRITERIA", "REPORT_KEYS", "reproduce", "render_markdown", "readme_summary"]
 
 #: The paper's numbers compared with (Saggiorato et al., Soft Matter 2015).
 PAPER = {
@@ -45,9 +45,16 @@ CRITERIA = {
     "theta_end_deg": 1.0,     # "θ → 0": θ at the end below 1°
 }
 
+#: The sections of the report, in order (keys of ``section_wall_s``).
+SECTIONS = ("single_filament", "fixed_shapes", "two_filaments", "three_filaments")
+
+#: The folder of the figures inside ``--out``.
+FIGURES = "report"
+
 #: Keys report.json always has.
 REPORT_KEYS = ("B1_star", "B1_star_bracket", "B2_star", "helix_alpha_deg", "dv_exponent", "delta", "upper_bends_more",
-               "rotated_pair_theta_deg", "three_filament_regimes", "conventions", "version", "git_commit")
+               "rotated_pair_theta_deg", "three_filament_regimes", "conventions", "version", "git_commit",
+               "bifurcation", "provenance")
 
 
 @dataclass(frozen=True)
@@ -62,6 +69,7 @@ class Grid:
     B2_guess: float = 3240.0
     readings: tuple = ()          # names from readings.hypothesis_readings() for B₁*
     b2_readings: tuple = ()       # names for B₂* as well
+    bifurcation_B_max: float = 1e4  # the relative-equilibrium diagram (issue 13) of the baseline up to this B
     # noisy single-filament runs (Fig. 2) and helices
     noise: float = 1e-6
     amp_B: tuple = (195.0, 1000.0, 2500.0, 4000.0, 8000.0)
@@ -85,6 +93,7 @@ class Grid:
     rot_B: tuple = (195.0, 500.0)
     rot_eps: tuple = (0.2, 1.0)
     rot_noise: tuple = (0.0, 1e-6)
+    rot_noise_B: tuple | None = None  # the B of the rotated pairs with noise D > 0 (None: every rot_B)
     rot_t_end: float = 30000.0
     rot_interval: float = 100.0
     # three filaments (Fig. 7)
@@ -93,6 +102,8 @@ class Grid:
     tri_spacing: tuple = (8.0, 15.0)
     tri_eps: tuple = (0.2, 1.0)
     tri_noise: tuple = (0.0, 1e-6)
+    tri_noise_B: tuple | None = None  # the B of the runs with noise D > 0 (None: every tri_B)
+    tri_noise_t_end: float | None = None  # their length (None: tri_t_end)
     tri_t_end: float = 100000.0
     tri_interval: float = 500.0
     quick: bool = False
@@ -171,11 +182,31 @@ def _threshold_point(task: dict) -> dict:
         out.update(B1_star=math.nan, B1_star_bracket=[math.nan, math.nan], B1_error=str(exc))
     if task.get("b2"):
         try:
-            root = rd.b2_star(r, guess=task["B2_guess"], rtol=task["rtol"])
+            # the guess: this reading's B₁* times the baseline's B₂*/B₁* guesses (a closer bracket, fewer transients)
+            b1 = out["B1_star"]
+            g2 = b1 * task["B2_guess"] / task["B1_guess"] if _finite(b1) else task["B2_guess"]
+            root = rd.b2_star(r, guess=g2, rtol=task["rtol"])
             out.update(B2_star=root.value, B2_star_bracket=list(root.bracket))
         except (RuntimeError, ConfigError, BlowUpError) as exc:
             out.update(B2_star=math.nan, B2_star_bracket=[math.nan, math.nan], B2_error=str(exc))
     return out
+
+
+def _bifurcation_point(task: dict) -> dict:
+    """The relative-equilibrium diagram of the baseline (:func:`experiments.bifurcation.compute_diagram`):
+    B₁*, the Hopf points, folds, pitchforks and the branch rows of ``diagram.png``."""
+    from openmm_sedim.experiments import bifurcation as bf
+
+    d = bf.compute_diagram(beads=task["beads"], B_max=task["B_max"])
+    return {"B1_star": d.B1_star, "events": d.events, "rotation_onset": d.rotation_onset, "settings": d.settings,
+            "wall_s": d.wall_s, "rows": bf.branch_rows(task["beads"], d),
+            "branches": [{"name": b.name, "B_range": [min(p.B for p in b.points), max(p.B for p in b.points)],
+                          "end": b.end} for b in d.branches]}
+
+
+def _single_task(task: dict) -> dict:
+    """One task of the single-filament section (``task["kind"]``: threshold, bifurcation, noisy)."""
+    return {"threshold": _threshold_point, "bifurcation": _bifurcation_point, "noisy": _noisy_point}[task["kind"]](task)
 
 
 def _baseline_shape(task: dict) -> dict:
@@ -274,8 +305,22 @@ def _single_filament(grid: Grid, mapper, log) -> dict:
             continue  # the same physics as another reading: a conversion of B (below)
         tasks.append({"reading": r, "seed": seed["positions"] if r.beads == N else None, "B1_guess": grid.B1_guess,
                       "B2_guess": grid.B2_guess, "rtol": grid.threshold_rtol, "b2": n in grid.b2_readings})
-    log(f"single filament: thresholds of {len(tasks)} readings")
-    res = {t["reading"].name: p for t, p in zip(tasks, mapper(_threshold_point, tasks))}
+    ntasks = [{"kind": "noisy", "B": B, "k": 0, "D": grid.noise, "t_min": grid.noisy_t_min,
+               "t_max": grid.noisy_t_max, "beads": N} for B in sorted(set(grid.amp_B) | set(grid.helix_B))]
+    ntasks += [{"kind": "noisy", "B": B, "k": k, "D": grid.noise, "t_min": grid.noisy_t_min, "t_max": grid.noisy_t_max,
+                "beads": N} for B in grid.helix_B for k in range(1, grid.helix_seeds)]
+    for t in tasks:
+        t["kind"] = "threshold"
+    btask = {"kind": "bifurcation", "beads": N, "B_max": grid.bifurcation_B_max}
+    log(f"single filament: thresholds of {len(tasks)} readings, the bifurcation diagram, {len(ntasks)} noisy runs")
+    # one map, the long tasks first (the diagram, the B₂* roots, the noisy runs at large B): no idle worker
+    # between the parts of the section
+    ttasks = sorted(tasks, key=lambda t: not t["b2"])
+    ntasks = sorted(ntasks, key=lambda t: -t["B"])
+    done = mapper(_single_task, [btask] + ttasks + ntasks)
+    bif = done[0]
+    res = {t["reading"].name: p for t, p in zip(ttasks, done[1:1 + len(ttasks)])}
+    noisy = list(done[1 + len(ttasks):])
     for n in names:  # L = N b: the physical reading of the same filament, B rescaled
         r = all_r[n]
         if r.length != "N-1":
@@ -289,12 +334,6 @@ def _single_filament(grid: Grid, mapper, log) -> dict:
     readings = [res[n] for n in names]
     base = res["baseline"]
 
-    log("single filament: noisy runs (amplitudes, helices)")
-    ntasks = [{"B": B, "k": 0, "D": grid.noise, "t_min": grid.noisy_t_min, "t_max": grid.noisy_t_max, "beads": N}
-              for B in sorted(set(grid.amp_B) | set(grid.helix_B))]
-    ntasks += [{"B": B, "k": k, "D": grid.noise, "t_min": grid.noisy_t_min, "t_max": grid.noisy_t_max, "beads": N}
-               for B in grid.helix_B for k in range(1, grid.helix_seeds)]
-    noisy = mapper(_noisy_point, ntasks)
     amps = [p for p in noisy if p["k"] == 0 and p["B"] in grid.amp_B and "error" not in p]
     helix = []
     for B in grid.helix_B:
@@ -315,7 +354,7 @@ def _single_filament(grid: Grid, mapper, log) -> dict:
     return {"readings": readings, "B1_star": base["B1_star"], "B1_star_bracket": base["B1_star_bracket"],
             "B1_evaluations": base.get("B1_evaluations", []), "B2_star": base.get("B2_star", math.nan),
             "B2_star_bracket": base.get("B2_star_bracket", [math.nan, math.nan]),
-            "amplitudes": amps, "noisy_runs": noisy, "helix": helix,
+            "amplitudes": amps, "noisy_runs": noisy, "helix": helix, "bifurcation": bif,
             "alpha_constancy": {k: alpha_constancy(helix, k) for k in ("alpha_2piR", "alpha_R")}}
 
 
@@ -348,19 +387,32 @@ def _two_filaments(grid: Grid, mapper, log) -> dict:
     log("two filaments: rotated pairs")
     rtasks = [{"B": B, "theta0": th, "d0": d, "eps": e, "noise": D, "t_end": grid.rot_t_end, "interval": grid.rot_interval,
                "beads": grid.beads}
-              for B in grid.rot_B for th in grid.rot_theta0 for d in grid.rot_d0 for e in grid.rot_eps for D in grid.rot_noise]
-    rot = mapper(_rotated_point, rtasks)
+              for B in grid.rot_B for th in grid.rot_theta0 for d in grid.rot_d0 for e in grid.rot_eps for D in grid.rot_noise
+              if D == 0 or grid.rot_noise_B is None or B in grid.rot_noise_B]
+    rot = _mapped(mapper, _rotated_point, rtasks, key=lambda t: (-(t["noise"] > 0), -t["B"]))
     return {"pairs": pairs, "dv_exponent": expo, "upper_bends_more": bool(qs) and all(r["asym"] > 0 for r in qs),
             "rotated": rot}
 
 
 def _three_filaments(grid: Grid, mapper, log) -> dict:
-    tasks = [{"layout": lay, "B": B, "spacing": s, "eps": e, "noise": D, "t_end": grid.tri_t_end,
+    tasks = [{"layout": lay, "B": B, "spacing": s, "eps": e, "noise": D,
+              "t_end": grid.tri_t_end if D == 0 or grid.tri_noise_t_end is None else grid.tri_noise_t_end,
               "interval": grid.tri_interval, "beads": grid.beads}
              for lay in grid.tri_layouts for B in grid.tri_B for s in grid.tri_spacing for e in grid.tri_eps
-             for D in grid.tri_noise]
+             for D in grid.tri_noise if D == 0 or grid.tri_noise_B is None or B in grid.tri_noise_B]
     log(f"three filaments: {len(tasks)} layouts")
-    return {"regimes": mapper(_three_point, tasks)}
+    return {"regimes": _mapped(mapper, _three_point, tasks, key=lambda t: (-(t["noise"] > 0) * t["t_end"], -t["B"]))}
+
+
+def _mapped(mapper, func, tasks, key):
+    """``mapper(func, tasks)`` with the tasks submitted in the order of ``key`` (the long ones first,
+    so that no worker idles at the end), the results returned in the order of ``tasks``."""
+    order = sorted(range(len(tasks)), key=lambda i: key(tasks[i]))
+    done = mapper(func, [tasks[i] for i in order])
+    out = [None] * len(tasks)
+    for i, r in zip(order, done):
+        out[i] = r
+    return out
 
 
 # ============================================================================ the report
@@ -401,12 +453,43 @@ def _conventions(grid: Grid) -> dict:
     }
 
 
-def reproduce(out, quick: bool = False, grid: Grid | None = None, mapper=None, log=None) -> dict:
+def _machine() -> dict:
+    """Where the report ran: host name, CPU model and count, OS, Python."""
+    import platform
+
+    cpu = platform.processor()
+    try:
+        with open("/proc/cpuinfo") as fh:
+            cpu = next((ln.split(":", 1)[1].strip() for ln in fh if ln.startswith("model name")), cpu)
+    except OSError:
+        pass
+    return {"node": platform.node(), "cpu": cpu, "cpus": os.cpu_count(), "system": platform.platform(),
+            "python": platform.python_version()}
+
+
+def _bifurcation_summary(bif: dict) -> dict:
+    """The exact thresholds of the diagram: B₁*, the Hopf point of the drifting branch, the
+    saddle-node where the second planar branch (the W) is born, the rotation onset (None: no
+    rotating relative equilibrium up to B_max)."""
+    ev = bif["events"]
+    hopf = [e for e in ev if e["kind"] == "hopf"]
+    folds = [e for e in ev if e["kind"] == "fold"]
+    drift_hopf = next((e for e in hopf if e["branches"][0].startswith("drifting")), None)
+    w_fold = next((e for e in folds if e["branches"][0].startswith("planar-")), None)
+    return {"B1_star": bif["B1_star"], "hopf_drifting": drift_hopf, "planar_saddle_node": w_fold,
+            "rotation_onset": bif["rotation_onset"], "hopf": hopf, "folds": folds,
+            "pitchforks": [e for e in ev if e["kind"] == "pitchfork"], "branches": bif["branches"],
+            "B_max": bif["settings"]["B_max"], "settings": bif["settings"], "wall_s": bif["wall_s"]}
+
+
+def reproduce(out, quick: bool = False, grid: Grid | None = None, mapper=None, log=None, command: str = "",
+              workers: int | None = None) -> dict:
     """Run every experiment on ``grid`` (default :data:`QUICK` if ``quick`` else :data:`FULL`)
-    and write ``out/report.json``, ``out/REPORT.md`` and ``out/figures/*.png``.
+    and write ``out/report.json``, ``out/REPORT.md`` and ``out/report/*.png``.
 
     ``mapper(func, items) -> list`` runs the points (default :func:`serial_mapper`; the CLI
-    passes a Dask mapper).  Returns the report dict (the content of report.json).
+    passes a Dask mapper).  ``command`` and ``workers`` are recorded in the provenance.
+    Returns the report dict (the content of report.json).
     """
     from openmm_sedim._version import package_version
     from openmm_sedim.io.fileio import git_revision, write_text_atomic
@@ -418,10 +501,11 @@ def reproduce(out, quick: bool = False, grid: Grid | None = None, mapper=None, l
     out = os.fspath(out)
     check_out(out)
     try:
-        os.makedirs(os.path.join(out, "figures"), exist_ok=True)
+        os.makedirs(os.path.join(out, FIGURES), exist_ok=True)
     except OSError as exc:
         raise ConfigError("--out", f"cannot create {out}: {exc.strerror}") from None
     t0 = _time.perf_counter()
+    started = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     times = {}
 
     def timed(name, f):
@@ -435,11 +519,14 @@ def reproduce(out, quick: bool = False, grid: Grid | None = None, mapper=None, l
     two = timed("two_filaments", lambda: _two_filaments(grid, mapper, log))
     three = timed("three_filaments", lambda: _three_filaments(grid, mapper, log))
     rot = two["rotated"]
+    bif = _bifurcation_summary(single["bifurcation"])
     rep = {
-        "B1_star": single["B1_star"], "B1_star_bracket": single["B1_star_bracket"], "B1_star_rtol": grid.threshold_rtol,
+        "B1_star": bif["B1_star"], "B1_star_sigma_root": single["B1_star"], "B1_star_bracket": single["B1_star_bracket"],
+        "B1_star_rtol": grid.threshold_rtol, "bifurcation": bif,
         "B2_star": single["B2_star"], "B2_star_bracket": single["B2_star_bracket"],
         "helix_alpha_deg": {f"{h['B']:g}": {k: h.get(k) for k in ("alpha_2piR", "alpha_2piR_err", "alpha_R", "alpha_R_err",
-                                                                   "radius", "radius_err", "pitch", "pitch_err", "fits", "seeds")}
+                                                                   "radius", "radius_err", "pitch", "pitch_err", "fits", "seeds",
+                                                                   "rotating", "turns", "notes")}
                             for h in single["helix"]},
         "dv_exponent": two["dv_exponent"],
         "dv_exponent_fixed_shape": fixed["summary"].get("exponent_frozen", math.nan),
@@ -459,6 +546,8 @@ def reproduce(out, quick: bool = False, grid: Grid | None = None, mapper=None, l
         "conventions": _conventions(grid), "version": package_version(), "git_commit": git_revision(short=False),
         "generated": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "wall_s": _time.perf_counter() - t0, "section_wall_s": times,
+        "provenance": {"command": command or "openmm_sedim.app.reproduce.reproduce", "workers": workers,
+                       "machine": _machine(), "started": started, "grid": dataclasses.asdict(grid)},
     }
     rep = _jsonable(rep)
     figs = _figures(out, single, fixed, two, three)
@@ -471,12 +560,18 @@ def reproduce(out, quick: bool = False, grid: Grid | None = None, mapper=None, l
 
 def _figures(out, single, fixed, two, three) -> dict:
     from openmm_sedim.analysis import reproduce_plots as rp
+    from openmm_sedim.analysis.plots import plot_bifurcation_diagram
 
-    d = os.path.join(out, "figures")
+    d = os.path.join(out, FIGURES)
     f = {}
     f["amplitudes"] = rp.plot_amplitudes_vs_B(single["amplitudes"], os.path.join(d, "fig2_amplitudes.png"),
                                               single["B1_star"], single["B2_star"])
     curves = [(r["name"], r.get("B1_evaluations", []), r["B1_star"]) for r in single["readings"] if r.get("B1_evaluations")]
+    bif = single["bifurcation"]
+    noisy = [{"B": r["B"], "chi2z": r["chi2z"], "chi2perp": r["chi2perp"], "drift": math.nan,
+              "omega": r["omega"] if _finite(r.get("omega")) else math.nan}
+             for r in single["noisy_runs"] if "error" not in r and r["k"] == 0]
+    f["diagram"] = str(plot_bifurcation_diagram(bif["rows"], bif["events"], noisy, os.path.join(d, "diagram.png")))
     f["sigma"] = rp.plot_sigma(curves, os.path.join(d, "sigma_readings.png"))
     f["helix"] = rp.plot_helix(single["helix"], os.path.join(d, "helix_alpha.png"))
     f["delta"] = rp.plot_delta(fixed["delta_rows"], os.path.join(d, "fig4_delta.png"))
@@ -511,9 +606,17 @@ def render_markdown(rep: dict) -> str:
         w("> **QUICK REPORT** (`--quick`): coarse grids and short runs, the same code paths as the full report. "
           "Numbers are indicative; the full report is `openmm-sedim reproduce --out DIR`.")
         w("")
-    w(f"Generated by `openmm-sedim reproduce{' --quick' if quick else ''}` — openmm_sedim {rep['version']}, "
-      f"git {rep['git_commit'] or 'unknown'}, {rep['generated']}, {rep['wall_s']:.0f} s; every number below is in "
+    pv = rep["provenance"]
+    m = pv["machine"]
+    w(f"Generated by `{pv['command']}` — openmm_sedim {rep['version']}, git {rep['git_commit'] or 'unknown'}, started "
+      f"{pv['started']}, finished {rep['generated']}, wall time {rep['wall_s']:.0f} s on {pv['workers'] or 1} worker(s), "
+      f"machine {m['node']} ({m['cpus']} × {m['cpu']}, {m['system']}, Python {m['python']}); every number below is in "
       "`report.json` next to this file.  Nothing here is edited by hand.")
+    w("")
+    w("Wall time per section: " + ", ".join(f"{k.replace('_', ' ')} {rep['section_wall_s'][k]:.0f} s" for k in SECTIONS if k in rep["section_wall_s"])
+      + ".")
+    w("")
+    w(_grid_paragraph(pv["grid"], len(rep["rotated_pair_theta_deg"]), len(rep["three_filament_regimes"])))
     w("")
     w("## Conventions")
     w("")
@@ -546,16 +649,36 @@ def render_markdown(rep: dict) -> str:
         state = "planar" if planar else "out of plane at some B"
         w(f"| planar V/U below B₁* (noisy runs at B = {Bs}) | planar | {state} (|χ₂,⊥| = {perp}) | "
           f"{_yes(planar)} | {cmd} (`experiments.single_filament.noisy_point`) |")
-    w(f"| B₁*: the planar shape turns unstable out of plane | ≈ {paper['B1_star']:g} | {_fmt(B1, 5)} (root of σ(B) to ±{tol:g} "
-      f"relative, bracket {_fmt(br1[0], 6)}–{_fmt(br1[1], 6)}) | "
-      f"{_yes(_finite(B1) and abs(B1 / paper['B1_star'] - 1) <= crit['threshold_rtol'])} | "
-      "`python -c \"from openmm_sedim.experiments.readings import b1_star; print(b1_star().value)\"` |")
-    w(f"| B₂*: a W forms on the way to the U | ≈ {paper['B2_star']:g} | {_fmt(B2, 5)} (root of the W indicator, "
-      f"bracket {_fmt(rep['B2_star_bracket'][0], 6)}–{_fmt(rep['B2_star_bracket'][1], 6)}) | "
+    bif = rep["bifurcation"]
+    hopf, wfold, onset = bif["hopf_drifting"], bif["planar_saddle_node"], bif["rotation_onset"]
+    bcmd = f"`openmm-sedim bifurcation --out DIR --beads {c['baseline_config']['model']['beads']} --B-max {bif['B_max']:g}`"
+    w(f"| B₁*: the planar shape turns unstable out of plane | ≈ {paper['B1_star']:g} | **{_fmt(B1, 8)}** (pitchfork of the "
+      f"planar branch, located to 10⁻⁶ relative; root of σ(B): {_fmt(rep['B1_star_sigma_root'], 6)}, bracket "
+      f"{_fmt(br1[0], 6)}–{_fmt(br1[1], 6)} at ±{tol:g}) | "
+      f"{_yes(_finite(B1) and abs(B1 / paper['B1_star'] - 1) <= crit['threshold_rtol'])} | {bcmd} (`B1_star`) |")
+    w(f"| the drifting deck chair loses stability | — | "
+      + (f"Hopf point at **B = {_fmt(hopf['B'], 8)}** (frequency {_fmt(hopf['frequency'], 4)}, period "
+         f"{_fmt(hopf['period'], 4)}): stable only for {_fmt(B1, 6)} < B < {_fmt(hopf['B'], 6)}" if hopf else
+         f"no Hopf point on the drifting branch up to {bif['B_max']:g}")
+      + f" | — | {bcmd} (`hopf`) |")
+    w(f"| a planar W exists | — | "
+      + (f"born in a saddle-node at **B = {_fmt(wfold['B'], 8)}** (branch {wfold['branches'][0]}; unstable)" if wfold else
+         f"no second planar branch up to {bif['B_max']:g}")
+      + f" | — | {bcmd} (`folds`) |")
+    w(f"| onset of rotation (rotating relative equilibrium) | (B₂*) | "
+      + (f"pitchfork at B = {_fmt(onset['B'], 8)}" if onset else
+         f"**none**: no rotating relative equilibrium on any branch connected to the planar one up to B = {bif['B_max']:g}")
+      + f" | — | {bcmd} (`rotation_onset`) |")
+    b2txt = (f"{_fmt(B2, 5)} (root of the W indicator to ±{tol:g} relative, bracket {_fmt(rep['B2_star_bracket'][0], 6)}–"
+             f"{_fmt(rep['B2_star_bracket'][1], 6)})" if _finite(B2) else "not computed in this grid")
+    w(f"| B₂*: W shapes on the way to the U (transient W indicator) | ≈ {paper['B2_star']:g} | {b2txt} | "
       f"{_yes(_finite(B2) and abs(B2 / paper['B2_star'] - 1) <= crit['threshold_rtol'])} | "
       "`python -c \"from openmm_sedim.experiments.readings import b2_star; print(b2_star().value)\"` |")
-    w(f"| B₂*/B₁* | 1.5 | {_fmt(ratio, 3)} | {_yes(_finite(ratio) and abs(ratio / 1.5 - 1) <= crit['ratio_rtol'])} | "
-      "(the two rows above) |")
+    ratios = [f"{_fmt(x / B1, 3)} ({name})" for name, x in (("W indicator", B2), ("Hopf", hopf["B"] if hopf else None),
+                                                             ("planar saddle-node", wfold["B"] if wfold else None))
+              if _finite(x) and _finite(B1)]
+    w(f"| B₂*/B₁* | 1.5 | {'; '.join(ratios) or '—'} | {_yes(_finite(ratio) and abs(ratio / 1.5 - 1) <= crit['ratio_rtol'])} "
+      "| (the rows above) |")
     for B, v in a_vals:
         ok = abs(v["alpha_2piR"] - paper["helix_alpha_deg"]) <= crit["alpha_abs_deg"]
         ok2 = abs(v["alpha_R"] - paper["helix_alpha_deg"]) <= crit["alpha_abs_deg"]
@@ -565,15 +688,30 @@ def render_markdown(rep: dict) -> str:
           f"{v['seeds']} seeds) | {_yes(ok)}; {_yes(ok2)} | {cmd} (`experiments.helix`) |")
     if not a_vals:
         w(f"| helix angle α | 4π/9 = 80° | no accepted helix fit at B = {', '.join(alpha) or '—'} | **no** | {cmd} |")
-    ac = rep["alpha_constancy"]["alpha_2piR"]
-    if ac.get("n", 0) >= 3:
-        const = abs(ac["slope"]) <= 2 * ac["slope_err"]
-        w(f"| α constant for all B > B₂* | constant | dα/dB = {_fmt(ac['slope'], 3)} ± {_fmt(ac['slope_err'], 2)} °/unit B "
-          f"over {ac['n']} B, χ²/dof = {_fmt(ac['chi2_dof'], 3)} | {_yes(const)} | {cmd} |")
+    for key, label in (("alpha_2piR", "tan α = pitch/(2πR)"), ("alpha_R", "tan α = pitch/R")):
+        ac = rep["alpha_constancy"][key]
+        if ac.get("n", 0) >= 3:
+            const = abs(ac["slope"]) <= 2 * ac["slope_err"] and ac["chi2_dof"] <= 3.0
+            w(f"| α constant for all B > B₂* ({label}) | constant | mean {_fmt(ac['mean'], 4)} ± {_fmt(ac['mean_err'], 2)}°; "
+              f"dα/dB = {_fmt(ac['slope'], 3)} ± {_fmt(ac['slope_err'], 2)} °/unit B over {ac['n']} B, χ²/dof against the "
+              f"mean = {_fmt(ac['chi2_dof'], 3)} (constant: |slope| ≤ 2σ and χ²/dof ≤ 3) | {_yes(const)} | {cmd} |")
+        elif key == "alpha_2piR":
+            w(f"| α constant for all B > B₂* | constant | only {ac.get('n', 0)} B with an accepted helix fit: not tested | "
+              f"— | {cmd} |")
+    nofit = [f"{B} ({v.get('notes') or 'no accepted fit'})" for B, v in alpha.items() if not _finite(v.get("alpha_2piR"))]
+    if nofit and a_vals:
+        w(f"| helix at the other B | — | no accepted helix fit at B = {'; '.join(nofit)} | — | {cmd} |")
     w("")
     f = rep["figures"]
-    w(f"![Fig. 2: stationary amplitudes against B]({f['amplitudes']})  ![σ(B) of the readings]({f['sigma']})  "
-      f"![helix angle]({f['helix']})")
+    w(f"![Fig. 2: stationary amplitudes against B]({f['amplitudes']})  ![bifurcation diagram]({f['diagram']})")
+    w("")
+    w("Left: the paper's Fig. 2 regenerated (stationary amplitudes of the noisy runs, 66 % intervals).  Right: the "
+      "relative-equilibrium branches of the same filament (stable solid, unstable dashed; o pitchfork, s fold, "
+      "* Hopf) with the same noisy runs as triangles.")
+    w("")
+    w(_b2_paragraph(rep))
+    w("")
+    w(f"![σ(B) of the readings]({f['sigma']})  ![helix angle]({f['helix']})")
     w("")
     w("### Hypothesis 1: the 1.8× scale of the thresholds")
     w("")
@@ -645,22 +783,23 @@ def render_markdown(rep: dict) -> str:
         asym = [r["asym"] for r in pairs]
         w(f"| the upper filament bends more (Δ > 0) | upper | Δ from {_fmt(min(asym), 3)} to {_fmt(max(asym), 3)} over "
           f"{len(pairs)} quasi-static pairs | {_yes(rep['upper_bends_more'])} | {cmd} |")
-    for r in rep["rotated_pair_theta_deg"]:
-        if r.get("error"):
-            w(f"| rotated pair, θ₀ = {r['theta0']:g}°, d₀ = {r['d0']:g}, B = {r['B']:g}, ε = {r['eps']:g}, D = {r['noise']:g} | "
-              f"θ → 0 | {r['error'][:120]} | **no** | {cmd} |")
-            continue
-        ok = r["end"] is not None and r["end"] < crit["theta_end_deg"]
-        w(f"| rotated pair returns to co-planar, θ₀ = {r['theta0']:g}°, d₀ = {r['d0']:g}, B = {r['B']:g}, ε = {r['eps']:g}, "
-          f"D = {r['noise']:g} | θ → 0 | θ: {_fmt(r['start'], 3)}° → min {_fmt(r['min'], 3)}° (t = {_fmt(r['t_min'], 3)}) → "
-          f"{_fmt(r['end'], 3)}° at the end{' (grows back)' if r['regrows'] else ''} | {_yes(ok)} | "
-          f"{cmd} (`experiments.rotation.rotated_pair_point`) |")
+    rt = rep["rotated_pair_theta_deg"]
+    ok_rt = [r for r in rt if not r.get("error")]
+    back = [r for r in ok_rt if r["end"] is not None and r["end"] < crit["theta_end_deg"]]
+    w(f"| a rotated pair spins back to co-planar (θ → 0) | θ → 0 | {len(back)} of {len(rt)} runs end below "
+      f"{crit['theta_end_deg']:g}°; {sum(bool(r['regrows']) for r in ok_rt)} fall and grow back"
+      + (f"; {len(rt) - len(ok_rt)} blew up" if len(ok_rt) < len(rt) else "")
+      + f" (table below) | {_yes(bool(rt) and len(back) == len(rt))} | {cmd} (`experiments.rotation.rotated_pair_point`) |")
     w("")
     w(f"![Δv and Δ against d]({f['pairs']})  ![θ(t) of rotated pairs]({f['rotated']})")
     w("")
     w(_asymmetry_paragraph(rep))
     w("")
+    w(_asymmetry_table(rep))
+    w("")
     w(_rotation_paragraph(rep))
+    w("")
+    w(_rotation_table(rep))
     w("")
 
     # ---------------------------------------------------------------- section 4
@@ -673,11 +812,12 @@ def render_markdown(rep: dict) -> str:
     w(f"| three filaments at B ≈ 60 form a periodic bundle | periodic | {len(periodic)} periodic of {len(reg)} runs "
       f"({', '.join(sorted({r['regime'] for r in reg}))}) | {_yes(bool(periodic))} | {cmd} (`experiments.regimes`) |")
     w("")
-    w("| layout | B | spacing | ε | D | t_end | regime | bundles at end | period | phase shifts [rad] |")
-    w("|---|---|---|---|---|---|---|---|---|---|")
+    w("| layout | B | spacing | ε | D | t_end | regime | bundles at end | χ₂,z half peak-to-peak (2nd half) | period | "
+      "phase shifts [rad] |")
+    w("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in reg:
         w(f"| {r['layout']} | {r['B']:g} | {r['spacing']:g} | {r['eps']:g} | {r['noise']:g} | {r['t_end']:g} | {r['regime']} | "
-          f"{r['n_bundles_end']} | {_fmt(r['period'], 4)} | {_fmt(r['phase_shift_1'], 3)}, {_fmt(r['phase_shift_2'], 3)} |")
+          f"{r['n_bundles_end']} | {_fmt(r.get('amplitude'), 3)} | {_fmt(r['period'], 4)} | {_fmt(r['phase_shift_1'], 3)}, {_fmt(r['phase_shift_2'], 3)} |")
     w("")
     w(f"![regime map]({f['regimes']})")
     w("")
@@ -688,6 +828,26 @@ def render_markdown(rep: dict) -> str:
             "the report does not claim that no periodic bundle exists elsewhere.")
         w("")
     return "\n".join(L) + "\n"
+
+
+def _grid_paragraph(g: dict, n_rot: int, n_tri: int) -> str:
+    """What was computed (the :class:`Grid` of this report), in words."""
+    j = lambda xs: ", ".join(f"{x:g}" if isinstance(x, (int, float)) else str(x) for x in xs)  # noqa: E731
+    return (f"**Grid `{g['name']}`** (N = {g['beads']} beads): B₁* of {len(g['readings'])} readings, B₂* of "
+            f"{len(g['b2_readings'])} ({', '.join(g['b2_readings']) or 'none'}), thresholds to ±{g['threshold_rtol']:g} "
+            f"relative; the bifurcation diagram up to B = {g['bifurcation_B_max']:g}; noisy runs (D = {g['noise']:g}, "
+            f"t = {g['noisy_t_min']:g}–{g['noisy_t_max']:g}) at B = {j(g['amp_B'])}, helices at B = {j(g['helix_B'])} "
+            f"with {g['helix_seeds']} seeds; fixed shapes at χ₂,z = {j(g['fixed_chi2z'])}, d/L = {j(g['fixed_d_over_L'])}, "
+            f"δ at N = {j(g['delta_beads'])}; co-planar pairs at B = {j(g['pair_B'])}, d/L = {j(g['pair_d_over_L'])}; "
+            f"{n_rot} rotated pairs (θ₀ = {j(g['rot_theta0'])}°, d₀ = {j(g['rot_d0'])}, B = {j(g['rot_B'])}, "
+            f"ε = {j(g['rot_eps'])}, D = {j(g['rot_noise'])}"
+            + (f", the noisy ones at B = {j(g['rot_noise_B'])} only" if g.get("rot_noise_B") is not None else "")
+            + f", to t = {g['rot_t_end']:g}); {n_tri} three-filament runs "
+            f"({j(g['tri_layouts'])}; B = {j(g['tri_B'])}; spacing {j(g['tri_spacing'])}; ε = {j(g['tri_eps'])}; "
+            f"D = {j(g['tri_noise'])}"
+            + (f", the noisy ones at B = {j(g['tri_noise_B'])} only" if g.get("tri_noise_B") is not None else "")
+            + (f" and to t = {g['tri_noise_t_end']:g}" if g.get("tri_noise_t_end") is not None else "")
+            + f"; to t = {g['tri_t_end']:g}).")
 
 
 def _threshold_paragraph(rep) -> str:
@@ -713,6 +873,45 @@ def _threshold_paragraph(rep) -> str:
     failed = [r for r in rep["readings"] if r.get("B1_error")]
     if failed:
         txt += "  Not located: " + "; ".join(f"*{r['name']}* ({r['B1_error'][:120]})" for r in failed) + "."
+    return txt
+
+
+def _b2_paragraph(rep) -> str:
+    """B₂*: the paper's (W shapes, then rotation) against the W-indicator root and the diagram's candidates."""
+    B1, B2 = rep["B1_star"], rep["B2_star"]
+    bif = rep["bifurcation"]
+    hopf, wfold = bif["hopf_drifting"], bif["planar_saddle_node"]
+    if not _finite(B1):
+        return ""
+    cands = [("the root of the transient W indicator", B2)]
+    if hopf:
+        cands.append(("the Hopf point where the drifting deck chair loses stability", hopf["B"]))
+    if wfold:
+        cands.append(("the saddle-node where the planar W state is born", wfold["B"]))
+    cands = [(n, x) for n, x in cands if _finite(x)]
+    txt = ("**B₂*.**  The paper's B₂* ≈ 1800 (1.5 B₁*) is where W shapes appear on the way to the U and, above it, the "
+           "filament rotates on a helix.  ")
+    if cands:
+        txt += (f"Its candidates here, with their ratio to B₁* = {B1:.6g}: "
+                + "; ".join(f"{n}, B = {_fmt(x, 6)} ({_fmt(x / B1, 3)} B₁*, {_fmt(x / 1800.0, 3)}× the paper's B₂*)"
+                            for n, x in cands) + ".  ")
+    onset = bif["rotation_onset"]
+    if onset is None:
+        txt += (f"No branch connected to the planar one rotates up to B = {bif['B_max']:g}: the onset of rotation is not "
+                "a bifurcation of relative equilibria, so it has no exact value to quote; the rotating states of the noisy "
+                "runs are not relative equilibria of these branches (relative periodic orbits, e.g. born at the Hopf point, "
+                "are the candidates).  ")
+    runs = [r for r in rep.get("noisy_runs", []) if "error" not in r]
+    rot = sorted({r["B"] for r in runs if r["rotating"]})
+    still = sorted({r["B"] for r in runs if not r["rotating"]})
+    if rot:
+        below = [b for b in still if b < rot[0]]
+        txt += (f"In the noisy runs the first rotating B is {rot[0]:g}" + (f" (not rotating at {below[-1]:g})" if below else "")
+                + ".  ")
+    txt += ("Only the W-indicator root has the paper's ratio 1.5 to B₁*, and every candidate is ≥ 1.8× the paper's "
+            "B₂*: the factor is the same as for B₁*, so whatever sets the scale of B₁* (hypothesis 1) sets B₂* too."
+            if _finite(B2) and all(x / 1800.0 >= 1.75 for _, x in cands) else
+            "See the table for which candidate is closest to the paper.")
     return txt
 
 
@@ -759,6 +958,37 @@ def _asymmetry_paragraph(rep) -> str:
             "its bond and bending forces.")
 
 
+def _asymmetry_table(rep) -> str:
+    """Δ(d, B) and the cross drive of every quasi-static pair (the mechanism, per pair)."""
+    pairs = sorted((r for r in rep["pairs"] if r.get("quasi_static")), key=lambda r: (r["B"], r["d_over_L"]))
+    if not pairs:
+        return ""
+    L = ["| B | d/L | Δ | Δv | cross drive dχ₂,z/dt upper | lower | upper − lower from the other's field force | "
+         "from its bond + bending forces |", "|---|---|---|---|---|---|---|---|"]
+    for r in pairs:
+        L.append(f"| {r['B']:g} | {_fmt(r['d_over_L'], 3)} | {_fmt(r['asym'], 3)} | {_fmt(r['dv'], 3)} | "
+                 f"{_fmt(r['upper_cross'], 3)} | {_fmt(r['lower_cross'], 3)} | "
+                 f"{_fmt(r['upper_cross_field'] - r['lower_cross_field'], 3)} | "
+                 f"{_fmt(r['upper_cross_internal'] - r['lower_cross_internal'], 3)} |")
+    return "\n".join(L)
+
+
+def _rotation_table(rep) -> str:
+    """One row per rotated pair: θ at the start, minimum (when), contact (when), end; spin rates."""
+    rows = [r for r in rep["rotated_pairs"] if not r.get("error")]
+    if not rows:
+        return ""
+    L = ["| θ₀ | d₀ | B | ε | D | θ_min (t) | contact: t, θ | θ_end (t_end) | grows back | ω upper / lower before "
+         "contact [rad/time] | after |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        con = f"{_fmt(r['t_contact'], 4)}, {_fmt(r['theta_contact'], 3)}°" if _finite(r.get("t_contact")) else "none"
+        L.append(f"| {r['theta0']:g}° | {r['d0']:g} | {r['B']:g} | {r['eps']:g} | {r['noise']:g} | "
+                 f"{_fmt(r['theta_min'], 3)}° ({_fmt(r['t_theta_min'], 4)}) | {con} | {_fmt(r['theta_end'], 3)}° "
+                 f"({_fmt(r['t_end'], 3)}) | {'yes' if r['regrows'] else 'no'} | {_fmt(r['omega_upper_before'], 2)} / "
+                 f"{_fmt(r['omega_lower_before'], 2)} | {_fmt(r['omega_upper_after'], 2)} / {_fmt(r['omega_lower_after'], 2)} |")
+    return "\n".join(L)
+
+
 def _rotation_paragraph(rep) -> str:
     rot = [r for r in rep["rotated_pairs"] if not r.get("error")]
     if not rot:
@@ -770,7 +1000,70 @@ def _rotation_paragraph(rep) -> str:
     if ups:
         faster = sum(abs(r["omega_upper_before"]) > abs(r["omega_lower_before"]) for r in ups)
         txt += (f"Before contact the upper filament spins faster in {faster} of {len(ups)} runs (the paper's Fig. 6c–d).  ")
+    touch = [r for r in rot if _finite(r.get("t_contact"))]
+    if touch:
+        rel = [(r["t_theta_min"] - r["t_contact"]) / r["t_contact"] for r in touch if r["t_contact"] > 0]
+        near = sum(abs(x) <= 0.2 for x in rel)
+        after = sum(x > 0.2 for x in rel)
+        txt += (f"{len(touch)} runs come into contact (COM distance below the contact distance); θ is smallest within "
+                f"±20 % of the contact time in {near} of them, later in {after}, earlier in {len(rel) - near - after} "
+                "(t(θ_min) and t_contact of every run in the table below).  ")
+    if len(touch) < len(rot):
+        txt += f"{len(rot) - len(touch)} runs never come into contact.  "
+    det = {(r["B"], r["theta0"], r["d0"], r["eps"]): r for r in rot if r["noise"] == 0}
+    pairs = [(det[k], r) for r in rot if r["noise"] > 0 and (k := (r["B"], r["theta0"], r["d0"], r["eps"])) in det]
+    if pairs:
+        dth = [abs(n["theta_end"] - d["theta_end"]) for d, n in pairs]
+        same = sum(bool(n["regrows"]) == bool(d["regrows"]) and bool(n["coplanar"]) == bool(d["coplanar"]) for d, n in pairs)
+        txt += (f"Weak noise (D = {pairs[0][1]['noise']:g}) changes θ at the end by {min(dth):.2g}°–{max(dth):.2g}° "
+                f"against the same run without noise ({len(pairs)} pairs of runs); the outcome (co-planar or growing back) "
+                f"is the same in {same} of them.  ")
     if grow and not back:
-        txt += ("**Disagreement:** θ does not go to 0 in these runs; it reaches a minimum near contact and grows again "
-                "afterwards (rates after contact in report.json, `rotated_pairs`).")
+        txt += ("**Disagreement:** θ does not go to 0 in these runs; it falls to a minimum and grows again "
+                "afterwards (rates after contact in the table and in report.json, `rotated_pairs`).")
     return txt
+
+
+def readme_summary(rep: dict, path: str = "docs/REPORT.md") -> str:
+    """The README's short table of the paper's results, from the content of a report.json.
+
+    Pure, like :func:`render_markdown`: the README pastes this text (tests/test_readme.py
+    checks it against the committed ``docs/report.json``), so its numbers are the report's.
+    """
+    B1, B2 = rep["B1_star"], rep["B2_star"]
+    bif = rep["bifurcation"]
+    hopf, wfold = bif["hopf_drifting"], bif["planar_saddle_node"]
+    pv = rep["provenance"]
+    alphas = [(B, v) for B, v in rep["helix_alpha_deg"].items() if _finite(v.get("alpha_2piR"))]
+    rt = [r for r in rep["rotated_pair_theta_deg"] if not r.get("error")]
+    reg = rep["three_filament_regimes"]
+    kinds = sorted({r["regime"] for r in reg})
+    pairs = [r for r in rep["pairs"] if r.get("quasi_static")]
+    de = rep["delta"]
+    L = [f"Numbers from [`{path}`]({path}) (its `report.json`), generated by `{pv['command']}` at git "
+         f"{(rep['git_commit'] or 'unknown')[:10]} on {rep['generated'][:10]} ({rep['wall_s'] / 60:.0f} min on "
+         f"{pv['workers'] or 1} workers); the report has every reading, figure, uncertainty and the paragraph that "
+         "explains each disagreement.", "",
+         "| paper result | paper | here |", "|---|---|---|",
+         f"| B₁* (planar → out of plane) | ≈ 1200 | {_fmt(B1, 7)} (continuation; every reading of the model ≥ "
+         f"{_fmt(min((r['B1_star'] for r in rep['readings'] if _finite(r.get('B1_star'))), default=math.nan), 4)}) |",
+         f"| B₂* (W shapes, rotation) | ≈ 1800 | W indicator {_fmt(B2, 5)}; Hopf of the drifting branch "
+         f"{_fmt(hopf['B'] if hopf else None, 6)}; planar W born at {_fmt(wfold['B'] if wfold else None, 6)}; "
+         + (f"rotation onset {_fmt(bif['rotation_onset']['B'], 6)}" if bif["rotation_onset"] else
+            f"no rotating relative equilibrium up to {bif['B_max']:g}") + " |",
+         f"| B₂*/B₁* | 1.5 | {_fmt(B2 / B1, 3) if _finite(B1) and _finite(B2) else '—'} |",
+         "| helix angle α | 4π/9 = 80° | " + ("; ".join(f"B = {B}: {_fmt(v['alpha_2piR'], 3)}° (pitch/2πR), "
+                                                   f"{_fmt(v['alpha_R'], 3)}° (pitch/R)" for B, v in alphas) or "no fit")
+         + " |",
+         f"| Δv ∝ d⁻² | −2 | fixed shapes {_fmt(rep['dv_exponent_fixed_shape'], 3)}; pairs "
+         + ", ".join(f"{_fmt(p, 3)} (B = {B})" for B, p in rep["dv_exponent"].items()) + " |",
+         f"| δ (simulation ÷ appendix formula) | ≈ 11 | {_fmt(de.get('scalar_kernel'), 3)} (printed kernel), "
+         f"{_fmt(de.get('full_far_field'), 3)} (full far field) |",
+         f"| the upper filament bends more | upper | {'upper' if rep['upper_bends_more'] else 'not in every pair'} "
+         f"({len(pairs)} pairs) |",
+         f"| a rotated pair spins back to θ → 0 | θ → 0 | {sum(bool(r['coplanar']) for r in rt)} of {len(rt)} runs; "
+         f"{sum(bool(r['regrows']) for r in rt)} fall and grow back |",
+         f"| three filaments form a periodic bundle | periodic | "
+         f"{sum(r['regime'] == 'periodic bundle' for r in reg)} of {len(reg)} runs ("
+         + ", ".join(f"{sum(r['regime'] == k for r in reg)} {k}" for k in kinds) + ") |"]
+    return "\n".join(L) + "\n"
