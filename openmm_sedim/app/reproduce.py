@@ -93,7 +93,7 @@ class Grid:
     rot_B: tuple = (195.0, 500.0)
     rot_eps: tuple = (0.2, 1.0)
     rot_noise: tuple = (0.0, 1e-6)
-    rot_noise_B: tuple | None = None  # the B of the rotated pairs with noise D > 0 (None: every rot_B)
+    rot_noise_where: dict = field(default_factory=dict)  # the runs with D > 0 only where task[key] in values
     rot_t_end: float = 30000.0
     rot_interval: float = 100.0
     # three filaments (Fig. 7)
@@ -102,7 +102,7 @@ class Grid:
     tri_spacing: tuple = (8.0, 15.0)
     tri_eps: tuple = (0.2, 1.0)
     tri_noise: tuple = (0.0, 1e-6)
-    tri_noise_B: tuple | None = None  # the B of the runs with noise D > 0 (None: every tri_B)
+    tri_noise_where: dict = field(default_factory=dict)  # the runs with D > 0 only where task[key] in values
     tri_noise_t_end: float | None = None  # their length (None: tri_t_end)
     tri_t_end: float = 100000.0
     tri_interval: float = 500.0
@@ -116,10 +116,19 @@ def _all_readings():
     return tuple(r.name for r in hypothesis_readings())
 
 
-#: The full report (hours on 2 cores).
-FULL = Grid(name="full", readings=_all_readings(),
+#: The full report, sized to under an hour on 2 cores (the cost per point was timed, notes of issue 12):
+#: every reading but N = 61 for B₁* (its planar shape by time stepping alone takes longer than the rest of
+#: the report), twelve for B₂*; Fig. 2 at eleven B; helices at every rotating B with three seeds; the rotated
+#: pairs and the three-filament search with weak noise on a sub-grid (a noisy run costs 5–8× a deterministic one).
+FULL = Grid(name="full", readings=tuple(n for n in _all_readings() if n != "N = 61"),
             b2_readings=("baseline", "a = 0.3 b", "a = 0.4 b", "a = 0.75 b", "a = b", "Oseen, a = 0.4 b",
-                         "Oseen, a = 0.45 b", "Oseen, a = b/2 (eq. 6)", "k_b = 10", "cosine bending", "N = 21", "N = 41"))
+                         "Oseen, a = 0.45 b", "Oseen, a = b/2 (eq. 6)", "k_b = 10", "cosine bending", "N = 21", "N = 41"),
+            amp_B=(50.0, 195.0, 500.0, 1000.0, 1500.0, 2000.0, 2500.0, 3000.0, 4000.0, 6000.0, 8000.0),
+            helix_B=(7000.0, 8000.0, 9000.0, 10000.0, 12000.0), helix_seeds=3,
+            rot_theta0=(10.0, 18.0, 30.0), rot_d0=(20.0, 30.0, 45.0), rot_B=(195.0, 500.0), rot_eps=(0.2, 1.0),
+            rot_noise=(0.0, 1e-6), rot_noise_where={"B": (195.0,), "eps": (0.2,)}, rot_t_end=30000.0, rot_interval=100.0,
+            tri_B=(30.0, 60.0, 108.0, 195.0, 300.0), tri_spacing=(8.0, 15.0), tri_eps=(0.2, 1.0), tri_noise=(0.0, 1e-6),
+            tri_noise_where={"B": (60.0,)}, tri_noise_t_end=20000.0, tri_t_end=100000.0, tri_interval=200.0)
 
 #: ``--quick``: coarse grids, the same code paths (≤ 10 minutes on 2 cores).
 QUICK = Grid(
@@ -151,6 +160,11 @@ def check_grid(grid: Grid) -> None:
     bad = [n for n in grid.tri_layouts if n not in LAYOUTS]
     if bad:
         raise ConfigError("tri_layouts", f"unknown layouts {bad}; allowed: {', '.join(LAYOUTS)}")
+    for name, where, keys in (("rot_noise_where", grid.rot_noise_where, ("B", "theta0", "d0", "eps")),
+                              ("tri_noise_where", grid.tri_noise_where, ("layout", "B", "spacing", "eps"))):
+        bad = [k for k in where if k not in keys]
+        if bad:
+            raise ConfigError(name, f"unknown keys {bad}; allowed: {', '.join(keys)}")
 
 
 def check_out(out) -> None:
@@ -387,8 +401,8 @@ def _two_filaments(grid: Grid, mapper, log) -> dict:
     log("two filaments: rotated pairs")
     rtasks = [{"B": B, "theta0": th, "d0": d, "eps": e, "noise": D, "t_end": grid.rot_t_end, "interval": grid.rot_interval,
                "beads": grid.beads}
-              for B in grid.rot_B for th in grid.rot_theta0 for d in grid.rot_d0 for e in grid.rot_eps for D in grid.rot_noise
-              if D == 0 or grid.rot_noise_B is None or B in grid.rot_noise_B]
+              for B in grid.rot_B for th in grid.rot_theta0 for d in grid.rot_d0 for e in grid.rot_eps for D in grid.rot_noise]
+    rtasks = [t for t in rtasks if _wanted(t, grid.rot_noise_where)]
     rot = _mapped(mapper, _rotated_point, rtasks, key=lambda t: (-(t["noise"] > 0), -t["B"]))
     return {"pairs": pairs, "dv_exponent": expo, "upper_bends_more": bool(qs) and all(r["asym"] > 0 for r in qs),
             "rotated": rot}
@@ -399,9 +413,15 @@ def _three_filaments(grid: Grid, mapper, log) -> dict:
               "t_end": grid.tri_t_end if D == 0 or grid.tri_noise_t_end is None else grid.tri_noise_t_end,
               "interval": grid.tri_interval, "beads": grid.beads}
              for lay in grid.tri_layouts for B in grid.tri_B for s in grid.tri_spacing for e in grid.tri_eps
-             for D in grid.tri_noise if D == 0 or grid.tri_noise_B is None or B in grid.tri_noise_B]
+             for D in grid.tri_noise]
+    tasks = [t for t in tasks if _wanted(t, grid.tri_noise_where)]
     log(f"three filaments: {len(tasks)} layouts")
     return {"regimes": _mapped(mapper, _three_point, tasks, key=lambda t: (-(t["noise"] > 0) * t["t_end"], -t["B"]))}
+
+
+def _wanted(task: dict, where: dict) -> bool:
+    """A task without noise, or a noisy one inside the sub-grid ``where`` ({key: allowed values})."""
+    return task["noise"] == 0 or all(task[k] in v for k, v in where.items())
 
 
 def _mapped(mapper, func, tasks, key):
@@ -656,16 +676,16 @@ def render_markdown(rep: dict) -> str:
       f"planar branch, located to 10⁻⁶ relative; root of σ(B): {_fmt(rep['B1_star_sigma_root'], 6)}, bracket "
       f"{_fmt(br1[0], 6)}–{_fmt(br1[1], 6)} at ±{tol:g}) | "
       f"{_yes(_finite(B1) and abs(B1 / paper['B1_star'] - 1) <= crit['threshold_rtol'])} | {bcmd} (`B1_star`) |")
-    w(f"| the drifting deck chair loses stability | — | "
+    w("| the drifting deck chair loses stability | — | "
       + (f"Hopf point at **B = {_fmt(hopf['B'], 8)}** (frequency {_fmt(hopf['frequency'], 4)}, period "
          f"{_fmt(hopf['period'], 4)}): stable only for {_fmt(B1, 6)} < B < {_fmt(hopf['B'], 6)}" if hopf else
          f"no Hopf point on the drifting branch up to {bif['B_max']:g}")
       + f" | — | {bcmd} (`hopf`) |")
-    w(f"| a planar W exists | — | "
-      + (f"born in a saddle-node at **B = {_fmt(wfold['B'], 8)}** (branch {wfold['branches'][0]}; unstable)" if wfold else
+    w("| a planar W exists | — | "
+      + (f"born in a saddle-node at **B = {_fmt(wfold['B'], 8)}** (branch {wfold['branches'][0]})" if wfold else
          f"no second planar branch up to {bif['B_max']:g}")
       + f" | — | {bcmd} (`folds`) |")
-    w(f"| onset of rotation (rotating relative equilibrium) | (B₂*) | "
+    w("| onset of rotation (rotating relative equilibrium) | (B₂*) | "
       + (f"pitchfork at B = {_fmt(onset['B'], 8)}" if onset else
          f"**none**: no rotating relative equilibrium on any branch connected to the planar one up to B = {bif['B_max']:g}")
       + f" | — | {bcmd} (`rotation_onset`) |")
@@ -732,7 +752,6 @@ def render_markdown(rep: dict) -> str:
     w("")
 
     # ---------------------------------------------------------------- section 2
-    fs = rep["fixed_shape"]
     de = rep["delta"]
     w("## 2. Two fixed shapes: Δv(d) and the factor δ (Fig. 4)")
     w("")
@@ -830,6 +849,13 @@ def render_markdown(rep: dict) -> str:
     return "\n".join(L) + "\n"
 
 
+def _where(where: dict) -> str:
+    names = {"B": "B", "eps": "ε", "spacing": "spacing", "layout": "layout", "theta0": "θ₀", "d0": "d₀"}
+    parts = [f"{names.get(k, k)} = {', '.join(f'{x:g}' if isinstance(x, float) else str(x) for x in v)}"
+             for k, v in where.items()]
+    return f", the noisy ones only at {' and '.join(parts)}" if parts else ""
+
+
 def _grid_paragraph(g: dict, n_rot: int, n_tri: int) -> str:
     """What was computed (the :class:`Grid` of this report), in words."""
     j = lambda xs: ", ".join(f"{x:g}" if isinstance(x, (int, float)) else str(x) for x in xs)  # noqa: E731
@@ -841,11 +867,11 @@ def _grid_paragraph(g: dict, n_rot: int, n_tri: int) -> str:
             f"δ at N = {j(g['delta_beads'])}; co-planar pairs at B = {j(g['pair_B'])}, d/L = {j(g['pair_d_over_L'])}; "
             f"{n_rot} rotated pairs (θ₀ = {j(g['rot_theta0'])}°, d₀ = {j(g['rot_d0'])}, B = {j(g['rot_B'])}, "
             f"ε = {j(g['rot_eps'])}, D = {j(g['rot_noise'])}"
-            + (f", the noisy ones at B = {j(g['rot_noise_B'])} only" if g.get("rot_noise_B") is not None else "")
+            + _where(g["rot_noise_where"])
             + f", to t = {g['rot_t_end']:g}); {n_tri} three-filament runs "
             f"({j(g['tri_layouts'])}; B = {j(g['tri_B'])}; spacing {j(g['tri_spacing'])}; ε = {j(g['tri_eps'])}; "
             f"D = {j(g['tri_noise'])}"
-            + (f", the noisy ones at B = {j(g['tri_noise_B'])} only" if g.get("tri_noise_B") is not None else "")
+            + _where(g["tri_noise_where"])
             + (f" and to t = {g['tri_noise_t_end']:g}" if g.get("tri_noise_t_end") is not None else "")
             + f"; to t = {g['tri_t_end']:g}).")
 
