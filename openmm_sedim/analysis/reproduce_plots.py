@@ -115,15 +115,36 @@ def plot_pairs(rows, path):
 
 
 def plot_rotated(rows, path):
-    """θ(t) of the rotated pairs (rows with ``time`` and ``theta`` lists)."""
-    fig, ax = plt.subplots(figsize=(6.5, 4))
-    for r in rows:
-        if "time" in r:
-            ax.plot(r["time"], r["theta"], lw=1,
-                    label=f"θ₀={r['theta0']:g}°, d₀={r['d0']:g}, B={r['B']:g}, ε={r['eps']:g}, D={r['noise']:g}")
-    ax.set_xlabel(r"$t\ [\gamma_0 b^3/\kappa]$")
-    ax.set_ylabel(r"$\theta$ [deg]")
-    ax.legend(fontsize=6)
+    """θ(t) of the rotated pairs (rows with ``time`` and ``theta`` lists): one panel per (B, ε),
+    colour by θ₀, line style by d₀, thin lines with noise; contact times marked with a dot."""
+    rows = [r for r in rows if "time" in r]
+    panels = sorted({(r["B"], r["eps"]) for r in rows})
+    n = max(len(panels), 1)
+    ncol = min(n, 2)
+    nrow = (n + ncol - 1) // ncol
+    fig, axes = plt.subplots(nrow, ncol, figsize=(5.5 * ncol, 3.6 * nrow), squeeze=False, sharey=True)
+    th0 = sorted({r["theta0"] for r in rows})
+    d0 = sorted({r["d0"] for r in rows})
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    styles = ("-", "--", ":", "-.")
+    for ax, (B, eps) in zip(axes.flat, panels):
+        for r in rows:
+            if (r["B"], r["eps"]) != (B, eps):
+                continue
+            c = colors[th0.index(r["theta0"]) % len(colors)]
+            ls = styles[d0.index(r["d0"]) % len(styles)]
+            noisy = r.get("noise", 0) > 0
+            ax.plot(r["time"], r["theta"], ls, color=c, lw=0.7 if noisy else 1.4, alpha=0.6 if noisy else 1.0,
+                    label=None if noisy else f"θ₀={r['theta0']:g}°, d₀={r['d0']:g}")
+            tc = r.get("t_contact")
+            if tc is not None and np.isfinite(tc):
+                ax.plot([tc], [np.interp(tc, r["time"], r["theta"])], "o", color=c, ms=3)
+        ax.set_title(f"B = {B:g}, ε = {eps:g} (thin: D > 0; dots: contact)", fontsize=8)
+        ax.set_xlabel(r"$t\ [\gamma_0 b^3/\kappa]$")
+        ax.set_ylabel(r"$\theta$ [deg]")
+        ax.legend(fontsize=6)
+    for ax in list(axes.flat)[len(panels):]:
+        ax.set_visible(False)
     return _save(fig, path)
 
 

@@ -116,19 +116,23 @@ def _all_readings():
     return tuple(r.name for r in hypothesis_readings())
 
 
-#: The full report, sized to under an hour on 2 cores (the cost per point was timed, notes of issue 12):
-#: every reading but N = 61 for B₁* (its planar shape by time stepping alone takes longer than the rest of
-#: the report), twelve for B₂*; Fig. 2 at eleven B; helices at every rotating B with three seeds; the rotated
-#: pairs and the three-filament search with weak noise on a sub-grid (a noisy run costs 5–8× a deterministic one).
+#: The full report, sized to under an hour on 2 cores from the timed cost of its points: every reading but
+#: N = 61 for B₁* (its planar shape by time stepping alone takes longer than a section of the report), twelve
+#: for B₂* (not N = 41); Fig. 2 at eleven B; helices at every rotating B with three seeds; the rotated pairs
+#: and the three-filament search with weak noise on a sub-grid (a noisy run costs 5–8× a deterministic one).
 FULL = Grid(name="full", readings=tuple(n for n in _all_readings() if n != "N = 61"),
             b2_readings=("baseline", "a = 0.3 b", "a = 0.4 b", "a = 0.75 b", "a = b", "Oseen, a = 0.4 b",
-                         "Oseen, a = 0.45 b", "Oseen, a = b/2 (eq. 6)", "k_b = 10", "cosine bending", "N = 21", "N = 41"),
+                         "Oseen, a = 0.45 b", "Oseen, a = b/2 (eq. 6)", "k_b = 1", "k_b = 10", "cosine bending", "N = 21"),
             amp_B=(50.0, 195.0, 500.0, 1000.0, 1500.0, 2000.0, 2500.0, 3000.0, 4000.0, 6000.0, 8000.0),
             helix_B=(7000.0, 8000.0, 9000.0, 10000.0, 12000.0), helix_seeds=3,
             rot_theta0=(10.0, 18.0, 30.0), rot_d0=(20.0, 30.0, 45.0), rot_B=(195.0, 500.0), rot_eps=(0.2, 1.0),
             rot_noise=(0.0, 1e-6), rot_noise_where={"B": (195.0,), "eps": (0.2,)}, rot_t_end=30000.0, rot_interval=100.0,
             tri_B=(30.0, 60.0, 108.0, 195.0, 300.0), tri_spacing=(8.0, 15.0), tri_eps=(0.2, 1.0), tri_noise=(0.0, 1e-6),
-            tri_noise_where={"B": (60.0,)}, tri_noise_t_end=20000.0, tri_t_end=100000.0, tri_interval=200.0)
+            tri_noise_where={"B": (60.0,)}, tri_noise_t_end=20000.0, tri_t_end=100000.0, tri_interval=200.0,
+            extra={"omitted": {"N = 61": "B₁* by the σ root needs the planar shape of 61 beads by time stepping first "
+                                         "(more than 4.5 min for one σ on this machine); its B₂* was not timed",
+                               "B₂* of N = 41": "B₁* and B₂* of N = 41 together took more than 10 min on this machine "
+                                                "(B₁* alone ≈ 2.5 min): B₂* is left out, B₁* is in"}})
 
 #: ``--quick``: coarse grids, the same code paths (≤ 10 minutes on 2 cores).
 QUICK = Grid(
@@ -329,7 +333,7 @@ def _single_filament(grid: Grid, mapper, log) -> dict:
     log(f"single filament: thresholds of {len(tasks)} readings, the bifurcation diagram, {len(ntasks)} noisy runs")
     # one map, the long tasks first (the diagram, the B₂* roots, the noisy runs at large B): no idle worker
     # between the parts of the section
-    ttasks = sorted(tasks, key=lambda t: not t["b2"])
+    ttasks = sorted(tasks, key=lambda t: (-t["reading"].beads, not t["b2"]))
     ntasks = sorted(ntasks, key=lambda t: -t["B"])
     done = mapper(_single_task, [btask] + ttasks + ntasks)
     bif = done[0]
@@ -873,7 +877,8 @@ def _grid_paragraph(g: dict, n_rot: int, n_tri: int) -> str:
             f"D = {j(g['tri_noise'])}"
             + _where(g["tri_noise_where"])
             + (f" and to t = {g['tri_noise_t_end']:g}" if g.get("tri_noise_t_end") is not None else "")
-            + f"; to t = {g['tri_t_end']:g}).")
+            + f"; to t = {g['tri_t_end']:g})."
+            + "".join(f"  Not in this grid: {k} ({v})." for k, v in g.get("extra", {}).get("omitted", {}).items()))
 
 
 def _threshold_paragraph(rep) -> str:
