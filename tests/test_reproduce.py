@@ -38,9 +38,9 @@ def test_report_json_has_the_keys(report):
     assert on_disk == json.loads(json.dumps(on_disk))
     for key in rp.REPORT_KEYS:
         assert key in on_disk, key
-    # B₁* is the continuation's pitchfork; the σ-root bracket (tolerance 2e-2 here) must hold it
-    assert on_disk["B1_star"] == on_disk["bifurcation"]["B1_star"]
     assert on_disk["B1_star_bracket"][0] <= on_disk["B1_star"] <= on_disk["B1_star_bracket"][1]
+    # the root of σ(B) and the continuation's pitchfork are the same threshold (to the root's tolerance, 2e-2 here)
+    assert on_disk["bifurcation"]["B1_star"] == pytest.approx(on_disk["B1_star"], rel=CI_GRID.threshold_rtol)
     assert {"hopf_drifting", "planar_saddle_node", "rotation_onset", "folds", "hopf"} <= set(on_disk["bifurcation"])
     pv = on_disk["provenance"]
     assert pv["command"] and pv["machine"]["cpus"] >= 1 and pv["grid"]["name"] == "ci"

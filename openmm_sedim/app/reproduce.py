@@ -64,7 +64,8 @@ class Grid:
     name: str
     beads: int = 31
     # thresholds
-    threshold_rtol: float = 1e-3
+    threshold_rtol: float = 1e-6  # B₁* (roots of σ(B); relative)
+    b2_rtol: float = 1e-3         # B₂* (roots of the W indicator: one transient per evaluation; relative)
     B1_guess: float = 2200.0
     B2_guess: float = 3240.0
     readings: tuple = ()          # names from readings.hypothesis_readings() for B₁*
@@ -116,11 +117,11 @@ def _all_readings():
     return tuple(r.name for r in hypothesis_readings())
 
 
-#: The full report, sized to under an hour on 2 cores from the timed cost of its points: every reading but
-#: N = 61 for B₁* (its planar shape by time stepping alone takes longer than a section of the report), twelve
-#: for B₂* (not N = 41); Fig. 2 at eleven B; helices at every rotating B with three seeds; the rotated pairs
-#: and the three-filament search with weak noise on a sub-grid (a noisy run costs 5–8× a deterministic one).
-FULL = Grid(name="full", readings=tuple(n for n in _all_readings() if n != "N = 61"),
+#: The full report, sized to under an hour on 2 cores from the timed cost of its points: B₁* of every reading,
+#: B₂* of twelve (not N = 41, 61: a transient per evaluation); Fig. 2 at eleven B; helices at every rotating B
+#: with three seeds; the rotated pairs and the three-filament search with weak noise on a sub-grid (a noisy
+#: run costs 5–8× a deterministic one).
+FULL = Grid(name="full", readings=_all_readings(),
             b2_readings=("baseline", "a = 0.3 b", "a = 0.4 b", "a = 0.75 b", "a = b", "Oseen, a = 0.4 b",
                          "Oseen, a = 0.45 b", "Oseen, a = b/2 (eq. 6)", "k_b = 1", "k_b = 10", "cosine bending", "N = 21"),
             amp_B=(50.0, 195.0, 500.0, 1000.0, 1500.0, 2000.0, 2500.0, 3000.0, 4000.0, 6000.0, 8000.0),
@@ -128,15 +129,13 @@ FULL = Grid(name="full", readings=tuple(n for n in _all_readings() if n != "N = 
             rot_theta0=(10.0, 18.0, 30.0), rot_d0=(20.0, 30.0, 45.0), rot_B=(195.0, 500.0), rot_eps=(0.2, 1.0),
             rot_noise=(0.0, 1e-6), rot_noise_where={"B": (195.0,), "eps": (0.2,)}, rot_t_end=30000.0, rot_interval=100.0,
             tri_B=(30.0, 60.0, 108.0, 195.0, 300.0), tri_spacing=(8.0, 15.0), tri_eps=(0.2, 1.0), tri_noise=(0.0, 1e-6),
-            tri_noise_where={"B": (60.0,)}, tri_noise_t_end=20000.0, tri_t_end=100000.0, tri_interval=200.0,
-            extra={"omitted": {"N = 61": "B₁* by the σ root needs the planar shape of 61 beads by time stepping first "
-                                         "(more than 4.5 min for one σ on this machine); its B₂* was not timed",
-                               "B₂* of N = 41": "B₁* and B₂* of N = 41 together took more than 10 min on this machine "
-                                                "(B₁* alone ≈ 2.5 min): B₂* is left out, B₁* is in"}})
+            tri_noise_where={"B": (60.0,), "eps": (1.0,)}, tri_noise_t_end=20000.0, tri_t_end=100000.0, tri_interval=200.0,
+            extra={"omitted": {"B₂* of N = 41 and N = 61": "one W-indicator root of N = 41 took more than 7 min on this "
+                                                            "machine (a transient per evaluation); their B₁* is in"}})
 
 #: ``--quick``: coarse grids, the same code paths (≤ 10 minutes on 2 cores).
 QUICK = Grid(
-    name="quick", quick=True, threshold_rtol=5e-3,
+    name="quick", quick=True, threshold_rtol=1e-4, b2_rtol=5e-3,
     readings=("baseline", "L = N b", "a = 0.3 b", "a = 0.75 b", "Oseen, a = 0.45 b", "Oseen, a = b/2 (eq. 6)",
               "k_b = 10", "cosine bending"),
     b2_readings=("baseline",),
@@ -203,7 +202,7 @@ def _threshold_point(task: dict) -> dict:
             # the guess: this reading's B₁* times the baseline's B₂*/B₁* guesses (a closer bracket, fewer transients)
             b1 = out["B1_star"]
             g2 = b1 * task["B2_guess"] / task["B1_guess"] if _finite(b1) else task["B2_guess"]
-            root = rd.b2_star(r, guess=g2, rtol=task["rtol"])
+            root = rd.b2_star(r, guess=g2, rtol=task["b2_rtol"])
             out.update(B2_star=root.value, B2_star_bracket=list(root.bracket))
         except (RuntimeError, ConfigError, BlowUpError) as exc:
             out.update(B2_star=math.nan, B2_star_bracket=[math.nan, math.nan], B2_error=str(exc))
@@ -322,7 +321,8 @@ def _single_filament(grid: Grid, mapper, log) -> dict:
         if r.length != "N-1":
             continue  # the same physics as another reading: a conversion of B (below)
         tasks.append({"reading": r, "seed": seed["positions"] if r.beads == N else None, "B1_guess": grid.B1_guess,
-                      "B2_guess": grid.B2_guess, "rtol": grid.threshold_rtol, "b2": n in grid.b2_readings})
+                      "B2_guess": grid.B2_guess, "rtol": grid.threshold_rtol, "b2_rtol": grid.b2_rtol,
+                      "b2": n in grid.b2_readings})
     ntasks = [{"kind": "noisy", "B": B, "k": 0, "D": grid.noise, "t_min": grid.noisy_t_min,
                "t_max": grid.noisy_t_max, "beads": N} for B in sorted(set(grid.amp_B) | set(grid.helix_B))]
     ntasks += [{"kind": "noisy", "B": B, "k": k, "D": grid.noise, "t_min": grid.noisy_t_min, "t_max": grid.noisy_t_max,
@@ -352,6 +352,7 @@ def _single_filament(grid: Grid, mapper, log) -> dict:
     readings = [res[n] for n in names]
     base = res["baseline"]
 
+    noisy.sort(key=lambda p: (p["B"], p["k"]))
     amps = [p for p in noisy if p["k"] == 0 and p["B"] in grid.amp_B and "error" not in p]
     helix = []
     for B in grid.helix_B:
@@ -545,8 +546,8 @@ def reproduce(out, quick: bool = False, grid: Grid | None = None, mapper=None, l
     rot = two["rotated"]
     bif = _bifurcation_summary(single["bifurcation"])
     rep = {
-        "B1_star": bif["B1_star"], "B1_star_sigma_root": single["B1_star"], "B1_star_bracket": single["B1_star_bracket"],
-        "B1_star_rtol": grid.threshold_rtol, "bifurcation": bif,
+        "B1_star": single["B1_star"], "B1_star_bracket": single["B1_star_bracket"], "B1_star_rtol": grid.threshold_rtol,
+        "B2_star_rtol": grid.b2_rtol, "bifurcation": bif,
         "B2_star": single["B2_star"], "B2_star_bracket": single["B2_star_bracket"],
         "helix_alpha_deg": {f"{h['B']:g}": {k: h.get(k) for k in ("alpha_2piR", "alpha_2piR_err", "alpha_R", "alpha_R_err",
                                                                    "radius", "radius_err", "pitch", "pitch_err", "fits", "seeds",
@@ -561,10 +562,11 @@ def reproduce(out, quick: bool = False, grid: Grid | None = None, mapper=None, l
         "rotated_pair_theta_deg": [{"B": r["B"], "theta0": r["theta0"], "d0": r["d0"], "eps": r["eps"], "noise": r["noise"],
                                     "start": r["theta"][0] if r.get("theta") else r["theta0"], "min": r.get("theta_min"),
                                     "end": r.get("theta_end"), "t_min": r.get("t_theta_min"), "coplanar": r.get("coplanar"),
-                                    "regrows": r.get("regrows"), "error": r.get("error")} for r in rot],
+                                    "regrows": r.get("regrows"), "t_contact": r.get("t_contact"),
+                                    "theta_contact": r.get("theta_contact"), "error": r.get("error")} for r in rot],
         "three_filament_regimes": three["regimes"],
         "readings": single["readings"], "alpha_constancy": single["alpha_constancy"],
-        "amplitudes": single["amplitudes"], "pairs": two["pairs"],
+        "amplitudes": single["amplitudes"], "noisy_runs": single["noisy_runs"], "pairs": two["pairs"],
         "rotated_pairs": [{k: v for k, v in r.items() if k not in ("time", "theta")} for r in rot],
         "fixed_shape": fixed["summary"],
         "conventions": _conventions(grid), "version": package_version(), "git_commit": git_revision(short=False),
@@ -676,10 +678,13 @@ def render_markdown(rep: dict) -> str:
     bif = rep["bifurcation"]
     hopf, wfold, onset = bif["hopf_drifting"], bif["planar_saddle_node"], bif["rotation_onset"]
     bcmd = f"`openmm-sedim bifurcation --out DIR --beads {c['baseline_config']['model']['beads']} --B-max {bif['B_max']:g}`"
-    w(f"| B₁*: the planar shape turns unstable out of plane | ≈ {paper['B1_star']:g} | **{_fmt(B1, 8)}** (pitchfork of the "
-      f"planar branch, located to 10⁻⁶ relative; root of σ(B): {_fmt(rep['B1_star_sigma_root'], 6)}, bracket "
-      f"{_fmt(br1[0], 6)}–{_fmt(br1[1], 6)} at ±{tol:g}) | "
-      f"{_yes(_finite(B1) and abs(B1 / paper['B1_star'] - 1) <= crit['threshold_rtol'])} | {bcmd} (`B1_star`) |")
+    b1c = bif["B1_star"]
+    agree = f", {abs(b1c / B1 - 1):.1g} relative apart" if _finite(b1c) and _finite(B1) else ""
+    w(f"| B₁*: the planar shape turns unstable out of plane | ≈ {paper['B1_star']:g} | **{_fmt(B1, 8)}** (root of σ(B) to "
+      f"±{tol:g} relative, bracket {_fmt(br1[0], 9)}–{_fmt(br1[1], 9)}; the continuation's pitchfork of the planar branch: "
+      f"{_fmt(b1c, 9)}{agree}) | {_yes(_finite(B1) and abs(B1 / paper['B1_star'] - 1) <= crit['threshold_rtol'])} | "
+      "`python -c \"from openmm_sedim.experiments.readings import b1_star; print(b1_star().value)\"`; "
+      f"{bcmd} (`B1_star`) |")
     w("| the drifting deck chair loses stability | — | "
       + (f"Hopf point at **B = {_fmt(hopf['B'], 8)}** (frequency {_fmt(hopf['frequency'], 4)}, period "
          f"{_fmt(hopf['period'], 4)}): stable only for {_fmt(B1, 6)} < B < {_fmt(hopf['B'], 6)}" if hopf else
@@ -693,7 +698,7 @@ def render_markdown(rep: dict) -> str:
       + (f"pitchfork at B = {_fmt(onset['B'], 8)}" if onset else
          f"**none**: no rotating relative equilibrium on any branch connected to the planar one up to B = {bif['B_max']:g}")
       + f" | — | {bcmd} (`rotation_onset`) |")
-    b2txt = (f"{_fmt(B2, 5)} (root of the W indicator to ±{tol:g} relative, bracket {_fmt(rep['B2_star_bracket'][0], 6)}–"
+    b2txt = (f"{_fmt(B2, 5)} (root of the W indicator to ±{rep['B2_star_rtol']:g} relative, bracket {_fmt(rep['B2_star_bracket'][0], 6)}–"
              f"{_fmt(rep['B2_star_bracket'][1], 6)})" if _finite(B2) else "not computed in this grid")
     w(f"| B₂*: W shapes on the way to the U (transient W indicator) | ≈ {paper['B2_star']:g} | {b2txt} | "
       f"{_yes(_finite(B2) and abs(B2 / paper['B2_star'] - 1) <= crit['threshold_rtol'])} | "
@@ -864,7 +869,8 @@ def _grid_paragraph(g: dict, n_rot: int, n_tri: int) -> str:
     """What was computed (the :class:`Grid` of this report), in words."""
     j = lambda xs: ", ".join(f"{x:g}" if isinstance(x, (int, float)) else str(x) for x in xs)  # noqa: E731
     return (f"**Grid `{g['name']}`** (N = {g['beads']} beads): B₁* of {len(g['readings'])} readings, B₂* of "
-            f"{len(g['b2_readings'])} ({', '.join(g['b2_readings']) or 'none'}), thresholds to ±{g['threshold_rtol']:g} "
+            f"{len(g['b2_readings'])} ({', '.join(g['b2_readings']) or 'none'}), to ±{g['threshold_rtol']:g} and "
+            f"±{g['b2_rtol']:g} relative"
             f"relative; the bifurcation diagram up to B = {g['bifurcation_B_max']:g}; noisy runs (D = {g['noise']:g}, "
             f"t = {g['noisy_t_min']:g}–{g['noisy_t_max']:g}) at B = {j(g['amp_B'])}, helices at B = {j(g['helix_B'])} "
             f"with {g['helix_seeds']} seeds; fixed shapes at χ₂,z = {j(g['fixed_chi2z'])}, d/L = {j(g['fixed_d_over_L'])}, "
@@ -1076,7 +1082,8 @@ def readme_summary(rep: dict, path: str = "docs/REPORT.md") -> str:
          f"{pv['workers'] or 1} workers); the report has every reading, figure, uncertainty and the paragraph that "
          "explains each disagreement.", "",
          "| paper result | paper | here |", "|---|---|---|",
-         f"| B₁* (planar → out of plane) | ≈ 1200 | {_fmt(B1, 7)} (continuation; every reading of the model ≥ "
+         f"| B₁* (planar → out of plane) | ≈ 1200 | {_fmt(B1, 7)} (root of σ(B); the continuation's pitchfork "
+         f"{_fmt(bif['B1_star'], 7)}; every reading of the model ≥ "
          f"{_fmt(min((r['B1_star'] for r in rep['readings'] if _finite(r.get('B1_star'))), default=math.nan), 4)}) |",
          f"| B₂* (W shapes, rotation) | ≈ 1800 | W indicator {_fmt(B2, 5)}; Hopf of the drifting branch "
          f"{_fmt(hopf['B'] if hopf else None, 6)}; planar W born at {_fmt(wfold['B'] if wfold else None, 6)}; "
