@@ -65,7 +65,7 @@ _EXPORTS: dict[str, tuple[str, str]] = {
     "rotated_pair": ("openmm_sedim.experiments.pairs", "rotated_pair"),
     "analyze_bundle": ("openmm_sedim.experiments.bundles", "analyze_bundle"),
     "three_filament_bundle": ("openmm_sedim.experiments.bundles", "three_filament_bundle"),
-    "b1_star": ("openmm_sedim.experiments.bifurcation", "b1_star"),
+    "b1_star": ("openmm_sedim.experiments.readings", "b1_star"),
     "compute_diagram": ("openmm_sedim.experiments.bifurcation", "compute_diagram"),
     # sweeps (Dask, pandas: imported when first used)
     "run_sweep": ("openmm_sedim.app.sweep", "run_sweep"),
@@ -96,9 +96,10 @@ if TYPE_CHECKING:  # the same names, eagerly, for type checkers and IDEs
     from openmm_sedim.engine.integrators import ExplicitEuler, RosenbrockW, ThetaMaruyama, make_integrator
     from openmm_sedim.engine.simulation import SedimentationSimulation
     from openmm_sedim.errors import BlowUpError, CheckpointError, ConfigError, MobilityError, SedimError
-    from openmm_sedim.experiments.bifurcation import b1_star, compute_diagram
+    from openmm_sedim.experiments.bifurcation import compute_diagram
     from openmm_sedim.experiments.bundles import analyze_bundle, three_filament_bundle
     from openmm_sedim.experiments.pairs import contact_distance, pair_point, pair_sweep, rotated_pair
+    from openmm_sedim.experiments.readings import b1_star
     from openmm_sedim.experiments.single_filament import sweep as single_filament_sweep
     from openmm_sedim.experiments.stability import out_of_plane_spectrum, w_transient
     from openmm_sedim.experiments.trajectory import simulate

@@ -12,6 +12,7 @@ import pytest
 
 from openmm_sedim.experiments import delta as dl
 from openmm_sedim.experiments import readings as rd
+from openmm_sedim.experiments import roots
 from openmm_sedim.experiments import rotation as rot
 from openmm_sedim.experiments.stability import single_filament_config
 from openmm_sedim.theory import continuum as ct
@@ -20,7 +21,7 @@ from openmm_sedim.theory import continuum as ct
 # ----------------------------------------------------------------------------- root finding
 @pytest.mark.parametrize("guess", [600.0, 1234.5, 3000.0])
 def test_find_threshold_locates_a_root_to_its_tolerance(guess):
-    """Bracket search from either side, then Brent: |B − B*| ≤ rtol·guess, bracket around B*."""
+    """Bracket search from either side, then Brent: |B − B*| ≤ rtol·B*, bracket around B*."""
     true = 1234.5
     calls = []
 
@@ -28,10 +29,22 @@ def test_find_threshold_locates_a_root_to_its_tolerance(guess):
         calls.append(B)
         return math.tanh((B - true) / 300.0) - 0.0
 
-    r = rd.find_threshold(f, guess, rtol=1e-4)
-    assert abs(r.value - true) <= 1e-4 * guess
-    assert r.bracket[0] <= true <= r.bracket[1]
-    assert len(calls) == len(r.evaluations) <= 20
+    for rtol in (1e-4, 1e-8):
+        calls.clear()
+        r = roots.find_threshold(f, guess, rtol=rtol)
+        assert abs(r.value - true) <= rtol * true
+        assert r.bracket[0] <= true <= r.bracket[1]
+        assert len(calls) == len(r.evaluations) <= 25
+    assert rd.find_threshold is roots.find_threshold  # one root finder
+
+
+def test_find_threshold_on_a_given_bracket():
+    """A grid bracket skips the search; a bracket without the sign change is refused."""
+    r = roots.find_threshold(lambda B: (B - 2185.87) ** 3, None, rtol=1e-9, bracket=(2000.0, 2500.0))
+    assert abs(r.value - 2185.87) <= 1e-9 * 2185.87
+    assert r.evaluations[0][0] == 2000.0 and r.evaluations[1][0] == 2500.0
+    with pytest.raises(RuntimeError, match="no sign change"):
+        roots.find_threshold(lambda B: B - 3000.0, None, bracket=(2000.0, 2500.0))
 
 
 def test_find_threshold_without_sign_change_raises():
@@ -39,6 +52,24 @@ def test_find_threshold_without_sign_change_raises():
         rd.find_threshold(lambda B: 1.0, 1000.0, max_steps=3)
     with pytest.raises(ValueError):
         rd.find_threshold(lambda B: B, -1.0)
+
+
+def test_b1_star_equals_the_continued_branch_point_at_N11():
+    """Two routes to B₁* at N = 11: the root of the out-of-plane σ(B) (readings.b1_star, Brent in B)
+    and the first branch point of the pseudo-arclength continuation of the planar branch (Brent in
+    arclength on the full quotient spectrum): equal to 1e-6 relative (measured 1694.2348417 and
+    1694.234824, 1e-8)."""
+    from openmm_sedim.experiments import bifurcation as bif
+    from openmm_sedim.experiments.continuation import Continuation
+    from openmm_sedim.experiments.relative_equilibria import RelativeEquilibriumProblem
+
+    r = rd.b1_star(rd.Reading(beads=11), rtol=1e-7)
+    P = RelativeEquilibriumProblem(11)
+    br = bif.planar_branch(P, Continuation(P), 1000.0, 5000.0,
+                           stop=lambda b: any(x.kind == "branch_point" for x in b.bifurcations))
+    bp = [x.B for x in br.bifurcations if x.kind == "branch_point"][0]
+    assert r.value == pytest.approx(bp, rel=1e-6)
+    assert r.bracket[0] <= r.value <= r.bracket[1] and r.bracket[1] - r.bracket[0] <= 1e-6 * r.value
 
 
 def test_readings_overrides_are_valid_config_and_B_factor():
@@ -118,33 +149,49 @@ def test_summarize_splits_rates_at_contact():
 # ----------------------------------------------------------------------------- validate
 @pytest.mark.validate
 def test_b1_star_baseline_root():
-    """B₁* of the project's model (N = 31, RPY a = b/2, k_b = 100, eq. 2) as a root of σ(B)
-    to 0.5 %: measured 2185.9 with rtol 1e-3 (/work/notes/reproduce.md); σ(2172) < 0, so the
-    interpolated 2172 of the old data/single_filament lies just below it."""
-    r = rd.b1_star(rd.BASELINE, guess=2200.0, rtol=5e-3)
-    assert abs(r.value - 2185.9) <= 0.005 * 2200.0
+    """B₁* of the project's model (N = 31, RPY a = b/2, k_b = 100, eq. 2) as a root of σ(B) to 1e-6:
+    2185.8686256 (``python -c "from openmm_sedim.experiments.readings import b1_star; print(b1_star())"``),
+    the planar → drifting pitchfork of ``openmm-sedim bifurcation`` at 2185.868624; σ(2172) < 0, so the
+    interpolated 2172 of the old data/single_filament lay below it."""
+    r = rd.b1_star(rd.BASELINE, guess=2200.0, rtol=1e-6)
+    assert r.value == pytest.approx(2185.868624, rel=2e-6)
+
+
+@pytest.mark.validate
+def test_b1_star_at_N61_equals_the_continued_branch_point():
+    """N = 61 (a longer chain, where continuing from B = 10 is slow): the σ root equals the first
+    branch point of the planar branch continued from B = 1000 to 1e-6 relative."""
+    from openmm_sedim.experiments import bifurcation as bif
+    from openmm_sedim.experiments.continuation import Continuation
+
+    branch = rd.PlanarBranch(rd.Reading(beads=61))
+    r = rd.b1_star(branch.reading, rtol=1e-7, branch=branch)
+    P = branch.problem
+    br = bif.planar_branch(P, Continuation(P), 1000.0, 5000.0,
+                           stop=lambda b: any(x.kind == "branch_point" for x in b.bifurcations))
+    bp = [x.B for x in br.bifurcations if x.kind == "branch_point"][0]
+    assert r.value == pytest.approx(bp, rel=1e-6)
 
 
 @pytest.mark.validate
 def test_b1_star_of_the_papers_oseen_tensor():
     """The paper's Oseen tensor (eq. 6, a = b/2): its straight chain is indefinite, but the
-    out-of-plane block is not, and Newton finds the planar shape from the RPY one: B₁* = 1525.1
-    (measured, rtol 1e-3), 1.27× the paper's 1200 — the reading closest to it."""
-    base = rd.PlanarBranch(rd.BASELINE)
-    base.sigma(2200.0)
+    out-of-plane block is not, and Newton finds the planar shape: B₁* = 1525.1
+    (measured with rtol 1e-3 by the earlier time-stepping start), 1.27× the paper's 1200 — the
+    reading closest to it."""
     oseen = rd.Reading("Oseen, a = b/2 (eq. 6)", mobility="oseen", radius=0.5)
-    r = rd.b1_star(oseen, guess=2200.0, rtol=5e-3, branch=rd.PlanarBranch(oseen, seed=base.shapes[2200.0]))
-    assert abs(r.value - 1525.1) <= 0.005 * 2200.0
+    r = rd.b1_star(oseen, guess=2200.0, rtol=1e-5)
+    assert abs(r.value - 1525.1) <= 1e-3 * 1525.1
 
 
 @pytest.mark.validate
 def test_newton_planar_shape_equals_time_stepping():
-    """N = 31, B = 2172: σ of the Newton-polished planar shape equals σ of the plain time-stepping
-    relaxation (measured −2.0817637e-05 and −2.0817688e-05)."""
+    """N = 31, B = 2172: σ and the shape of the planar relative equilibrium (PlanarBranch) equal those of
+    the time-stepping relaxation to rtol 1e-7 (measured σ −2.0817637e-05 relaxed)."""
     from openmm_sedim.experiments import stability
 
     a = stability.out_of_plane_spectrum(2172.0)
-    b = stability.out_of_plane_spectrum(2172.0, newton=True)
+    b = rd.PlanarBranch().spectrum(2172.0)
     assert b.sigma == pytest.approx(a.sigma, rel=1e-5)
     np.testing.assert_allclose(b.positions - b.positions.mean(0), a.positions - a.positions.mean(0), atol=1e-6)
 
@@ -211,19 +258,25 @@ def test_bending_drive_straight_pair_is_symmetric():
 
 
 # ----------------------------------------------------------------------------- planar Newton
-def test_relax_planar_newton_is_stationary_and_planar():
-    """relax_planar(newton=True) at N = 11: the bead velocities are a rigid translation to 1e-7
-    (the definition of the stationary shape), the shape is in the xz plane and mirror symmetric."""
-    from openmm_sedim.experiments import stability
+def test_planar_relative_equilibrium_is_stationary_planar_and_symmetric():
+    """RelativeEquilibriumProblem.planar at N = 11, B = 1700 (marched from the straight chain at B = 1):
+    the bead velocities are a rigid translation to 1e-10 (absolute, |V| ≈ 0.6), the shape is in the xz
+    plane and mirror symmetric about its vertical midplane."""
+    from openmm_sedim.experiments.relative_equilibria import RelativeEquilibriumProblem
 
-    pos, sim = stability.relax_planar(1700.0, beads=11, newton=True)
-    v = sim.velocities()
-    vbar = v.mean(axis=0)
-    assert np.abs(v - vbar).max() <= 1.01e-7 * np.linalg.norm(vbar)
+    P = RelativeEquilibriumProblem(11)
+    re = P.planar(1700.0)
+    pos = re.positions
+    v = P.velocity(pos, 1700.0)
+    assert np.abs(v - v.mean(axis=0)).max() <= 1e-10
+    np.testing.assert_allclose(v.mean(axis=0), re.V, atol=1e-10)
+    assert re.V[0] == 0.0 and re.V[1] == 0.0 and re.omega == 0.0
     assert np.abs(pos[:, 1]).max() == 0.0
     c = pos.mean(axis=0)
-    np.testing.assert_allclose(pos[::-1, 2], pos[:, 2], atol=1e-10)
-    np.testing.assert_allclose(pos[::-1, 0] - c[0], -(pos[:, 0] - c[0]), atol=1e-10)
+    np.testing.assert_allclose(pos[::-1, 2], pos[:, 2], atol=1e-12)
+    np.testing.assert_allclose(pos[::-1, 0] - c[0], -(pos[:, 0] - c[0]), atol=1e-12)
+    back = P.planar(300.0, start=re)  # marching down gives the state marched up to
+    np.testing.assert_allclose(back.positions, P.planar(300.0).positions, atol=1e-9)
 
 
 def test_planar_branch_warm_start_equals_a_fresh_solve():
@@ -234,3 +287,26 @@ def test_planar_branch_warm_start_equals_a_fresh_solve():
     fresh = rd.PlanarBranch(rd.Reading(beads=11)).sigma(1750.0)
     assert warm == pytest.approx(fresh, rel=1e-5)
     assert set(br.shapes) == {1700.0, 1750.0}
+
+
+def test_b1_star_vs_beads_script(tmp_path):
+    """scripts/fig_b1_star_vs_beads.py at N = 11, 13: the CSV holds b1_star's roots (N = 11: 1694.2348,
+    the continued branch point 1694.234824) and the figure; bad input exits 2 writing nothing."""
+    import pathlib
+    import subprocess
+    import sys
+
+    script = pathlib.Path(__file__).resolve().parents[1] / "scripts" / "fig_b1_star_vs_beads.py"
+    out = tmp_path / "fig"
+    res = subprocess.run([sys.executable, str(script), "--beads", "11", "13", "--out", str(out)],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    data = np.loadtxt(out / "b1_star_vs_beads.csv", delimiter=",", skiprows=4)
+    assert data.shape == (2, 5) and list(data[:, 0]) == [11, 13]
+    assert data[0, 1] == pytest.approx(1694.234824, rel=1e-6)
+    assert np.all(data[:, 2] <= data[:, 1]) and np.all(data[:, 1] <= data[:, 3])
+    assert (out / "b1_star_vs_beads.png").stat().st_size > 1000
+    bad = tmp_path / "bad"
+    res = subprocess.run([sys.executable, str(script), "--beads", "3", "--out", str(bad)],
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2 and "--beads" in res.stderr and not bad.exists()

@@ -17,11 +17,8 @@ from openmm_sedim.model.build import build_model
 
 
 def _planar(problem, B_values):
-    """Planar RE by natural continuation from a nearly straight chain at B = 10."""
-    re = problem.solve(problem.straight(10.0), 10.0)
-    for B in B_values:
-        re = problem.solve(problem.pack(re.positions, re.V, re.omega), B)
-    return re
+    """Planar RE at the last of B_values (the one planar solver: symmetric-subspace Newton marching in B)."""
+    return problem.planar(B_values[-1])
 
 
 def _planar_continued(problem, B):
@@ -68,6 +65,18 @@ def test_jacobian_and_parameter_derivative_match_differences_of_the_residual():
     assert np.abs(J - Jn).max() < 1e-7 * np.abs(J).max()
     dB = (P.residual(u, 200.1, ref) - P.residual(u, 199.9, ref)) / 0.2
     np.testing.assert_allclose(P.d_parameter(u, 200.0, ref), dB, rtol=0, atol=1e-12)
+
+
+def test_general_newton_from_straight_finds_the_planar_equilibrium():
+    """solve() without any symmetry, by natural steps from a nearly straight chain at B = 10, lands on
+    the state of planar() (the symmetric-subspace solver) at N = 7, B = 100."""
+    P = RelativeEquilibriumProblem(beads=7)
+    re = P.solve(P.straight(10.0), 10.0)
+    for B in (50.0, 100.0):
+        re = P.solve(P.pack(re.positions, re.V, re.omega), B)
+    ref = P.planar(100.0)
+    np.testing.assert_allclose(re.positions, ref.positions, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(re.V, ref.V, rtol=0, atol=1e-11)
 
 
 def test_planar_equilibrium_equals_the_relaxed_time_stepping_shape():

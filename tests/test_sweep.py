@@ -27,19 +27,6 @@ def test_seed_for_is_deterministic_and_distinct():
     assert all(0 <= s < 2**63 for s in seeds)
 
 
-def test_zero_crossing_synthetic():
-    B = np.array([1000.0, 1500.0, 2000.0, 2500.0])
-    assert stability.zero_crossing(B, 1e-6 * (B - 2170.0)) == pytest.approx(2170.0, rel=1e-12)
-    assert math.isnan(stability.zero_crossing(B, np.ones(4)))  # no crossing
-    assert math.isnan(stability.zero_crossing(B, -(B - 2170.0)))  # + to − is not a crossing
-
-
-def test_refine_crossing_brackets_the_root():
-    lo, hi, ev = sw.refine_crossing(lambda b: b - 3141.0, 3000.0, 4000.0, iterations=6)
-    assert lo < 3141.0 <= hi and hi - lo == pytest.approx(1000.0 / 64)
-    assert len(ev) == 6
-
-
 def test_central_curvature_sign_on_synthetic_shapes():
     N = 31
     s = np.arange(N) - 15.0
@@ -55,11 +42,18 @@ def test_central_curvature_sign_on_synthetic_shapes():
     assert w[2] == pytest.approx(0.0, abs=1e-12)
 
 
-def test_thresholds_combination():
-    S = [sw.StabilityPoint(b, sg, 0.0, -1.0, 20.0, 0.0) for b, sg in ((1000, -1.0), (2000, -0.2), (3000, 0.8))]
-    th = sw.thresholds(S, [], [])
-    assert th.B1_sigma == pytest.approx(2200.0)
-    assert math.isnan(th.B2_w) and math.isnan(th.out_of_plane_bracket[0])
+def test_noisy_run_brackets():
+    """The regime brackets of the noisy runs: the last planar B below the first out-of-plane B, and the ranges."""
+    from types import SimpleNamespace
+
+    runs = [SimpleNamespace(B=b, out_of_plane=o, rotating=r)
+            for b, o, r in ((1000.0, False, False), (2000.0, False, False), (2500.0, True, False),
+                            (4000.0, True, False), (8000.0, True, True))]
+    th = sw.thresholds(runs)
+    assert th.out_of_plane_bracket == (2000.0, 2500.0) and th.out_of_plane_range == (2500.0, 8000.0)
+    assert th.rotation_bracket == (4000.0, 8000.0) and th.rotation_range == (8000.0, 8000.0)
+    empty = sw.thresholds([])
+    assert math.isnan(empty.out_of_plane_bracket[0]) and math.isnan(empty.rotation_range[1])
 
 
 def test_out_of_plane_eigenvalues_of_a_free_draining_straight_chain():
@@ -88,7 +82,6 @@ def test_sigma_changes_sign_between_1500_and_3000():
     s1, s3 = sw.stability_point(1500.0), sw.stability_point(3000.0)
     assert s1.sigma < -3e-4 and s3.sigma > 1e-3
     assert abs(s3.sigma_imag) < 1e-8  # a real (non-oscillating) unstable mode
-    assert 1500 < stability.zero_crossing([1500, 3000], [s1.sigma, s3.sigma]) < 3000
 
 
 @pytest.mark.validate

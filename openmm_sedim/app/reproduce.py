@@ -228,9 +228,9 @@ def _single_task(task: dict) -> dict:
 
 def _baseline_shape(task: dict) -> dict:
     """The stationary planar shape of the baseline at B (seed of the other N = 31 readings)."""
-    from openmm_sedim.experiments import stability
+    from openmm_sedim.experiments import readings as rd
 
-    s = stability.out_of_plane_spectrum(task["B"], beads=task["beads"], newton=True)
+    s = rd.PlanarBranch(rd.Reading(beads=task["beads"])).spectrum(task["B"])
     return {"B": task["B"], "positions": s.positions, "sigma": s.sigma}
 
 

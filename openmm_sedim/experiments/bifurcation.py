@@ -40,7 +40,7 @@ from openmm_sedim.experiments.continuation import Branch, Continuation
 from openmm_sedim.experiments.relative_equilibria import OBSERVABLES, RelativeEquilibriumProblem, observables
 from openmm_sedim.model.modes import mode_amplitudes
 
-__all__ = ["symmetry_indicators", "Diagram", "planar_branch", "b1_star", "compute_diagram", "branch_rows",
+__all__ = ["symmetry_indicators", "Diagram", "planar_branch", "compute_diagram", "branch_rows",
            "CSV_COLUMNS", "default_sweep_csv", "write_outputs"]
 
 #: Columns of ``branches.csv``.
@@ -89,7 +89,9 @@ class Diagram:
     ----------
     branches : list of Branch
     events : list of dict  {"B", "kind" (fold | pitchfork | hopf), "branches" [names], "frequency" (hopf)}
-    B1_star : float  first branch point of the planar branch (planar → drifting)
+    B1_star : float  first branch point of the planar branch (planar → drifting), as located by the
+        continuation; the package's B₁* is :func:`openmm_sedim.experiments.readings.b1_star`
+        (the root of σ(B)), which it equals to ~10⁻⁹ relative (N = 31: 2185.868624 both)
     rotation_onset : dict or None  the first pitchfork whose new branch rotates (ω ≠ 0)
     settings : dict
     wall_s : float
@@ -105,33 +107,18 @@ class Diagram:
 
 def planar_branch(problem: RelativeEquilibriumProblem, continuation: Continuation, B_start: float, B_max: float,
                   stop=None, log=None) -> Branch:
-    """The planar branch from a nearly straight chain at ``B_start`` up to ``B_max``.
+    """The planar branch from ``B_start`` up to ``B_max``.
 
-    The first state is reached by Newton from the straight chain at B = 1 and natural
-    steps of ×√10 up to ``B_start`` (from straight directly, Newton fails at B = 10 for
-    N = 21), keeping the end-swap symmetry of the planar branch (see
-    :meth:`RelativeEquilibriumProblem.solve`).
+    The first state is the planar relative equilibrium at ``B_start``
+    (:meth:`RelativeEquilibriumProblem.planar`: symmetric-subspace Newton marching from the
+    straight chain), then pseudo-arclength continuation.
     """
-    B = min(1.0, B_start)
-    re = problem.solve(problem.straight(B), B, symmetric=True)
-    while B < B_start:
-        B = min(B * math.sqrt(10.0), B_start)
-        re = problem.solve(problem.pack(re.positions, re.V, re.omega), B, symmetric=True)
+    re = problem.planar(B_start)
     u = problem.pack(re.positions, re.V, re.omega)
     up = np.zeros(problem.size + 1)
     up[-1] = 1.0
     start = continuation.point(u, B_start, u, up)
     return continuation.run(start, "planar", B_start, B_max, stop=stop, log=log)
-
-
-def b1_star(beads: int = 31, mobility: Mobility = "rpy", B_max: float = 1e5, B_start: float = 10.0,
-            radius: float | None = None) -> float:
-    """B₁*: the first branch point of the planar branch (NaN if none below ``B_max``)."""
-    P = RelativeEquilibriumProblem(beads, mobility, radius=radius)
-    C = Continuation(P)
-    br = planar_branch(P, C, B_start, B_max, stop=lambda b: any(x.kind == "branch_point" for x in b.bifurcations))
-    bps = [x.B for x in br.bifurcations if x.kind == "branch_point"]
-    return float(bps[0]) if bps else math.nan
 
 
 def _planar_projection(problem, u) -> np.ndarray:

@@ -65,7 +65,7 @@ class NewtonResult:
 
 
 def newton(fun, jac, x0, tol: float, maxiter: int = 20, halvings: int = 6, J0=None,
-           chord_iterations: int = 12, project=None) -> NewtonResult:
+           chord_iterations: int = 12, project=None, lu0=None) -> NewtonResult:
     """Newton's method; converged when ‖fun‖∞ ≤ tol.
 
     With ``J0`` (a Jacobian near x0, e.g. at the previous point of a branch) the
@@ -79,7 +79,9 @@ def newton(fun, jac, x0, tol: float, maxiter: int = 20, halvings: int = 6, J0=No
     Jacobian matrix, or a function ``solve(b)`` → dx with J dx ≈ b (matrix-free Newton–Krylov, e.g.
     the shooting of :mod:`openmm_sedim.experiments.periodic_orbits`); a solve that fails
     (:class:`numpy.linalg.LinAlgError` or :class:`~openmm_sedim.engine.linsolve.LinearSolveError`)
-    ends the iteration unconverged.
+    ends the iteration unconverged.  ``lu0``: the LU
+    factors (:func:`scipy.linalg.lu_factor`) of such a J0, already computed.  ``maxiter = 0``:
+    chord iterations only.
     """
     from scipy.linalg import lu_factor, lu_solve
 
@@ -88,8 +90,8 @@ def newton(fun, jac, x0, tol: float, maxiter: int = 20, halvings: int = 6, J0=No
     R = fun(x)
     res = float(np.max(np.abs(R)))
     its = 0
-    if J0 is not None and math.isfinite(res):
-        lu = lu_factor(J0)
+    if (J0 is not None or lu0 is not None) and math.isfinite(res):
+        lu = lu0 if lu0 is not None else lu_factor(J0)
         for _ in range(chord_iterations):
             if res <= tol:
                 return NewtonResult(x, res, its, True)

@@ -1,6 +1,6 @@
 """The thresholds B₁*, B₂* of one filament under each reading of the paper's model.
 
-The project's thresholds (B₁* ≈ 2170, B₂* ≈ 3240 at N = 31) are both ≈ 1.8× the paper's
+The project's thresholds (B₁* = 2185.87, B₂* ≈ 3240 at N = 31) are both ≈ 1.8× the paper's
 (≈ 1200, ≈ 1800) while their ratio matches, so a global factor in B or in the
 hydrodynamic coupling is the first suspect.  A :class:`Reading` is one variant of the
 model (number of beads at fixed L, bead radius, Oseen or RPY, bond stiffness, bending
@@ -8,12 +8,14 @@ form) or of the definition of B (L = (N − 1) b or N b); :func:`b1_star` and
 :func:`b2_star` locate the thresholds of a reading by root finding:
 
 * **B₁*** — the root of σ(B), the largest real part of the out-of-plane Jacobian block
-  at the stationary planar shape (:func:`openmm_sedim.experiments.stability.out_of_plane_spectrum`);
+  at the stationary planar shape (:class:`PlanarBranch`: the planar relative equilibrium of
+  :mod:`openmm_sedim.experiments.relative_equilibria`, spectrum by
+  :func:`openmm_sedim.experiments.stability.out_of_plane_eigenvalues`);
 * **B₂*** — the root of the W indicator, the largest centre curvature −z''(0)·L along the
   deterministic planar transient from straight
   (:func:`openmm_sedim.experiments.single_filament.transient_point`).
 
-Both are located by :func:`find_threshold`: a geometric bracket search from a guess,
+Both are located by :func:`openmm_sedim.experiments.roots.find_threshold`: a geometric bracket search from a guess,
 then Brent's method (:func:`scipy.optimize.brentq`) to a stated relative tolerance in B —
 a root, not an interpolation between grid points.
 
@@ -28,13 +30,16 @@ All B here are dimensionless; rates in 1/time (γ₀b³/κ)⁻¹.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
 from openmm_sedim.config.params import Mobility
 from openmm_sedim.experiments import stability
+from openmm_sedim.experiments.relative_equilibria import RelativeEquilibrium, RelativeEquilibriumProblem
+from openmm_sedim.experiments.roots import Root, find_threshold
 from openmm_sedim.experiments.single_filament import transient_point
+from openmm_sedim.model.modes import mode_amplitudes
 
 __all__ = ["Reading", "BASELINE", "Root", "find_threshold", "PlanarBranch", "sigma", "b1_star", "b2_star",
            "hypothesis_readings"]
@@ -87,111 +92,60 @@ class Reading:
 BASELINE = Reading()
 
 
-@dataclass(frozen=True)
-class Root:
-    """A threshold located by :func:`find_threshold`.
-
-    Attributes
-    ----------
-    value : float  the root [B]
-    bracket : (float, float)  final bracket (f < 0 at the lower end, f ≥ 0 at the upper) [B]
-    rtol : float  the relative tolerance asked for (|bracket| ≤ rtol·value at the end)
-    evaluations : tuple of (B, f(B)), in the order they were computed
-    """
-
-    value: float
-    bracket: tuple
-    rtol: float
-    evaluations: tuple = field(repr=False)
-
-
-def find_threshold(f, guess: float, rtol: float = 1e-3, step: float = 1.3, max_steps: int = 12,
-                   lo_limit: float = 1.0, log=None) -> Root:
-    """Root of a function that changes sign from < 0 (below) to ≥ 0 (above) near ``guess``.
-
-    Bracket search: f(guess), then geometric steps of ``step`` up (if f < 0) or down
-    (if f ≥ 0) until the sign changes (at most ``max_steps``, never below ``lo_limit``);
-    then Brent's method on the bracket to ``xtol = rtol·guess``, so the root is known
-    to ± rtol relative.  Raises RuntimeError when no sign change is found.  ``log``:
-    optional callable(str) told every evaluation.
-    """
-    from scipy.optimize import brentq
-
-    if not (guess > 0 and step > 1 and rtol > 0):
-        raise ValueError("find_threshold: needs guess > 0, step > 1 and rtol > 0")
-    evals = []
-    memo: dict[float, float] = {}
-
-    def g(B):
-        B = float(B)
-        if B in memo:  # brentq evaluates the bracket ends again
-            return memo[B]
-        v = memo[B] = float(f(B))
-        if not math.isfinite(v):
-            raise RuntimeError(f"find_threshold: f({B:g}) = {v!r}")
-        evals.append((float(B), v))
-        if log is not None:
-            log(f"f({B:.6g}) = {v:.6g}")
-        return v
-
-    B0, f0 = float(guess), g(guess)
-    lo = hi = None
-    B, fB = B0, f0
-    for _ in range(int(max_steps)):  # bracket search
-        Bn = B * step if f0 < 0 else B / step
-        if Bn < lo_limit:
-            break
-        fn = g(Bn)
-        if (fn < 0) != (fB < 0):
-            lo, hi = (B, Bn) if f0 < 0 else (Bn, B)
-            break
-        B, fB = Bn, fn
-    if lo is None:
-        raise RuntimeError(f"find_threshold: no sign change from B = {guess:g} in {max_steps} steps of ×{step:g} "
-                           f"(evaluations: {evals})")
-    xtol = rtol * float(guess)
-    root = brentq(g, lo, hi, xtol=xtol)
-    below = [b for b, v in evals if v < 0 and b <= root]
-    above = [b for b, v in evals if v >= 0 and b >= root]
-    br = (max(below) if below else lo, min(above) if above else hi)
-    return Root(float(root), br, float(rtol), tuple(evals))
-
-
 class PlanarBranch:
-    """σ(B) of one reading along its planar branch, warm-started.
+    """σ(B) of one reading along its planar branch (the planar, mirror-symmetric relative equilibria).
 
-    The first stationary shape comes from time stepping and Newton
-    (:func:`openmm_sedim.experiments.stability.relax_planar` with ``newton=True``, ~16 s at
-    N = 31) unless a ``seed`` shape is given (positions (N, 3), e.g. another reading's shape at a
-    nearby B); every later B starts Newton (:func:`~openmm_sedim.experiments.stability.planar_newton`)
-    from the shape of the nearest B computed so far (in log B), falling back to time
-    stepping if Newton fails.  ``shapes`` maps B to the stationary positions.
+    Each stationary planar shape is solved for directly by
+    :meth:`~openmm_sedim.experiments.relative_equilibria.RelativeEquilibriumProblem.planar`
+    (symmetric-subspace Newton, marching in B): the first one from the straight chain at
+    B = 1 (N = 31 to B ≈ 2200 in ~2 s of CPU, N = 101 in ~80 s), or from ``seed`` (positions
+    (N, 3) of a planar shape at a nearby B, e.g. another reading's) when given; every later
+    B from the state of the nearest B computed so far (in log B).  σ is the largest real
+    part of the out-of-plane spectrum of that shape
+    (:func:`openmm_sedim.experiments.stability.out_of_plane_eigenvalues`).
+    ``states`` maps B to the :class:`~openmm_sedim.experiments.relative_equilibria.RelativeEquilibrium`,
+    ``shapes`` B to its positions.
     """
 
     def __init__(self, reading: Reading = BASELINE, seed=None):
+        r = reading
         self.reading = reading
-        self.seed = seed
-        self.shapes: dict[float, np.ndarray] = {}
+        self.seed = None if seed is None else np.asarray(seed, dtype=np.float64)
+        self.problem = RelativeEquilibriumProblem(r.beads, r.mobility, r.bond_stiffness, overrides=r.overrides())
+        self.states: dict[float, RelativeEquilibrium] = {}
 
-    def start(self, B: float):
-        if self.shapes:
-            near = min(self.shapes, key=lambda b: abs(math.log(b / B)))
-            return self.shapes[near]
-        return self.seed
+    @property
+    def shapes(self) -> dict:
+        return {B: s.positions for B, s in self.states.items()}
 
-    def spectrum(self, B: float):
-        r = self.reading
-        kw: dict = dict(beads=r.beads, mobility=r.mobility, bond_stiffness=r.bond_stiffness, overrides=r.overrides())
-        start = self.start(B)
-        try:
-            s = stability.out_of_plane_spectrum(B, start=start, newton=True, **kw)
-        except RuntimeError:
-            if start is None:
-                raise
-            s = stability.out_of_plane_spectrum(B, newton=True, **kw)
-        assert s.positions is not None  # out_of_plane_spectrum always returns its shape
-        self.shapes[float(B)] = s.positions
-        return s
+    def state(self, B: float) -> RelativeEquilibrium:
+        """The planar relative equilibrium at B (cached)."""
+        B = float(B)
+        if B in self.states:
+            return self.states[B]
+        P = self.problem
+        if self.states:
+            near = min(self.states, key=lambda b: abs(math.log(b / B)))
+            re = P.planar(B, start=self.states[near])
+        elif self.seed is not None:
+            try:
+                re = P.planar(B, start=RelativeEquilibrium(B, self.seed, P.velocity(self.seed, B).mean(axis=0), 0.0,
+                                                           math.nan, 0))
+            except RuntimeError:
+                re = P.planar(B)
+        else:
+            re = P.planar(B)
+        self.states[B] = re
+        return re
+
+    def spectrum(self, B: float) -> stability.OutOfPlaneSpectrum:
+        """Out-of-plane spectrum of the planar shape at B."""
+        re = self.state(B)
+        dyn = self.problem.dynamics
+        dyn.set_field(float(B))
+        lam, resid = stability.out_of_plane_eigenvalues(dyn, re.positions)
+        chi2z = float(mode_amplitudes(re.positions, len(re.positions))[0, 2, 2])
+        return stability.OutOfPlaneSpectrum(float(B), lam, float(lam[0].real), resid, chi2z, re.positions)
 
     def sigma(self, B: float) -> float:
         """σ(B): largest real part of the out-of-plane spectrum of the planar shape [1/time]."""
@@ -199,7 +153,7 @@ class PlanarBranch:
 
 
 def sigma(B: float, reading: Reading = BASELINE) -> float:
-    """σ(B) of a reading from a fresh relaxation (see :class:`PlanarBranch` for repeated B) [1/time]."""
+    """σ(B) of a reading from a fresh planar branch (see :class:`PlanarBranch` for repeated B) [1/time]."""
     return PlanarBranch(reading).sigma(B)
 
 
@@ -215,21 +169,28 @@ def _with_bonds(reading: Reading) -> dict:
     return o
 
 
-def b1_star(reading: Reading = BASELINE, guess: float = 2200.0, rtol: float = 1e-3, log=None,
-            branch: PlanarBranch | None = None) -> Root:
-    """B₁* of a reading, in the project's B (multiply by ``reading.B_factor()`` for its own).
+def b1_star(reading: Reading = BASELINE, guess: float = 2200.0, rtol: float = 1e-6, log=None,
+            branch: PlanarBranch | None = None, bracket: tuple | None = None) -> Root:
+    """B₁* of a reading: the root of σ(B) to ± ``rtol`` relative, in the project's B
+    (multiply by ``reading.B_factor()`` for its own).
 
-    ``branch``: a :class:`PlanarBranch` of this reading to evaluate σ on (keeps its shapes,
-    e.g. seeded with another reading's shape); a fresh one by default.
+    The one B₁* of the package: :func:`~openmm_sedim.experiments.roots.find_threshold`
+    (bracket search from ``guess`` in steps of ×1.3, or the given ``bracket``, then Brent)
+    on :meth:`PlanarBranch.sigma`.  ``branch``: a :class:`PlanarBranch` of this reading to
+    evaluate σ on (keeps its shapes, e.g. seeded with another reading's shape); a fresh one
+    by default.  Baseline (N = 31): 2185.8686 (``python -c "from openmm_sedim.experiments.readings
+    import b1_star; print(b1_star())"``), the planar → drifting pitchfork of ``openmm-sedim bifurcation``.
     """
     branch = PlanarBranch(reading) if branch is None else branch
-    return find_threshold(branch.sigma, guess, rtol, log=log)
+    return find_threshold(branch.sigma, guess, rtol, log=log, bracket=bracket)
 
 
 def b2_star(reading: Reading = BASELINE, guess: float = 3240.0, rtol: float = 1e-3, T: float = 1500.0,
-            frames: int = 300, log=None) -> Root:
-    """B₂* of a reading (root of the W indicator), in the project's B."""
-    return find_threshold(lambda B: w_indicator(B, reading, T, frames), guess, rtol, log=log)
+            frames: int = 300, log=None, bracket: tuple | None = None) -> Root:
+    """B₂* of a reading: the root of the W indicator (:func:`w_indicator`, the transient to ``T``
+    sampled at ``frames`` times) to ± ``rtol`` relative, in the project's B (bracket search from
+    ``guess`` or the given ``bracket``, then Brent: :func:`~openmm_sedim.experiments.roots.find_threshold`)."""
+    return find_threshold(lambda B: w_indicator(B, reading, T, frames), guess, rtol, log=log, bracket=bracket)
 
 
 def hypothesis_readings(quick: bool = False) -> list:

@@ -36,6 +36,7 @@ Units: b = κ = γ₀ = 1 (``docs/conventions.md``); velocities κ/(γ₀b²), r
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -49,10 +50,18 @@ from openmm_sedim.model import kernels
 from openmm_sedim.model.build import build_model
 from openmm_sedim.model.modes import mode_amplitudes
 
-__all__ = ["RelativeEquilibrium", "RelativeEquilibriumProblem", "observables", "OBSERVABLES"]
+__all__ = ["RelativeEquilibrium", "RelativeEquilibriumProblem", "observables", "OBSERVABLES", "PLANAR_B0"]
 
 #: Default Newton tolerance: max-norm of the residual (velocities [κ/(γ₀b²)], phase conditions [b, b²]).
 TOLERANCE = 1e-10
+
+#: B of the first planar state of :meth:`RelativeEquilibriumProblem.planar` (Newton from the straight chain).
+PLANAR_B0 = 1.0
+
+#: Chord iterations per step of :meth:`RelativeEquilibriumProblem.planar`, then at most
+#: NEWTON_ITERATIONS full Newton iterations before the step is refused.
+CHORD_ITERATIONS = 12
+NEWTON_ITERATIONS = 6
 
 _ZX = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])  # [ẑ×]
 
@@ -110,11 +119,14 @@ class RelativeEquilibriumProblem:
     bond_stiffness : float  k_b [κ/b³]
     radius : float or None  hydrodynamic bead radius a [b] (``hydrodynamics.radius``; None: b/2)
     eps : float  finite-difference step of ∂v/∂r [b]
+    overrides : dict or None  further config keys (validated), e.g. ``{"model": {"bending_form":
+        "cosine"}}`` (:func:`openmm_sedim.experiments.stability.single_filament_config`)
     """
 
     def __init__(self, beads: int = 31, mobility: Mobility = "rpy", bond_stiffness: float = 100.0,
-                 radius: float | None = None, eps: float = 1e-6):
-        config = stability.single_filament_config(0.0, beads, mobility, bond_stiffness, radius=radius)
+                 radius: float | None = None, eps: float = 1e-6, overrides: dict | None = None):
+        config = stability.single_filament_config(0.0, beads, mobility, bond_stiffness, radius=radius,
+                                                  overrides=overrides)
         model = build_model(config)
         self.model = model
         self.beads = int(beads)
@@ -123,6 +135,7 @@ class RelativeEquilibriumProblem:
         self.dynamics = Dynamics(model, make_context(model.system, "Reference"), mobility, method="dense")
         self._field_unit = kernels.field_forces(self.beads, 1.0, model.field_scale)
         self._dv_cache: tuple[Any, Any] = (None, None)
+        self._planar_S = self.planar_basis()
 
     # ------------------------------------------------------------------ packing
     def pack(self, positions: np.ndarray, V, omega: float) -> np.ndarray:
@@ -196,13 +209,36 @@ class RelativeEquilibriumProblem:
         s = np.array([-1.0, 1.0, 1.0])
         return self.pack(r[::-1] * s, V * s, -w)
 
+    def planar_basis(self) -> np.ndarray:
+        """Orthonormal basis S, (3N + 4, N + 1), of the planar mirror-symmetric states.
+
+        Planar (y = 0, V_y = 0, ω = 0) and invariant under :meth:`mirror`: for each bead pair
+        (i, N − 1 − i) the antisymmetric x and the symmetric z combination, z of the middle
+        bead (N odd), and V_z.  The residual of such a state lies in the same subspace (the
+        centroid takes the place of V), so Sᵀ G(S ξ) = 0 is the planar problem in N + 1
+        unknowns; the in-plane tilt (odd under the mirror, rate ∝ B²) is not among them.
+        """
+        N = self.beads
+        S = np.zeros((self.size, N + 1))
+        k = 0
+        h = math.sqrt(0.5)
+        for i in range(N // 2):
+            j = N - 1 - i
+            S[3 * i, k], S[3 * j, k] = h, -h
+            S[3 * i + 2, k + 1] = S[3 * j + 2, k + 1] = h
+            k += 2
+        if N % 2:
+            S[3 * (N // 2) + 2, k] = 1.0
+            k += 1
+        S[3 * N + 2, k] = 1.0
+        return S
+
     def solve(self, u0: np.ndarray, B: float, ref: np.ndarray | None = None, tol: float = TOLERANCE,
               maxiter: int = 30, symmetric: bool = False) -> RelativeEquilibrium:
         """Newton from u0 at fixed B (``ref`` defaults to u0).  Raises RuntimeError if not converged.
 
         ``symmetric``: keep every iterate invariant under :meth:`mirror` (u ← (u + mirror u)/2).
-        At small B the tilt of the whole shape in its plane is almost a zero mode (rate ∝ B²),
-        and without the projection round-off in that direction is amplified into large tilts.
+        For the planar V/U use :meth:`planar`.
         """
         ref = np.array(u0, dtype=np.float64) if ref is None else ref
         project = (lambda u: 0.5 * (u + self.mirror(u))) if symmetric else None
@@ -213,6 +249,74 @@ class RelativeEquilibriumProblem:
                                f"(residual {res.residual:.3g} after {res.iterations} iterations)")
         r, V, w = self.unpack(res.x)
         return RelativeEquilibrium(float(B), r.copy(), V.copy(), w, res.residual, res.iterations)
+
+    def planar(self, B: float, start: RelativeEquilibrium | None = None, tol: float = TOLERANCE,
+               log=None) -> RelativeEquilibrium:
+        """The planar, mirror-symmetric relative equilibrium (the V/U) at B: the one planar steady-shape solver.
+
+        Newton on the N + 1 coordinates ξ of :meth:`planar_basis` (u = S ξ), with the
+        Jacobian Sᵀ ∂G/∂u S by central differences of the residual along the basis vectors
+        (2N + 2 velocity evaluations).  Marches in B from ``start`` (a planar state at another
+        B, projected onto the subspace; default: the straight chain at B = :data:`PLANAR_B0`)
+        in geometric steps: predictor ξ + ΔB·dξ/dB with dξ/dB = −(SᵀJS)⁻¹ Sᵀ ∂G/∂B (∂G/∂B
+        exact), then chord iterations with that Jacobian (one velocity evaluation each),
+        full Newton when they stall; the step grows ×√(step) after an easy step and shrinks
+        to its square root after a failed one.  Every state is converged to ``tol`` (max-norm
+        of the residual).  Raises RuntimeError when the step falls below 10⁻⁶ relative.
+        """
+        from scipy.linalg import lu_factor, lu_solve
+
+        log = log or (lambda s: None)
+        B = float(B)
+        S = self._planar_S
+        if start is None:
+            Bc = min(PLANAR_B0, B)
+            u = self.straight(Bc)
+        else:
+            Bc = float(start.B)
+            u = self.pack(start.positions - start.positions.mean(axis=0), start.V, 0.0)
+        xi = S.T @ u
+        ref = S @ xi
+        eps = self.eps
+
+        def G(x, b):
+            return S.T @ self.residual(S @ x, b, ref)
+
+        def J(x, b):
+            cols = [(G(x + eps * e, b) - G(x - eps * e, b)) / (2 * eps) for e in np.eye(len(x))]
+            return np.stack(cols, axis=1)
+
+        def converge(x, b, lu):
+            res = newton(lambda y: G(y, b), lambda y: J(y, b), x, tol, maxiter=NEWTON_ITERATIONS, lu0=lu,
+                         chord_iterations=CHORD_ITERATIONS)
+            return res
+
+        res = converge(xi, Bc, None)  # the start itself
+        if not res.converged:
+            raise RuntimeError(f"planar relative equilibrium at B = {Bc:g}: Newton did not converge "
+                               f"(residual {res.residual:.3g})")
+        xi, its = res.x, res.iterations
+        factor = 2.0 if B > Bc else 0.5
+        while Bc != B:
+            lu = lu_factor(J(xi, Bc))
+            Bn = min(Bc * factor, B) if B > Bc else max(Bc * factor, B)
+            dxi = lu_solve(lu, -(S.T @ self.d_parameter(S @ xi, Bc)))
+            res = converge(xi + (Bn - Bc) * dxi, Bn, lu)
+            its += res.iterations
+            if res.converged:
+                log(f"planar: B = {Bn:.6g} in {res.iterations} iterations")
+                xi, Bc = res.x, Bn
+                if res.iterations <= CHORD_ITERATIONS // 2 and abs(math.log(factor)) < math.log(10.0):
+                    factor = factor ** 1.5
+            else:
+                log(f"planar: B = {Bn:.6g} failed (residual {res.residual:.3g}); smaller step")
+                factor = math.sqrt(factor)
+                if abs(factor - 1.0) < 1e-6:
+                    raise RuntimeError(f"planar relative equilibrium: the B step fell below 1e-6 B at B = {Bc:g} "
+                                       f"(target {B:g}; residual {res.residual:.3g})")
+        u = S @ xi
+        r, V, w = self.unpack(u)
+        return RelativeEquilibrium(B, r.copy(), V.copy(), w, float(np.max(np.abs(self.residual(u, B, u)))), its)
 
     def eigenvalues(self, u: np.ndarray, B: float) -> np.ndarray:
         """The 3N − 4 eigenvalues of the relative equilibrium (symmetry modes removed), by decreasing real part."""

@@ -5,13 +5,13 @@ addendum figure), each a pure function of B and a few settings:
 
 * :func:`stability_point` — linear stability of the stationary planar shape
   (:func:`openmm_sedim.experiments.stability.out_of_plane_spectrum`): σ(B), the largest real part
-  of the out-of-plane Jacobian block, and the imaginary part of that eigenvalue.
-  **B₁*** = zero crossing of σ(B).
+  of the out-of-plane Jacobian block, and the imaginary part of that eigenvalue, on a grid
+  (for the figures; **B₁*** is the root of σ(B), :func:`openmm_sedim.experiments.readings.b1_star`).
 * :func:`transient_point` — the deterministic planar transient from straight:
   max χ₄,z (as :func:`openmm_sedim.experiments.stability.w_transient`) and a signed W indicator,
   the largest centre curvature −z''(0)·L along the transient (> 0 only when the
-  centre bead rises above its neighbours, i.e. a real W forms).  **B₂*** = zero
-  crossing of the W indicator.  (max χ₄,z itself is > 0 at every B > 0: the first
+  centre bead rises above its neighbours, i.e. a real W forms).  **B₂*** is the root
+  of the W indicator (:func:`openmm_sedim.experiments.readings.b2_star`).  (max χ₄,z itself is > 0 at every B > 0: the first
   velocity profile of a straight chain already has a φ₄ component, so it has no
   zero crossing; it is reported, not used for B₂*.)
 * :func:`noisy_point` — a run with weak isotropic noise D (paper: symmetry breaking
@@ -66,7 +66,6 @@ __all__ = [
     "noisy_point",
     "GrowthCheck",
     "out_of_plane_growth",
-    "refine_crossing",
     "Thresholds",
     "thresholds",
     "SweepResult",
@@ -445,44 +444,22 @@ def out_of_plane_growth(B: float, amplitude: float = 1e-4, t_fit: tuple = (400.0
     return GrowthCheck(float(B), float(coef[1]), err, float(lam[0].real), tt, thick)
 
 
-# ----------------------------------------------------------------------------- thresholds
-def refine_crossing(f, lo: float, hi: float, iterations: int = 4) -> tuple:
-    """Bisect a sign change of ``f`` (f(lo) < 0 ≤ f(hi)) ``iterations`` times.
-
-    Returns ``(lo, hi, evaluations)``: the final bracket and the list of (B, f(B)).
-    """
-    evals = []
-    for _ in range(int(iterations)):
-        mid = 0.5 * (lo + hi)
-        v = float(f(mid))
-        evals.append((mid, v))
-        if v < 0:
-            lo = mid
-        else:
-            hi = mid
-    return lo, hi, evals
-
-
+# ----------------------------------------------------------------------------- noisy-run brackets
 @dataclass(frozen=True)
 class Thresholds:
-    """Threshold estimates from the three methods.
+    """Where the noisy runs of a sweep change regime (grid brackets, not thresholds).
+
+    The thresholds themselves are roots: B₁* of σ(B) and B₂* of the W indicator
+    (:func:`openmm_sedim.experiments.readings.b1_star`, :func:`~openmm_sedim.experiments.readings.b2_star`).
 
     Attributes
     ----------
-    B1_sigma : float  zero crossing of σ(B) (linear interpolation), NaN if none
-    B2_chi4z : float  zero crossing of max χ₄,z(B) of the planar transient (NaN: it is > 0 everywhere)
-    B2_w : float  zero crossing of the W indicator max −z''(0)·L (after bisection refinement, if any)
-    B2_w_bracket : (float, float)  the bracket of the W sign change
     out_of_plane_bracket : (float, float)  (largest planar B below the first out-of-plane B, that B)
         of the noisy runs; NaN where absent
     out_of_plane_range : (float, float)  smallest and largest B with out-of-plane noisy shapes
     rotation_bracket, rotation_range : the same for rotation
     """
 
-    B1_sigma: float
-    B2_chi4z: float
-    B2_w: float
-    B2_w_bracket: tuple
     out_of_plane_bracket: tuple
     out_of_plane_range: tuple
     rotation_bracket: tuple
@@ -497,35 +474,22 @@ def _bracket(B: np.ndarray, flag: np.ndarray) -> tuple:
     return (lo, float(B[i])), (float(B[flag].min()), float(B[flag].max()))
 
 
-def thresholds(stab: list, trans: list, noisy: list, w_refined: list | None = None) -> Thresholds:
-    """Combine per-B results (each list sorted by B; may be empty) into :class:`Thresholds`.
-
-    ``w_refined``: extra (B, W indicator) pairs from :func:`refine_crossing`.
-    """
+def thresholds(noisy: list) -> Thresholds:
+    """The regime brackets of the noisy runs (sorted by B; may be empty), :class:`Thresholds`."""
     nan2 = (math.nan, math.nan)
-    B1 = stability.zero_crossing([p.B for p in stab], [p.sigma for p in stab]) if stab else math.nan
-    B2c = stability.zero_crossing([p.B for p in trans], [p.chi4z_max for p in trans]) if trans else math.nan
-    pts = sorted([(p.B, p.w_max) for p in trans] + list(w_refined or []))
-    B2w, br = math.nan, nan2
-    if pts:
-        x, y = np.array(pts).T
-        B2w = stability.zero_crossing(x, y)
-        up = np.flatnonzero((y[:-1] < 0) & (y[1:] >= 0))
-        if len(up):
-            br = (float(x[up[0]]), float(x[up[0] + 1]))
     if noisy:
         Bn = np.array([p.B for p in noisy])
         ob, orng = _bracket(Bn, np.array([p.out_of_plane for p in noisy]))
         rb, rrng = _bracket(Bn, np.array([p.rotating for p in noisy]))
     else:
         ob = orng = rb = rrng = nan2
-    return Thresholds(B1, B2c, B2w, br, ob, orng, rb, rrng)
+    return Thresholds(ob, orng, rb, rrng)
 
 
 # ----------------------------------------------------------------------------- the sweep
 @dataclass(frozen=True)
 class SweepResult:
-    """All per-B results of :func:`sweep` (tuples sorted by B) and the thresholds.
+    """All per-B results of :func:`sweep` (tuples sorted by B) and the noisy-run brackets.
 
     ``helix_runs``: (B, runs) for each B whose noisy run rotates, ``runs`` the
     :class:`NoisyPoint` of every seed (the first is the one in ``noisy``); empty
@@ -536,7 +500,6 @@ class SweepResult:
     stability: tuple
     transient: tuple
     noisy: tuple
-    w_refined: tuple
     thresholds: Thresholds
     helix_runs: tuple = ()
 
@@ -564,7 +527,7 @@ def _serial(func, items) -> list:
 
 
 def sweep(B_values: Sequence[float], D: float = 1e-6, base_seed: int = 1, t_max: float = 40000.0, quick: bool = False,
-          refine: int = 4, stability_on: bool = True, transient_on: bool = True, noisy_on: bool = True,
+          stability_on: bool = True, transient_on: bool = True, noisy_on: bool = True,
           noisy_kwargs: dict | None = None, transient_kwargs: dict | None = None, helix_seeds: int = 1,
           log: Callable[[str], None] | None = None, mapper: Callable[..., list] | None = None) -> SweepResult:
     """Run (a) σ(B), (b) the planar transient and (c) the noisy run for every B.
@@ -573,7 +536,6 @@ def sweep(B_values: Sequence[float], D: float = 1e-6, base_seed: int = 1, t_max:
     ``helix_seeds``: where the noisy run rotates, run that many seeds in all (the extra
     ones with :func:`seed_for` (B, base_seed + k), k = 1 …) and report the helix of
     :func:`seed_helix`, whose errors include the seed-to-seed spread.
-    ``refine``: bisection steps on the W sign change between the bracketing B values.
     ``log``: optional callable(str) for progress lines.
     ``mapper``: ``mapper(func, items) -> list`` in order, e.g. over a Dask cluster
     (``openmm_sedim.app.sweep.client_mapper``); default a loop in this process.  Every
@@ -618,18 +580,8 @@ def sweep(B_values: Sequence[float], D: float = 1e-6, base_seed: int = 1, t_max:
                 + (f"R = {h.radius:.4g} ± {h.radius_err:.2g}" if h is not None else "no accepted fit")
                 + " (per seed: " + ", ".join(f"{q.helix.radius:.4g} ± {q.helix.radius_err:.2g}" if q.helix is not None
                                              else (q.helix_note or "none") for q in runs) + ")")
-    refined = []
-    if transient_on and refine > 0 and len(trans) >= 2:
-        x = np.array([q.B for q in trans])
-        y = np.array([q.w_max for q in trans])
-        up = np.flatnonzero((y[:-1] < 0) & (y[1:] >= 0))
-        if len(up):
-            _, _, refined = refine_crossing(lambda b: run(_sweep_point, [("transient", b, tk)])[0].w_max,
-                                            x[up[0]], x[up[0] + 1], refine)
-            for b, v in refined:
-                log(f"refine B2*: B = {b:g}: W indicator {v:.4g}")
-    th = thresholds(stab, trans, noisy, refined)
-    return SweepResult(tuple(B_values), tuple(stab), tuple(trans), tuple(noisy), tuple(refined), th, tuple(helix_runs))
+    th = thresholds(noisy)
+    return SweepResult(tuple(B_values), tuple(stab), tuple(trans), tuple(noisy), th, tuple(helix_runs))
 
 
 #: Columns of :func:`table_rows` (name, unit).

@@ -6,15 +6,16 @@
   velocities splits into an in-plane (x, z) block and an out-of-plane (y) block.
   The y block has two exact zero modes (translation along y, rotation about the
   field axis z); its other eigenvalues decide the stability against out-of-plane
-  perturbations.  σ(B) = max Re λ of that block; B₁* is where σ crosses zero.
+  perturbations.  σ(B) = max Re λ of that block; B₁* is its root
+  (:func:`openmm_sedim.experiments.readings.b1_star`).
   J is computed by central finite differences of the full H(r)·F(r) (including
   ∂H/∂r), so this is an exact linear stability analysis of the bead model.
 * **B₂* — transient W shape.**  From a straight start, planar and deterministic, the
   shape passes through a W (centre above its neighbours) before settling into the U
   when B > B₂*.  :func:`w_transient` records χ(t) along that transient.  χ₄,z alone
   is *not* an order parameter: the first velocity profile of a straight chain
-  already has a φ₄ component, so max χ₄,z > 0 at every B > 0.  B₂* is the zero
-  crossing of the signed W indicator, the largest centre curvature −z''(0)·L along
+  already has a φ₄ component, so max χ₄,z > 0 at every B > 0.  B₂* is the root
+  of the signed W indicator (:func:`openmm_sedim.experiments.readings.b2_star`), the largest centre curvature −z''(0)·L along
   the transient (:func:`openmm_sedim.experiments.single_filament.transient_point`,
   :func:`openmm_sedim.experiments.single_filament.central_curvature`).
 
@@ -54,46 +55,19 @@ def single_filament_config(B: float, beads: int = 31, mobility: Mobility = "rpy"
 
 
 def relax_planar(B: float, beads: int = 31, mobility: Mobility = "rpy", bond_stiffness: float = 100.0,
-                 rtol: float = 1e-7, chunk: float = 1000.0, t_max: float = 1e5, overrides: dict | None = None,
-                 start: np.ndarray | None = None, newton: bool = False):
-    """Stationary planar shape from a straight start (no noise).
+                 rtol: float = 1e-7, chunk: float = 1000.0, t_max: float = 1e5, overrides: dict | None = None):
+    """Stationary planar shape from a straight start by time stepping (no noise).
 
     Runs in chunks until the bead velocities are a rigid translation to ``rtol``
     (max |v_i − v̄| / |v̄|).  ``overrides``: see :func:`single_filament_config`.
-
-    ``start``: positions (N, 3) of a planar shape close to the stationary one, e.g. the
-    stationary shape at a nearby B: then no time stepping, the stationary shape is solved
-    for by :func:`planar_newton` to ``rtol`` (the same state: σ(2180) from the shape
-    relaxed at 2172 agrees with a fresh relaxation; 0.2 s instead of ~20 s of CPU).
-    Newton from the straight chain does not converge (the stiff bonds make the
-    bending nonlinear at first step), so a first shape always comes from time stepping.
-    ``newton=True`` (no ``start``): time-step with a looser tolerance (10⁻⁵) in chunks of
-    :data:`NEWTON_CHUNK` and try :func:`planar_newton` after each, up to
-    :data:`NEWTON_T_MAX`, then fall back to the plain relaxation (N = 31, B = 2172:
-    Newton converged after t = 600, 16 s instead of 54 s; σ equal to 2.5·10⁻⁶ relative at rtol = 10⁻⁷).
+    The time-stepping reference; the planar shape solved for directly (Newton, the
+    one planar steady-shape solver) is
+    :meth:`openmm_sedim.experiments.relative_equilibria.RelativeEquilibriumProblem.planar`.
 
     Returns ``(positions (N, 3), simulation)`` (the simulation holds the positions).
     """
     sim = SedimentationSimulation(build_model(single_filament_config(B, beads, mobility, bond_stiffness, tolerance=1e-7,
                                                                      overrides=overrides)))
-    if start is not None:
-        state = sim.capture_state()
-        state["positions"] = planar_newton(sim.dynamics, start, rtol=rtol)[0]
-        sim.restore_state(state)
-        return sim.positions.copy(), sim
-    if newton:
-        quick = SedimentationSimulation(build_model(single_filament_config(
-            B, beads, mobility, bond_stiffness, tolerance=1e-5, overrides=overrides)))
-        while quick.time < NEWTON_T_MAX:
-            quick.run(NEWTON_CHUNK)
-            try:
-                pos = planar_newton(quick.dynamics, quick.positions, rtol=rtol)[0]
-            except RuntimeError:
-                continue
-            state = sim.capture_state()
-            state["positions"] = pos
-            sim.restore_state(state)
-            return sim.positions.copy(), sim
     while sim.time < t_max:
         sim.run(chunk)
         v = sim.velocities()
@@ -101,103 +75,6 @@ def relax_planar(B: float, beads: int = 31, mobility: Mobility = "rpy", bond_sti
         if np.abs(v - vbar).max() <= rtol * max(float(np.linalg.norm(vbar)), 1e-300):
             break
     return sim.positions.copy(), sim
-
-
-#: Chunk and limit of the time stepping before Newton in :func:`relax_planar` (``newton=True``).
-NEWTON_CHUNK = 300.0
-NEWTON_T_MAX = 6000.0
-
-
-def planar_newton(dynamics, pos0: np.ndarray, rtol: float = 1e-10, maxiter: int = 25, eps: float = 1e-6,
-                  symmetric: bool = True):
-    """Stationary planar shape by Newton's method: v_i(r) = V for every bead, r in the xz plane.
-
-    Unknowns the x and z of the N beads, V = (V_x, V_z) and a rotation rate Ω about y;
-    equations the 2N in-plane components of v_i − V − Ω ŷ × (r_i − r̄), the centroid
-    held at its start (the two translation zero modes) and no rotation about y relative
-    to the start, Σ_i (ŷ × (r⁰_i − r̄⁰))·(r_i − r⁰_i) = 0 (near the straight chain a
-    rotation about y costs nothing to first order, so without this the Jacobian is
-    singular there).  A stationary shape has Ω = 0; a solution with |Ω|·L > rtol·|V| is
-    refused (a tilted start converges to a tilted shape that turns back at the rate Ω).
-    ``symmetric``: first project the start on the mirror symmetry of the planar V/U about
-    its vertical midplane (bead i ↔ N − 1 − i, x → −x), which Newton then keeps: no
-    tilt, Ω = 0 to round-off.  (Beyond B₂* planar shapes may break that symmetry; pass
-    ``symmetric=False`` there.)  The Jacobian ∂v/∂r in the plane (including ∂H/∂r) is taken by central
-    differences of ``dynamics.velocity`` with step ``eps`` [b]; each step is halved (up
-    to 10 times) until the residual norm decreases.  Converged when
-    max |v_i − V − Ω ŷ × (r_i − r̄)| ≤ rtol·|V|.
-
-    Returns ``(positions (N, 3), V (3,), iterations, relative residual)``; raises
-    RuntimeError when not converged or when ``pos0`` is not planar (|y| > 1e-9).
-    """
-    pos = np.array(pos0, dtype=np.float64)
-    if np.abs(pos[:, 1]).max() > 1e-9:
-        raise RuntimeError("planar_newton: the start is not in the xz plane")
-    pos[:, 1] = 0.0
-    n = len(pos)
-    if symmetric:  # project on the mirror symmetry x → −x (bead i ↔ N − 1 − i) about the centroid
-        c = pos.mean(axis=0)
-        m = pos[::-1] - c
-        m[:, 0] *= -1.0
-        pos = 0.5 * (pos + c + m)
-    q0 = pos[:, [0, 2]]
-    c0 = q0.mean(axis=0)
-    rot0 = np.stack([q0[:, 1] - c0[1], -(q0[:, 0] - c0[0])], axis=1)  # ŷ × (r⁰ − r̄⁰) in (x, z)
-    m = 2 * n + 3
-
-    def positions(u):
-        p = np.zeros((n, 3))
-        p[:, [0, 2]] = u[:2 * n].reshape(n, 2)
-        return p
-
-    def rigid(u):
-        q = u[:2 * n].reshape(n, 2)
-        c = q.mean(axis=0)
-        return u[2 * n:2 * n + 2] + u[2 * n + 2] * np.stack([q[:, 1] - c[1], -(q[:, 0] - c[0])], axis=1)
-
-    def residual(u):
-        p = positions(u)
-        v = dynamics.velocity(p)[:, [0, 2]]
-        q = u[:2 * n].reshape(n, 2)
-        R = np.concatenate([(v - rigid(u)).reshape(-1), q.mean(axis=0) - c0, [np.sum(rot0 * (q - q0))]])
-        return R, v
-
-    u = np.concatenate([q0.reshape(-1), dynamics.velocity(pos)[:, [0, 2]].mean(axis=0), [0.0]])
-    L = float(np.sum(np.linalg.norm(np.diff(q0, axis=0), axis=1)))
-    rel = float("inf")
-    for it in range(1, int(maxiter) + 1):
-        R, v = residual(u)
-        scale = max(float(np.linalg.norm(u[2 * n:2 * n + 2])), 1e-300)
-        rel = float(np.abs(R[:2 * n]).max()) / scale
-        if rel <= rtol:
-            if abs(u[2 * n + 2]) * L > rtol * scale:
-                raise RuntimeError(f"planar_newton: the solution rotates about y (Ω = {u[2 * n + 2]:.3g}): not stationary")
-            return positions(u), np.array([u[2 * n], 0.0, u[2 * n + 1]]), it - 1, rel
-        J = np.zeros((m, m))
-        for k in range(2 * n):  # ∂v/∂(x, z) by central differences, and the rigid part analytically below
-            du = np.zeros(m)
-            du[k] = eps
-            J[:2 * n, k] = (residual(u + du)[1] - residual(u - du)[1]).reshape(-1) / (2 * eps)
-        q = u[:2 * n].reshape(n, 2)
-        c = q.mean(axis=0)
-        w = u[2 * n + 2]
-        # −∂[Ω ŷ × (r_i − r̄)]/∂(x_j, z_j): Ω (z, −x) with the centroid removed
-        center = np.eye(n) - 1.0 / n
-        J[0:2 * n:2, 1:2 * n:2] -= w * center  # ∂/∂z of Ω (z_i − z̄) in the x rows
-        J[1:2 * n:2, 0:2 * n:2] += w * center  # ∂/∂x of −Ω (x_i − x̄) in the z rows
-        J[:2 * n, 2 * n:2 * n + 2] = -np.tile(np.eye(2), (n, 1))
-        J[:2 * n, 2 * n + 2] = -np.stack([q[:, 1] - c[1], -(q[:, 0] - c[0])], axis=1).reshape(-1)
-        J[2 * n:2 * n + 2, :2 * n] = np.tile(np.eye(2), (1, n)) / n
-        J[2 * n + 2, :2 * n] = rot0.reshape(-1)
-        step = np.linalg.solve(J, R)
-        norm = float(np.linalg.norm(R))
-        for _ in range(10):  # backtracking
-            trial = u - step
-            if float(np.linalg.norm(residual(trial)[0])) < norm:
-                break
-            step = 0.5 * step
-        u = trial
-    raise RuntimeError(f"planar_newton: not converged to {rtol:g} in {maxiter} iterations (relative residual {rel:.3g})")
 
 
 def velocity_jacobian(dynamics, pos: np.ndarray, component: int | None, eps: float = 1e-6) -> np.ndarray:
@@ -283,13 +160,13 @@ def out_of_plane_eigenvalues(dynamics, pos: np.ndarray, eps: float = 1e-6):
 
 
 def out_of_plane_spectrum(B: float, beads: int = 31, mobility: Mobility = "rpy", bond_stiffness: float = 100.0,
-                          eps: float = 1e-6, overrides: dict | None = None,
-                          start: np.ndarray | None = None, newton: bool = False) -> OutOfPlaneSpectrum:
-    """Eigenvalues of the out-of-plane block of the Jacobian at the planar stationary shape.
+                          eps: float = 1e-6, overrides: dict | None = None) -> OutOfPlaneSpectrum:
+    """Eigenvalues of the out-of-plane block of the Jacobian at the planar shape relaxed by time stepping.
 
-    ``overrides``, ``start``, ``newton``: see :func:`single_filament_config` and :func:`relax_planar`.
+    ``overrides``: see :func:`single_filament_config`.  (The same spectrum at the planar shape
+    solved for by Newton, much faster: :class:`openmm_sedim.experiments.readings.PlanarBranch`.)
     """
-    pos, sim = relax_planar(B, beads, mobility, bond_stiffness, overrides=overrides, start=start, newton=newton)
+    pos, sim = relax_planar(B, beads, mobility, bond_stiffness, overrides=overrides)
     if np.abs(pos[:, 1]).max() > 1e-9:
         raise RuntimeError("relax_planar left the xz plane; the stationary shape is not planar")
     lam, resid = out_of_plane_eigenvalues(sim.dynamics, pos, eps=eps)
@@ -343,13 +220,3 @@ def w_transient(B: float, T: float = 2000.0, frames: int = 400, beads: int = 31,
     chi = mode_amplitudes(P, beads)[:, 0]
     k = int(np.argmax(chi[:, 4, 2]))
     return WTransient(float(B), times, chi, float(chi[k, 4, 2]), float(times[k]))
-
-
-def zero_crossing(x, y) -> float:
-    """First x where y changes sign from < 0 to ≥ 0 (linear interpolation), or NaN."""
-    x = np.asarray(x, dtype=np.float64)
-    y = np.asarray(y, dtype=np.float64)
-    for i in range(len(x) - 1):
-        if y[i] < 0 <= y[i + 1]:
-            return float(x[i] - y[i] * (x[i + 1] - x[i]) / (y[i + 1] - y[i]))
-    return float("nan")
