@@ -130,8 +130,8 @@ FULL = Grid(name="full", readings=_all_readings(),
             rot_noise=(0.0, 1e-6), rot_noise_where={"B": (195.0,), "eps": (0.2,)}, rot_t_end=30000.0, rot_interval=100.0,
             tri_B=(30.0, 60.0, 108.0, 195.0, 300.0), tri_spacing=(8.0, 15.0), tri_eps=(0.2, 1.0), tri_noise=(0.0, 1e-6),
             tri_noise_where={"B": (60.0,), "eps": (1.0,)}, tri_noise_t_end=20000.0, tri_t_end=100000.0, tri_interval=200.0,
-            extra={"omitted": {"B₂* of N = 41 and N = 61": "one W-indicator root of N = 41 took more than 7 min on this "
-                                                            "machine (a transient per evaluation); their B₁* is in"}})
+            extra={"omitted": {"B₂* of N = 41 and N = 61": "one W-indicator transient of N = 41 took 83 s on this machine "
+                                                            "and a root needs 5–7 of them; their B₁* is in"}})
 
 #: ``--quick``: coarse grids, the same code paths (≤ 10 minutes on 2 cores).
 QUICK = Grid(
@@ -673,7 +673,7 @@ def render_markdown(rep: dict) -> str:
         Bs = ", ".join(f"{a['B']:g}" for a in low)
         perp = ", ".join(_fmt(a["chi2perp"], 2) for a in low)
         state = "planar" if planar else "out of plane at some B"
-        w(f"| planar V/U below B₁* (noisy runs at B = {Bs}) | planar | {state} (|χ₂,⊥| = {perp}) | "
+        w(f"| planar V/U below B₁* (noisy runs at B = {Bs}) | planar | {state} (\\|χ₂,⊥\\| = {perp}) | "
           f"{_yes(planar)} | {cmd} (`experiments.single_filament.noisy_point`) |")
     bif = rep["bifurcation"]
     hopf, wfold, onset = bif["hopf_drifting"], bif["planar_saddle_node"], bif["rotation_onset"]
@@ -739,6 +739,8 @@ def render_markdown(rep: dict) -> str:
       "* Hopf) with the same noisy runs as triangles.")
     w("")
     w(_b2_paragraph(rep))
+    w("")
+    w(_noisy_table(rep))
     w("")
     w(f"![σ(B) of the readings]({f['sigma']})  ![helix angle]({f['helix']})")
     w("")
@@ -950,6 +952,24 @@ def _b2_paragraph(rep) -> str:
             if _finite(B2) and all(x / 1800.0 >= 1.75 for _, x in cands) else
             "See the table for which candidate is closest to the paper.")
     return txt
+
+
+def _noisy_table(rep) -> str:
+    """Every noisy single-filament run: its state and stationary amplitudes (Fig. 2's points, the helix seeds)."""
+    rows = rep.get("noisy_runs", [])
+    if not rows:
+        return ""
+    L = ["| B | seed | t_end | stationary | out of plane | rotating | χ₂,z | \\|χ₂,⊥\\| | χ₄,z | ω [1/time] |",
+         "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        if r.get("error"):
+            L.append(f"| {r['B']:g} | {r['k']} | — | — | — | — | {r['error'][:80]} | | | |")
+            continue
+        L.append(f"| {r['B']:g} | {r['k']} | {_fmt(r['t_end'], 5)} | {'yes' if r['stationary'] else 'no'} | "
+                 f"{'yes' if r['out_of_plane'] else 'no'} | {'yes' if r['rotating'] else 'no'} | "
+                 f"{_fmt(r['chi2z'], 4)} ± {_fmt(r['chi2z_hw'], 2)} | {_fmt(r['chi2perp'], 4)} ± {_fmt(r['chi2perp_hw'], 2)} | "
+                 f"{_fmt(r['chi4z'], 3)} ± {_fmt(r['chi4z_hw'], 2)} | {_fmt(r.get('omega'), 3)} |")
+    return "\n".join(L)
 
 
 def _delta_paragraph(rep) -> str:
