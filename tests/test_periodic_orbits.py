@@ -18,17 +18,19 @@ from openmm_sedim.experiments.periodic_orbits import (RelativePeriodicOrbitProbl
 RHO0, OMEGA, OMEGA0, KAPPA, V0, BETA = 2.0, 1.0, 0.3, 0.5, 1.0, 0.2
 
 
-def toy_velocity(x, mu):
+def toy_velocity(x, mu, quintic=False):
     """Bead velocities (2, 3): ȧ = μa − ωh − a(a² + h²), ḣ = ωa + μh − h(a² + h²) for a = |s_⊥| − ρ₀,
-    h = s_z; the azimuth of s turns at Ω₀ + κa²; the centroid moves with (0, 0, −V₀) + β s_⊥."""
+    h = s_z; the azimuth of s turns at Ω₀ + κa²; the centroid moves with (0, 0, −V₀) + β s_⊥.
+    ``quintic``: the subcritical normal form ṙ = r(μ + r² − r⁴) instead (r² = a² + h²)."""
     s = x[1] - x[0]
     rho = math.hypot(s[0], s[1])
     er = np.array([s[0], s[1], 0.0]) / rho
     et = np.array([-er[1], er[0], 0.0])
     a, h = rho - RHO0, s[2]
     q = a * a + h * h
-    sd = (mu * a - OMEGA * h - a * q) * er + rho * (OMEGA0 + KAPPA * a * a) * et
-    sd[2] = OMEGA * a + mu * h - h * q
+    g = (mu + q - q * q) if quintic else (mu - q)
+    sd = (g * a - OMEGA * h) * er + rho * (OMEGA0 + KAPPA * a * a) * et
+    sd[2] = OMEGA * a + g * h
     cd = np.array([BETA * s[0], BETA * s[1], -V0])
     return np.array([cd - 0.5 * sd, cd + 0.5 * sd])
 
@@ -91,6 +93,38 @@ def test_unstable_orbit_has_a_multiplier_outside_the_unit_circle():
     assert not o.stable
 
 
+def test_continuation_follows_a_fold_of_cycles_and_locates_it():
+    """Subcritical normal form ṙ = r(μ + r² − r⁴): stable cycles r² = (1 + √(1 + 4μ))/2 meet the unstable
+    ones at the fold μ = −1/4 (multiplier e^{T(μ + 3r² − 5r⁴)} = 1 there).  From two stable orbits the
+    continuation passes the fold, locates it within 1e-6 and goes on along the unstable branch, every orbit
+    with T = 2π and its multiplier exp(T(−4μ − 2r²)) within 1e-4."""
+    from openmm_sedim.experiments.periodic_orbits import continue_orbits
+
+    P = RelativePeriodicOrbitProblem(lambda x, m: toy_velocity(x, m, quintic=True), 2, tolerance=1e-12,
+                                     method="DOP853", fd_step=1e-6)
+
+    def start(mu):
+        r = math.sqrt((1 + math.sqrt(1 + 4 * mu)) / 2)
+        s = np.array([RHO0 + r, 0.0, 0.0])
+        x = np.array([-s / 2, s / 2])
+        T = 2 * math.pi / OMEGA
+        return P.solve(P.pack(x, T, OMEGA0 * T + KAPPA * r * r * T / 2, exact_drift(r * r, x)), mu, tol=1e-10)
+
+    br = continue_orbits(P, start(-0.02), start(-0.04), B_max=-0.01, B_min=-1.0, B_scale=0.01, dB_max=0.03,
+                         max_steps=80)
+    assert br.end == "B = -0.01"
+    (ev,) = br.events
+    assert ev["kind"] == "fold" and ev["B"] == pytest.approx(-0.25, abs=1e-6)
+    assert min(o.B for o in br.orbits) < -0.245 and br.orbits[-1].B == pytest.approx(-0.01, abs=1e-12)
+    for o in br.orbits:
+        s = o.positions[1] - o.positions[0]
+        r2 = (math.hypot(s[0], s[1]) - RHO0) ** 2 + s[2] ** 2
+        assert r2 ** 2 - r2 - o.B == pytest.approx(0.0, abs=1e-8)  # on a cycle: μ + r² − r⁴ = 0
+        assert o.period == pytest.approx(2 * math.pi, rel=1e-8)
+        assert o.multipliers[0].real == pytest.approx(math.exp(2 * math.pi * (-4 * o.B - 2 * r2)), rel=1e-4, abs=1e-6)
+    assert br.orbits[0].stable and not br.orbits[-1].stable
+
+
 def test_trivial_multipliers_are_removed_and_the_flow_direction_has_multiplier_one():
     """The linearised period map R_{−φ}M of the toy: its five trivial directions (3 translations, the
     rotation, the flow) span an invariant subspace with eigenvalues 1, 1, 1, e^{±iφ}."""
@@ -128,3 +162,156 @@ def test_helix_of_the_screw_motion_matches_the_stroboscopic_centroids():
     assert math.tan(math.radians(geo["alpha_2piR"])) == pytest.approx(geo["pitch"] / (2 * math.pi * geo["radius"]))
     assert math.tan(math.radians(geo["alpha_R"])) == pytest.approx(geo["pitch"] / geo["radius"])
     assert math.isnan(helix_geometry(0.0, d)["pitch"])
+
+
+# ----------------------------------------------------------------------------- N = 31 (validate)
+HOPF_B, HOPF_FREQUENCY = 3917.335072, 1.7324e-3  # the drifting branch's Hopf point (README, Bifurcation analysis)
+
+
+class _Yaw:
+    """Time-triggered reporter: best-fit rotation about z of the shape relative to the first frame."""
+
+    def __init__(self, interval):
+        self.time_interval = interval
+        self.t, self.yaw, self.first = [], [], None
+
+    def report(self, simulation, state):
+        x = simulation.positions - simulation.positions.mean(axis=0)
+        if self.first is None:
+            self.first = x
+        a = self.first
+        self.t.append(simulation.time)
+        self.yaw.append(math.atan2(float(np.sum(a[:, 0] * x[:, 1] - a[:, 1] * x[:, 0])),
+                                   float(np.sum(a[:, 0] * x[:, 0] + a[:, 1] * x[:, 1]))))
+
+
+def _run(B, T, positions, interval=None, **integrator):
+    """Deterministic package run (Rosenbrock-W) from ``positions`` for time T; returns (sim, yaw reporter)."""
+    from openmm_sedim.config.params import config_from_dict
+    from openmm_sedim.engine.simulation import SedimentationSimulation
+    from openmm_sedim.model.build import build_model
+
+    cfg = config_from_dict({"model": {"beads": 31, "field": B}, "integrator": integrator,
+                            "run": {"time": T, "report_interval": T}})
+    sim = SedimentationSimulation(build_model(cfg))
+    state = sim.capture_state()
+    state["positions"] = np.array(positions, dtype=np.float64)
+    sim.restore_state(state)
+    rec = _Yaw(interval or T)
+    sim.reporters.append(rec)
+    sim.report_now()
+    sim.run(T)
+    return sim, rec
+
+
+def _upcrossing_periods(t, y):
+    t, y = np.asarray(t), np.asarray(y) - np.mean(y)
+    i = np.flatnonzero((y[:-1] < 0) & (y[1:] >= 0))
+    tc = t[i] - y[i] * (t[i + 1] - t[i]) / (y[i + 1] - y[i])
+    return np.diff(tc)
+
+
+@pytest.fixture(scope="module")
+def drifting_branch():
+    """The relative-equilibrium problem and the drifting branch up to B = 3950 (with its Hopf point)."""
+    from openmm_sedim.experiments.bifurcation import compute_diagram
+
+    d = compute_diagram(31, "rpy", B_max=3950.0)
+    br = next(b for b in d.branches if b.name == "drifting")
+    hopf = next(b for b in br.bifurcations if b.kind == "hopf")
+    from openmm_sedim.experiments.relative_equilibria import RelativeEquilibriumProblem
+
+    return RelativeEquilibriumProblem(31), br, hopf
+
+
+@pytest.mark.validate
+def test_a_run_near_the_drifting_branch_above_the_hopf_point_settles_on_the_cycle_of_hopf_period(drifting_branch):
+    """B = 3925 (0.2 % above the Hopf point): a run (ROS34PW2, tolerance 1e-8) from the drifting RE kicked
+    by 4 b along the critical mode settles on a cycle — the yaw oscillation's amplitude and period change by
+    < 0.5 % and < 0.1 % over the last period — whose period is 2π/1.7324e-3 = 3627 within 2 % (measured
+    3574.6: the period falls by ≈ 6.6 per unit of B above onset) and equals the period of the orbit that
+    shooting converges to from the run's last state within 0.05 %.  (At the default tolerance 1e-4 the
+    slow oscillation is damped and its period is 5 % off: the integrator's error is not small against
+    a growth rate of 1e-4.)"""
+    from openmm_sedim.experiments import periodic_orbits as po
+
+    P, br, hopf = drifting_branch
+    assert hopf.B == pytest.approx(HOPF_B, abs=1e-4) and hopf.frequency == pytest.approx(HOPF_FREQUENCY, rel=1e-4)
+    B, T_h = 3925.0, 2 * math.pi / HOPF_FREQUENCY
+    re = P.solve(hopf.point.u, B)
+    lam, psi = P.spectrum(P.pack(re.positions, re.V, re.omega), B)
+    q = np.real(psi[:, 0] * np.exp(-1j * np.angle(psi[np.argmax(np.abs(psi[:, 0])), 0])))
+    q /= np.max(np.abs(q))
+    sim, rec = _run(B, 8 * T_h, re.positions + 4.0 * q.reshape(-1, 3), interval=10.0, tolerance=1e-8,
+                    scheme="ros34pw2")
+    t, yaw = np.array(rec.t), np.unwrap(rec.yaw)
+    periods = _upcrossing_periods(t, yaw)
+    amp = [np.ptp(yaw[(t > k * T_h) & (t <= (k + 1) * T_h)]) for k in (6, 7)]
+    assert amp[1] == pytest.approx(amp[0], rel=5e-3) and amp[1] > 0.05
+    assert periods[-1] == pytest.approx(periods[-2], rel=1e-3)
+    assert periods[-1] == pytest.approx(T_h, rel=0.02)
+    OP, _ = po.filament_orbit_problem(31)
+    orbit = OP.solve(po.guess_from_state(OP, sim.positions, B, float(periods[-1])), B)
+    assert orbit.period == pytest.approx(periods[-1], rel=5e-4)
+
+
+@pytest.mark.validate
+def test_a_converged_orbit_returns_to_itself_under_time_stepping(drifting_branch):
+    """B = 3950: shooting from the state of a run (ROS34PW2, tolerance 1e-8, 3 periods from the kicked RE) converges (residual
+    ≤ 1e-8 b) to a stable orbit (|μ|max < 0.05, measured 0.0137) without net rotation; a package
+    Rosenbrock run (ROS34PW2, tolerance 1e-9) over one period T maps its shape to R_φ x + Δ: the centred
+    shape within 1e-6 b, the centroid within 3e-5 b (the run's own error: the drift per period is
+    1976 b), and the run it was started from had settled on it (its own period map residual ≤ 1e-3 b)."""
+    from openmm_sedim.experiments import periodic_orbits as po
+
+    P, br, hopf = drifting_branch
+    p = br.points[-1]
+    assert p.B == 3950.0
+    r, V, w = P.unpack(p.u)
+    lam, psi = P.spectrum(p.u, 3950.0)
+    q = np.real(psi[:, 0])
+    q /= np.max(np.abs(q))
+    sim, rec = _run(3950.0, 3 * 3500.0, r + q.reshape(-1, 3), interval=10.0, tolerance=1e-8, scheme="ros34pw2")
+    t, yaw = np.array(rec.t), np.unwrap(rec.yaw)
+    T0 = float(np.mean(_upcrossing_periods(t[t > 3500.0], yaw[t > 3500.0])))
+    OP, _ = po.filament_orbit_problem(31)
+    x_run = sim.positions - sim.positions.mean(axis=0)
+    u0 = po.guess_from_state(OP, x_run, 3950.0, T0)
+    orbit = OP.floquet(OP.solve(u0, 3950.0), k=4)
+    assert orbit.residual <= 1e-8
+    assert orbit.period == pytest.approx(T0, rel=0.01)
+    assert abs(orbit.rotation) < 1e-6 and orbit.stable and orbit.max_multiplier < 0.05
+    u1 = po.guess_from_state(OP, x_run, 3950.0, orbit.period)  # the run's state: best-fit φ, Δ over one period
+    assert np.max(np.abs(OP.residual(u1, 3950.0, u1)[:93])) <= 1e-3
+    sim2, _ = _run(3950.0, orbit.period, orbit.positions, tolerance=1e-9, scheme="ros34pw2")
+    expected = orbit.positions @ po.rotation_z(orbit.rotation).T + orbit.drift
+    got = sim2.positions
+    assert np.max(np.abs((got - got.mean(axis=0)) - (expected - expected.mean(axis=0)))) < 1e-6
+    assert np.max(np.abs(got.mean(axis=0) - expected.mean(axis=0))) < 3e-5  # |Δ| = 1976 b: 1.5e-8 relative
+
+
+@pytest.mark.validate
+def test_cli_bifurcation_with_orbits_writes_the_orbit_family(tmp_path):
+    """``--orbits`` up to B = 3918: the family born at the Hopf point (3917.335), its first orbits of
+    period 2π/1.7324e-3 within 0.5 %, stable (the radial multiplier → 1 at onset), no rotation, the last
+    one at B = 3918 exactly; orbits.csv columns and the JSON keys."""
+    import csv
+    import json
+
+    from openmm_sedim.app.cli import main
+    from openmm_sedim.experiments.periodic_orbits import ORBIT_COLUMNS
+
+    out = tmp_path / "bif"
+    assert main(["bifurcation", "--out", str(out), "--B-max", "3918", "--orbits"]) == 0
+    rows = list(csv.DictReader(ln for ln in open(out / "orbits.csv") if not ln.startswith("#")))
+    assert tuple(rows[0].keys()) == ORBIT_COLUMNS and len(rows) >= 3
+    assert float(rows[-1]["B"]) == pytest.approx(3918.0, abs=1e-9)
+    for r in rows:
+        assert float(r["period"]) == pytest.approx(2 * math.pi / HOPF_FREQUENCY, rel=5e-3)
+        assert r["stable"] == "1" and 0.5 < float(r["max_multiplier"]) < 1.0
+        assert abs(float(r["rotation"])) < 1e-8 and r["pitch"] == "nan"
+    assert float(rows[0]["max_multiplier"]) > 0.99  # next to the Hopf point
+    doc = json.load(open(out / "bifurcations.json"))
+    (fam,) = doc["orbit_branches"]
+    assert fam["born_at_hopf"] == pytest.approx(HOPF_B, abs=1e-4) and fam["parent"] == "drifting"
+    assert doc["orbit_bifurcations"] == []

@@ -228,19 +228,25 @@ def plot_dv_vs_d(time, d, dv, pairs, path, max_pairs: int = 3) -> Path:
     return save_figure(fig, path)
 
 
-def plot_bifurcation_diagram(rows, events, sweep_rows, path) -> Path:
+def plot_bifurcation_diagram(rows, events, sweep_rows, path, orbit_rows=()) -> Path:
     """χ₂,z, |χ₂,⊥|, drift speed and ω against B for every branch; stable solid, unstable dashed.
 
     ``rows``: dicts with ``B, branch, chi2z, chi2perp, drift, omega, stable`` in branch
     order; ``events``: dicts with ``B``, ``kind`` and ``branches`` (marked on every panel
     at the nearest point of their first branch); ``sweep_rows``: dicts of the noisy
-    sweep (``B, chi2z, chi2perp, drift, omega``; strings), drawn as points.
+    sweep (``B, chi2z, chi2perp, drift, omega``; strings), drawn as points;
+    ``orbit_rows``: relative periodic orbits (``B, branch, period, rotation, drift_perp,
+    chi2z, chi2perp, stable``), drawn as further branches with their period means —
+    χ's averaged over the period, drift |Δ_⊥|/T and ω = φ/T.
     """
     keys = [("chi2z", r"$\chi_{2,z}$"), ("chi2perp", r"$|\chi_{2,\perp}|$"), ("drift", "drift speed"), ("omega", r"$\omega$")]
     fig, axes = plt.subplots(2, 2, figsize=(11, 7.5), sharex=True)
+    rows = list(rows) + [{"B": o["B"], "branch": o["branch"], "chi2z": o["chi2z"], "chi2perp": o["chi2perp"],
+                          "drift": o["drift_perp"] / o["period"], "omega": o["rotation"] / o["period"],
+                          "stable": o["stable"]} for o in orbit_rows]
     names = list(dict.fromkeys(r["branch"] for r in rows))
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    markers = {"pitchfork": "o", "fold": "s", "hopf": "*"}
+    markers = {"pitchfork": "o", "fold": "s", "hopf": "*", "period_doubling": "D", "torus": "P"}
     for ax, (k, label) in zip(axes.flat, keys):
         for j, name in enumerate(names):
             pts = [r for r in rows if r["branch"] == name]
@@ -266,6 +272,8 @@ def plot_bifurcation_diagram(rows, events, sweep_rows, path) -> Path:
     for ax in axes[1]:
         ax.set_xlabel("B")
     axes[0, 0].legend(fontsize=8, loc="best")
-    fig.suptitle("relative equilibria: stable solid, unstable dashed; o pitchfork, s fold, * Hopf")
+    fig.suptitle("relative equilibria" + (" and periodic orbits (period means)" if orbit_rows else "")
+                 + ": stable solid, unstable dashed; o pitchfork, s fold, * Hopf"
+                 + (", D period doubling, P torus" if orbit_rows else ""))
     fig.tight_layout()
     return save_figure(fig, path)

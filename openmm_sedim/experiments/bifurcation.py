@@ -19,9 +19,13 @@ Driver of :mod:`openmm_sedim.experiments.relative_equilibria` (the equations) an
 3. folds, branch points and Hopf points on every branch are located to ≪ 10⁻⁶
    relative in B (:class:`Continuation`).
 
+4. with ``orbits=True``, the relative periodic orbits born at every Hopf point
+   (:mod:`openmm_sedim.experiments.periodic_orbits`: the small orbit at two amplitudes,
+   then pseudo-arclength in B with Floquet multipliers and the located changes of
+   stability) — :func:`orbit_families`.
+
 :func:`write_outputs` writes ``branches.csv``, ``bifurcations.json`` and
-``diagram.png``.  Relative periodic orbits (born at the Hopf points) are not
-computed here.
+``diagram.png``, and ``orbits.csv`` when orbits were computed.
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ import json
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -95,6 +99,9 @@ class Diagram:
     rotation_onset : dict or None  the first pitchfork whose new branch rotates (ω ≠ 0)
     settings : dict
     wall_s : float
+    orbits : list of OrbitBranch  the relative periodic orbit families (empty unless asked for)
+    orbit_rows : list of dict  one :func:`~openmm_sedim.experiments.periodic_orbits.orbit_row` per orbit
+    orbits_wall_s : float  the part of ``wall_s`` spent on them
     """
 
     branches: list
@@ -103,6 +110,9 @@ class Diagram:
     rotation_onset: dict | None
     settings: dict
     wall_s: float
+    orbits: list = field(default_factory=list)
+    orbit_rows: list = field(default_factory=list)
+    orbits_wall_s: float = 0.0
 
 
 def planar_branch(problem: RelativeEquilibriumProblem, continuation: Continuation, B_start: float, B_max: float,
@@ -142,8 +152,9 @@ def _join(minus: Branch, plus: Branch, name: str) -> Branch:
 
 def compute_diagram(beads: int = 31, mobility: Mobility = "rpy", B_max: float = 1e4, B_start: float = 10.0,
                     radius: float | None = None, max_branches: int = 8, max_steps: int = 300,
-                    log: Callable[[str], None] | None = None) -> Diagram:
-    """Continue every branch reachable from the planar one (see the module docstring)."""
+                    log: Callable[[str], None] | None = None, orbits: bool = False) -> Diagram:
+    """Continue every branch reachable from the planar one (see the module docstring); with
+    ``orbits`` also the relative periodic orbits born at the Hopf points (:func:`orbit_families`)."""
     log = log or (lambda s: None)
     wall0 = time.perf_counter()
     P = RelativeEquilibriumProblem(beads, mobility, radius=radius)
@@ -213,10 +224,49 @@ def compute_diagram(beads: int = 31, mobility: Mobility = "rpy", B_max: float = 
             queue += [(b, sym) for b in bps if not is_known(b.B)]
     events.sort(key=lambda e: e["B"])
     B1 = next((e["B"] for e in events if e["kind"] == "pitchfork" and e["branches"][0] == "planar"), math.nan)
-    settings = {"beads": beads, "mobility": mobility, "radius": P.model.config.hydrodynamics.radius,
-                "B_max": B_max, "B_start": B_start,
-                "bond_stiffness": P.model.config.model.bond_stiffness, "newton_tol": C.tol, "fd_eps": P.eps}
-    return Diagram(branches, events, float(B1), rotation_onset, settings, time.perf_counter() - wall0)
+    settings: dict = {"beads": beads, "mobility": mobility, "radius": P.model.config.hydrodynamics.radius,
+                      "B_max": B_max, "B_start": B_start,
+                      "bond_stiffness": P.model.config.model.bond_stiffness, "newton_tol": C.tol, "fd_eps": P.eps}
+    if not orbits:
+        return Diagram(branches, events, float(B1), rotation_onset, settings, time.perf_counter() - wall0)
+    wall1 = time.perf_counter()
+    families, rows = orbit_families(P, branches, B_max, log=log)
+    settings["orbits"] = {"integration_tolerance": families[0].settings["tolerance"] if families else None,
+                          "newton_tol": families[0].settings["newton_tol"] if families else None}
+    now = time.perf_counter()
+    return Diagram(branches, events, float(B1), rotation_onset, settings, now - wall0, families, rows, now - wall1)
+
+
+#: Amplitudes [b] (max-norm of the critical mode) of the two first orbits of a family at its Hopf point.
+HOPF_AMPLITUDES = (0.1, 0.2)
+
+
+def orbit_families(re_problem: RelativeEquilibriumProblem, branches: list, B_max: float, log=None,
+                   max_steps: int = 60) -> tuple[list, list]:
+    """The relative periodic orbits born at every Hopf point of ``branches``, continued in B up to
+    ``B_max``: (list of :class:`~openmm_sedim.experiments.periodic_orbits.OrbitBranch`, rows of
+    :data:`~openmm_sedim.experiments.periodic_orbits.ORBIT_COLUMNS`)."""
+    from openmm_sedim.experiments import periodic_orbits as po
+
+    log = log or (lambda s: None)
+    cfg = re_problem.model.config
+    P, _ = po.filament_orbit_problem(re_problem.beads, cfg.hydrodynamics.mobility, cfg.model.bond_stiffness,
+                                     radius=cfg.hydrodynamics.radius)
+    families: list = []
+    rows: list = []
+    for br in branches:
+        for b in br.bifurcations:
+            if b.kind != "hopf" or any(abs(f.settings["hopf_B"] - b.B) <= 1e-6 * b.B for f in families):
+                continue
+            name = f"orbits-{len(families) + 1}" if families else "orbits"
+            first, second = (po.hopf_orbit(P, re_problem, b.point.u, b.B, a) for a in HOPF_AMPLITUDES)
+            log(f"{name}: born at the Hopf point B = {b.B:.10g} of {br.name} (T = {first.period:.6g})")
+            fam = po.continue_orbits(P, first, second, B_max, name=name, max_steps=max_steps, log=log)
+            fam.parent = br.name
+            fam.settings = {"hopf_B": b.B, "tolerance": P.tolerance, "newton_tol": po.TOLERANCE, "flows": P.n_flows}
+            families.append(fam)
+            rows += [po.orbit_row(P, o, name) for o in fam.orbits]
+    return families, rows
 
 
 def branch_rows(problem_beads: int, diagram: Diagram) -> list:
@@ -260,6 +310,17 @@ def write_outputs(diagram: Diagram, out_dir, sweep_csv=None, command: str = "") 
     for row in rows:
         lines.append(",".join(row[k] if isinstance(row[k], str) else f"{row[k]:.12g}" for k in CSV_COLUMNS))
     write_text_atomic(str(out / "branches.csv"), "\n".join(lines) + "\n")
+    paths = [out / "branches.csv"]
+    if diagram.orbits:
+        from openmm_sedim.experiments.periodic_orbits import ORBIT_COLUMNS
+
+        lines = ["# " + (command or "openmm_sedim.experiments.bifurcation.write_outputs"),
+                 "# units: 1,,time,rad,b,b,b,b,deg,deg,b^(3/2),b^(3/2),b^(3/2),b^(3/2),1,0/1,b",
+                 ",".join(ORBIT_COLUMNS)]
+        for row in diagram.orbit_rows:
+            lines.append(",".join(row[k] if isinstance(row[k], str) else f"{row[k]:.12g}" for k in ORBIT_COLUMNS))
+        write_text_atomic(str(out / "orbits.csv"), "\n".join(lines) + "\n")
+        paths.append(out / "orbits.csv")
     doc = {
         "B1_star": diagram.B1_star if math.isfinite(diagram.B1_star) else None,
         "rotation_onset": diagram.rotation_onset,
@@ -268,11 +329,17 @@ def write_outputs(diagram: Diagram, out_dir, sweep_csv=None, command: str = "") 
         "pitchforks": [e for e in diagram.events if e["kind"] == "pitchfork"],
         "branches": [{"name": b.name, "points": len(b.points), "B_range": [min(p.B for p in b.points), max(p.B for p in b.points)],
                       "end": b.end} for b in diagram.branches],
+        "orbit_bifurcations": [e for f in diagram.orbits for e in f.events],
+        "orbit_branches": [{"name": f.name, "born_at_hopf": f.settings["hopf_B"], "parent": f.parent,
+                            "points": len(f.orbits), "B_range": [min(o.B for o in f.orbits), max(o.B for o in f.orbits)],
+                            "end": f.end} for f in diagram.orbits],
         "settings": diagram.settings,
         "wall_s": diagram.wall_s,
+        "orbits_wall_s": diagram.orbits_wall_s,
         "command": command,
     }
     write_text_atomic(str(out / "bifurcations.json"), json.dumps(doc, indent=2) + "\n")
     sweep = _read_sweep(sweep_csv) if sweep_csv else []
-    png = plot_bifurcation_diagram(rows, diagram.events, sweep, out / "diagram.png")
-    return [out / "branches.csv", out / "bifurcations.json", png]
+    events = diagram.events + [dict(e, branches=[e["branch"]]) for f in diagram.orbits for e in f.events]
+    png = plot_bifurcation_diagram(rows, events, sweep, out / "diagram.png", diagram.orbit_rows)
+    return paths + [out / "bifurcations.json", png]

@@ -77,11 +77,16 @@ from openmm_sedim.experiments.helix import helix_angles
 from openmm_sedim.experiments.relative_equilibria import RelativeEquilibriumProblem, _cross_z
 
 __all__ = ["RelativePeriodicOrbit", "RelativePeriodicOrbitProblem", "helix_geometry", "rotation_z",
-           "filament_orbit_problem"]
+           "filament_orbit_problem", "guess_from_state", "ORBIT_COLUMNS", "orbit_row", "OrbitBranch", "hopf_orbit",
+           "continue_orbits"]
 
 #: Default Newton tolerance: max-norm of the shooting residual [b].  The period map itself
 #: is accurate to ~10⁻⁹ b at the default integration tolerance (measured, N = 31).
 TOLERANCE = 1e-8
+
+#: |φ| [rad] below which an orbit does not rotate (the shooting resolves φ to ~10⁻¹⁰).
+ROTATION_TOL = 1e-8
+
 
 def rotation_z(phi: float) -> np.ndarray:
     """The 3 × 3 rotation about z by φ [rad]."""
@@ -95,11 +100,12 @@ def helix_geometry(rotation: float, drift) -> dict:
     ``rotation`` φ [rad] and ``drift`` Δ (3,) [b] per period: pitch = 2π|Δ_z|/|φ|,
     radius = |Δ_⊥| / (2|sin(φ/2)|), angles [degrees] as in
     :func:`openmm_sedim.experiments.helix.helix_angles` (tan α = pitch/(2πR) and pitch/R).
-    NaN where undefined (φ = 0: a straight path).
+    NaN where undefined: |φ| or |sin(φ/2)| below :data:`ROTATION_TOL` (a straight path; an orbit
+    with a reflection symmetry has φ = 0 exactly, its computed φ is ~10⁻¹¹).
     """
     d = np.asarray(drift, dtype=np.float64)
     dperp = math.hypot(d[0], d[1])
-    if rotation == 0.0 or math.sin(0.5 * rotation) == 0.0:
+    if abs(rotation) < ROTATION_TOL or abs(math.sin(0.5 * rotation)) < ROTATION_TOL:
         return {"pitch": math.nan, "radius": math.nan, "alpha_2piR": math.nan, "alpha_R": math.nan}
     pitch = 2.0 * math.pi * abs(d[2]) / abs(rotation)
     radius = dperp / (2.0 * abs(math.sin(0.5 * rotation)))
@@ -415,3 +421,207 @@ def filament_orbit_problem(beads: int = 31, mobility: Mobility = "rpy", bond_sti
         return -dyn.filament_mobility(x, 0) @ dyn.stiffness(x, 0)
 
     return RelativePeriodicOrbitProblem(re.velocity, beads, jac, **kwargs), re
+
+
+# ---------------------------------------------------------------------- from a run, and per orbit
+def _yaw(x: np.ndarray, x0: np.ndarray) -> float:
+    """Best-fit rotation angle about z of the centred shape x relative to the centred x0 [rad]."""
+    a, b = x0 - x0.mean(axis=0), x - x.mean(axis=0)
+    return math.atan2(float(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])), float(np.sum(a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1])))
+
+
+def guess_from_state(problem: RelativePeriodicOrbitProblem, positions: np.ndarray, B: float, period: float,
+                     samples: int = 64) -> np.ndarray:
+    """A shooting guess u from a state of a run and an estimate of the period: the state centred,
+    Δ the centroid displacement over one period of the flow from it, φ the best-fit rotation
+    about z of the shape after one period, unwrapped along ``samples`` points of the path."""
+    x = np.asarray(positions, dtype=np.float64)
+    x = x - x.mean(axis=0)
+    end, _, path = problem.flow(x, period, B, samples=samples)
+    phi = float(np.unwrap([_yaw(p, x) for p in path])[-1])
+    return problem.pack(x, period, phi, end.mean(axis=0))
+
+
+#: Columns of ``orbits.csv`` (:func:`orbit_row`).
+ORBIT_COLUMNS = ("B", "branch", "period", "rotation", "drift_perp", "drift_z", "pitch", "radius", "alpha_2piR",
+                 "alpha_R", "chi2z", "chi2perp", "chi2perp_min", "chi2perp_max", "max_multiplier", "stable", "residual")
+
+
+def orbit_row(problem: RelativePeriodicOrbitProblem, orbit: RelativePeriodicOrbit, branch: str, samples: int = 64) -> dict:
+    """The :data:`ORBIT_COLUMNS` of one orbit: T, φ, Δ_⊥ = |Δ_x, Δ_y|, Δ_z, the helix
+    (:func:`helix_geometry`), χ₂,z and |χ₂,⊥| averaged over the period and the range of |χ₂,⊥|
+    (``samples`` points of one integration), the largest non-trivial |μ|."""
+    from openmm_sedim.model.modes import mode_amplitudes
+
+    _, _, path = problem.flow(orbit.positions, orbit.period, orbit.B, orbit.drift / orbit.period, samples=samples)
+    chi = np.array([mode_amplitudes(p - p.mean(axis=0), problem.beads)[0, 2] for p in path[:-1]])
+    perp = np.hypot(chi[:, 0], chi[:, 1])
+    return {"B": orbit.B, "branch": branch, "period": orbit.period, "rotation": orbit.rotation,
+            "drift_perp": float(math.hypot(orbit.drift[0], orbit.drift[1])), "drift_z": float(orbit.drift[2]),
+            **orbit.helix, "chi2z": float(chi[:, 2].mean()), "chi2perp": float(perp.mean()),
+            "chi2perp_min": float(perp.min()), "chi2perp_max": float(perp.max()),
+            "max_multiplier": orbit.max_multiplier, "stable": int(orbit.stable), "residual": orbit.residual}
+
+
+# ---------------------------------------------------------------------- families of orbits
+@dataclass
+class OrbitBranch:
+    """A continued family of relative periodic orbits.
+
+    orbits : list of RelativePeriodicOrbit (with multipliers), in continuation order
+    events : list of dict  {"B", "kind" (fold | period_doubling | torus), "multiplier", "period"}
+    end : str  why the continuation stopped
+    """
+
+    name: str
+    orbits: list = field(default_factory=list)
+    events: list = field(default_factory=list)
+    end: str = ""
+    parent: str | None = None
+    settings: dict = field(default_factory=dict)
+
+
+def _scales(orbit: RelativePeriodicOrbit, beads: int, B_scale: float) -> np.ndarray:
+    """Scale of each component of z = (u, B) in the arclength: 1 b per coordinate, 1 % of the period,
+    0.1 rad, 1 % of |Δ| and ``B_scale``."""
+    return np.concatenate([np.ones(3 * beads), [0.01 * orbit.period, 0.1], np.full(3, 0.01 * float(np.linalg.norm(orbit.drift))),
+                           [B_scale]])
+
+
+def _z(problem, orbit: RelativePeriodicOrbit) -> np.ndarray:
+    return np.concatenate([problem.pack(orbit.positions, orbit.period, orbit.rotation, orbit.drift), [orbit.B]])
+
+
+def hopf_orbit(problem: RelativePeriodicOrbitProblem, re_problem: RelativeEquilibriumProblem, re_u: np.ndarray,
+               B_hopf: float, amplitude: float, tol: float = TOLERANCE) -> RelativePeriodicOrbit:
+    """The small orbit born at a Hopf point of a relative-equilibrium branch, at amplitude ``amplitude`` [b].
+
+    Guess: the RE x* plus ``amplitude``·q, q = Re ψ centred (ψ the critical eigenvector of
+    :meth:`RelativeEquilibriumProblem.spectrum`, max-norm 1), period 2π/|Im λ|, rotation ωT and
+    drift VT of the RE.  The field B is an unknown and the amplitude is imposed, ⟨q̂, x⟩ = ⟨q̂, x_guess⟩
+    (q̂ = q/‖q‖), so Newton cannot fall back onto the RE (a solution for every T).
+    """
+    lam, vec = re_problem.spectrum(re_u, B_hopf)
+    j = int(np.argmin(np.where(lam.imag > 0, np.abs(lam.real), np.inf)))
+    psi = vec[:, j]
+    psi = psi * np.exp(-1j * np.angle(psi[int(np.argmax(np.abs(psi)))]))
+    psi = psi / np.max(np.abs(psi))
+    q = np.real(psi).reshape(-1, 3)
+    q = (q - q.mean(axis=0)).reshape(-1)  # its translation is fixed by the centroid condition
+    r, V, w = re_problem.unpack(re_u)
+    T = 2.0 * math.pi / abs(float(lam[j].imag))
+    x = r - r.mean(axis=0) + amplitude * q.reshape(-1, 3)
+    u0 = problem.pack(x, T, w * T, V * T)
+    n = problem.size
+    row = np.zeros(n + 1)
+    row[:3 * problem.beads] = q / np.linalg.norm(q)
+    rhs = float(row[:3 * problem.beads] @ x.reshape(-1))
+    orbit, res = problem.solve_extended(np.concatenate([u0, [B_hopf]]), u0, row, rhs, tol)
+    if not res.converged:
+        raise RuntimeError(f"orbit at the Hopf point B = {B_hopf:g} (amplitude {amplitude:g}): Newton did not converge "
+                           f"(residual {res.residual:.3g})")
+    return orbit
+
+
+def _crossing_kind(mu: complex) -> str:
+    a = abs(math.atan2(mu.imag, mu.real))
+    if a < 1e-2:
+        return "fold"
+    if abs(a - math.pi) < 1e-2:
+        return "period_doubling"
+    return "torus"
+
+
+def _unstable_count(orbit) -> int:
+    return int(np.sum(np.abs(orbit.multipliers) > 1.0))
+
+
+def continue_orbits(problem: RelativePeriodicOrbitProblem, first: RelativePeriodicOrbit, second: RelativePeriodicOrbit,
+                    B_max: float, B_min: float = 0.0, name: str = "orbits", dB_max: float = 250.0, max_steps: int = 60,
+                    B_scale: float = 100.0, b_tol: float = 1e-6, log=None, k: int = 4) -> OrbitBranch:
+    """Pseudo-arclength continuation of an orbit family from two converged orbits (secant predictor).
+
+    Each step: predictor z + h·t (t the unit secant in the scaled variables of :func:`_scales`),
+    corrector :meth:`RelativePeriodicOrbitProblem.solve_extended` with tᵀ(z − z_pred) = 0, then
+    the Floquet multipliers.  The step grows ×1.5 after ≤ 3 Newton iterations and halves
+    after a failure; |ΔB| per step ≤ ``dB_max``; the orbit past ``B_max`` is replaced by the one
+    at B = ``B_max`` (fixed-B corrector).  A change in the number of multipliers
+    outside the unit circle is located by Brent's method on |μ_k| − 1 along the secant
+    between the two orbits (relative tolerance ``b_tol`` in B; the multipliers themselves
+    are accurate to ~10⁻⁶, which bounds the location), kind from the crossing multiplier:
+    +1 a fold (or a symmetry-breaking branch point), −1 a period doubling, complex a torus
+    (Neimark–Sacker) bifurcation.
+    """
+    from scipy.optimize import brentq
+
+    log = log or (lambda s: None)
+    n = problem.size
+    orbits = [o if o.multipliers is not None else problem.floquet(o, k) for o in (first, second)]
+    br = OrbitBranch(name, list(orbits))
+    S = _scales(orbits[0], problem.beads, B_scale)
+    h = float(np.linalg.norm((_z(problem, orbits[1]) - _z(problem, orbits[0])) / S))
+    for _ in range(max_steps):
+        a, b = br.orbits[-2], br.orbits[-1]
+        za, zb = _z(problem, a), _z(problem, b)
+        t = (zb - za) / S
+        t /= np.linalg.norm(t)
+        if abs(h * t[-1] * S[-1]) > dB_max:
+            h = dB_max / abs(t[-1] * S[-1])
+        zp = zb + h * t * S
+        row = t / S
+        u_ref = zb[:n]
+        orbit, res = problem.solve_extended(zp, u_ref, row, float(row @ zp))
+        if not res.converged:
+            h *= 0.5
+            log(f"{name}: corrector failed at h = {2 * h:.3g} (residual {res.residual:.3g}); halving")
+            if h < 1e-4:
+                br.end = f"step too small at B = {b.B:g}"
+                break
+            continue
+        orbit = problem.floquet(orbit, k)
+        log(f"{name}: B = {orbit.B:.6f} T = {orbit.period:.6g} phi = {orbit.rotation:.6g} |mu| = {orbit.max_multiplier:.6g} "
+            f"({res.iterations} its, {problem.n_flows} flows)")
+        if _unstable_count(orbit) != _unstable_count(b):
+            kk = min(_unstable_count(orbit), _unstable_count(b))
+            zo = _z(problem, orbit)
+            line = zo - zb
+            direction = line / S
+            direction /= np.linalg.norm(direction)
+            rrow = direction / S
+
+            def solve_at(sv):
+                zz = zb + sv * line
+                o, rr = problem.solve_extended(zz, u_ref, rrow, float(rrow @ zz))
+                if not rr.converged:
+                    raise RuntimeError(f"{name}: corrector failed while locating a bifurcation (s = {sv:g})")
+                return problem.floquet(o, k)
+
+            def f(sv):
+                o = b if sv == 0.0 else (orbit if sv == 1.0 else solve_at(sv))
+                return float(np.sort(np.abs(o.multipliers))[::-1][kk]) - 1.0
+
+            s_tol = b_tol * max(abs(orbit.B), 1.0) / max(abs(orbit.B - b.B), 1e-300)
+            s_star = brentq(f, 0.0, 1.0, xtol=s_tol)
+            o = solve_at(s_star)
+            mu = o.multipliers[int(np.argmin(np.abs(np.abs(o.multipliers) - 1.0)))]
+            ev = {"B": o.B, "kind": _crossing_kind(complex(mu)), "multiplier": [float(mu.real), float(mu.imag)],
+                  "period": o.period, "branch": name}
+            br.events.append(ev)
+            log(f"{name}: {ev['kind']} at B = {o.B:.10g} (multiplier {complex(mu):.6g})")
+        if orbit.B > B_max or orbit.B < B_min:  # land on the end of the interval (fixed B, from this orbit)
+            Bend = B_max if orbit.B > B_max else B_min
+            eB = np.zeros(n + 1)
+            eB[n] = 1.0
+            zf = _z(problem, orbit)
+            zf[n] = Bend
+            end_orbit, rr = problem.solve_extended(zf, u_ref, eB, Bend)
+            if rr.converged:
+                orbit = problem.floquet(end_orbit, k)
+        br.orbits.append(orbit)
+        if orbit.B >= B_max or orbit.B <= B_min:
+            br.end = f"B = {orbit.B:g}"
+            break
+        h = h * 1.5 if res.iterations <= 3 else h
+    else:
+        br.end = f"max_steps at B = {br.orbits[-1].B:g}"
+    return br
