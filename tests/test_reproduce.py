@@ -76,3 +76,10 @@ def test_cli_bad_input_exits_2_and_writes_nothing(tmp_path, capsys):
     with pytest.raises(Exception, match="readings"):
         rp.reproduce(tmp_path / "r", grid=dataclasses.replace(CI_GRID, readings=("nope",)))
     assert not (tmp_path / "r").exists()
+
+
+def test_a_failing_point_is_a_row_with_its_cause():
+    """One point that raises (here an unknown layout) does not stop the report: its row says why."""
+    r = rp._three_point({"layout": "nope", "B": 60.0, "spacing": 8.0, "eps": 1.0, "noise": 0.0, "t_end": 10.0,
+                         "interval": 5.0, "beads": 11})
+    assert r["regime"] == "failed" and r["error"].startswith("failed: ValueError: unknown layout 'nope'")

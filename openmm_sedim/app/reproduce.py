@@ -195,8 +195,8 @@ def _threshold_point(task: dict) -> dict:
     try:
         root = rd.b1_star(r, guess=task["B1_guess"], rtol=task["rtol"], branch=branch)
         out.update(B1_star=root.value, B1_star_bracket=list(root.bracket), B1_evaluations=[list(e) for e in root.evaluations])
-    except (RuntimeError, ConfigError, BlowUpError) as exc:
-        out.update(B1_star=math.nan, B1_star_bracket=[math.nan, math.nan], B1_error=str(exc))
+    except Exception as exc:  # noqa: BLE001 — any failure of one reading is its row's B1_error, the report goes on
+        out.update(B1_star=math.nan, B1_star_bracket=[math.nan, math.nan], B1_error=_cause(exc))
     if task.get("b2"):
         try:
             # the guess: this reading's B₁* times the baseline's B₂*/B₁* guesses (a closer bracket, fewer transients)
@@ -204,8 +204,8 @@ def _threshold_point(task: dict) -> dict:
             g2 = b1 * task["B2_guess"] / task["B1_guess"] if _finite(b1) else task["B2_guess"]
             root = rd.b2_star(r, guess=g2, rtol=task["b2_rtol"])
             out.update(B2_star=root.value, B2_star_bracket=list(root.bracket))
-        except (RuntimeError, ConfigError, BlowUpError) as exc:
-            out.update(B2_star=math.nan, B2_star_bracket=[math.nan, math.nan], B2_error=str(exc))
+        except Exception as exc:  # noqa: BLE001 — recorded as B2_error
+            out.update(B2_star=math.nan, B2_star_bracket=[math.nan, math.nan], B2_error=_cause(exc))
     return out
 
 
@@ -214,7 +214,11 @@ def _bifurcation_point(task: dict) -> dict:
     B₁*, the Hopf points, folds, pitchforks and the branch rows of ``diagram.png``."""
     from openmm_sedim.experiments import bifurcation as bf
 
-    d = bf.compute_diagram(beads=task["beads"], B_max=task["B_max"])
+    try:
+        d = bf.compute_diagram(beads=task["beads"], B_max=task["B_max"])
+    except Exception as exc:  # noqa: BLE001 — the report says the diagram failed and why
+        return {"B1_star": math.nan, "events": [], "rotation_onset": None, "settings": {"B_max": task["B_max"]},
+                "wall_s": math.nan, "rows": [], "branches": [], "error": _cause(exc)}
     return {"B1_star": d.B1_star, "events": d.events, "rotation_onset": d.rotation_onset, "settings": d.settings,
             "wall_s": d.wall_s, "rows": bf.branch_rows(task["beads"], d),
             "branches": [{"name": b.name, "B_range": [min(p.B for p in b.points), max(p.B for p in b.points)],
@@ -234,16 +238,22 @@ def _baseline_shape(task: dict) -> dict:
     return {"B": task["B"], "positions": s.positions, "sigma": s.sigma}
 
 
-def _blown_up(task: dict, exc: BlowUpError) -> dict:
-    """The row of a point whose run blew up: its task, the cause, no numbers."""
-    return {**{k: v for k, v in task.items() if isinstance(v, (int, float, str))}, "error": f"blew up: {exc}"}
+def _cause(exc: BaseException) -> str:
+    """The message of a failed point: "blew up: ..." for a BlowUpError (a physical outcome), else the type and text."""
+    return f"blew up: {exc}" if isinstance(exc, BlowUpError) else f"failed: {type(exc).__name__}: {exc}"
+
+
+def _blown_up(task: dict, exc: BaseException) -> dict:
+    """The row of a point whose run blew up or failed: its task, the cause, no numbers (one failed point
+    does not stop the report; its row says why)."""
+    return {**{k: v for k, v in task.items() if isinstance(v, (int, float, str))}, "error": _cause(exc)}
 
 
 def _noisy_point(task: dict) -> dict:
     """One noisy single-filament run, summarised (the NoisyPoint without its frames)."""
     try:
         return _noisy_run(task)
-    except BlowUpError as exc:
+    except Exception as exc:  # noqa: BLE001 — BlowUpError or a failure: recorded in the row
         return {**_blown_up(task, exc), "helix": None, "helix_note": str(exc), "rotating": False,
                 "out_of_plane": False}
 
@@ -264,7 +274,7 @@ def _pair_point(task: dict) -> dict:
 
     try:
         return _pair_run(task, pair_asymmetry_point)
-    except BlowUpError as exc:
+    except Exception as exc:  # noqa: BLE001 — BlowUpError or a failure: recorded in the row
         return {**_blown_up(task, exc), "quasi_static": False}
 
 
@@ -278,7 +288,7 @@ def _rotated_point(task: dict) -> dict:
 
     try:
         return _rotated_run(task, rotated_pair_point)
-    except BlowUpError as exc:
+    except Exception as exc:  # noqa: BLE001 — BlowUpError or a failure: recorded in the row
         return _blown_up(task, exc)
 
 
@@ -292,8 +302,8 @@ def _three_point(task: dict) -> dict:
 
     try:
         return _three_run(task, three_filament_point)
-    except BlowUpError as exc:
-        return {**_blown_up(task, exc), "regime": "blew up", "n_bundles_end": -1, "period": math.nan,
+    except Exception as exc:  # noqa: BLE001 — BlowUpError or a failure: recorded in the row
+        return {**_blown_up(task, exc), "regime": "blew up" if isinstance(exc, BlowUpError) else "failed", "n_bundles_end": -1, "period": math.nan,
                 "phase_shift_1": math.nan, "phase_shift_2": math.nan}
 
 
@@ -504,7 +514,8 @@ def _bifurcation_summary(bif: dict) -> dict:
     return {"B1_star": bif["B1_star"], "hopf_drifting": drift_hopf, "planar_saddle_node": w_fold,
             "rotation_onset": bif["rotation_onset"], "hopf": hopf, "folds": folds,
             "pitchforks": [e for e in ev if e["kind"] == "pitchfork"], "branches": bif["branches"],
-            "B_max": bif["settings"]["B_max"], "settings": bif["settings"], "wall_s": bif["wall_s"]}
+            "B_max": bif["settings"]["B_max"], "settings": bif["settings"], "wall_s": bif["wall_s"],
+            "error": bif.get("error")}
 
 
 def reproduce(out, quick: bool = False, grid: Grid | None = None, mapper=None, log=None, command: str = "",
@@ -597,7 +608,8 @@ def _figures(out, single, fixed, two, three) -> dict:
     noisy = [{"B": r["B"], "chi2z": r["chi2z"], "chi2perp": r["chi2perp"], "drift": math.nan,
               "omega": r["omega"] if _finite(r.get("omega")) else math.nan}
              for r in single["noisy_runs"] if "error" not in r and r["k"] == 0]
-    f["diagram"] = str(plot_bifurcation_diagram(bif["rows"], bif["events"], noisy, os.path.join(d, "diagram.png")))
+    if bif["rows"]:
+        f["diagram"] = str(plot_bifurcation_diagram(bif["rows"], bif["events"], noisy, os.path.join(d, "diagram.png")))
     f["sigma"] = rp.plot_sigma(curves, os.path.join(d, "sigma_readings.png"))
     f["helix"] = rp.plot_helix(single["helix"], os.path.join(d, "helix_alpha.png"))
     f["delta"] = rp.plot_delta(fixed["delta_rows"], os.path.join(d, "fig4_delta.png"))
@@ -732,7 +744,9 @@ def render_markdown(rep: dict) -> str:
         w(f"| helix at the other B | — | no accepted helix fit at B = {'; '.join(nofit)} | — | {cmd} |")
     w("")
     f = rep["figures"]
-    w(f"![Fig. 2: stationary amplitudes against B]({f['amplitudes']})  ![bifurcation diagram]({f['diagram']})")
+    w(f"![Fig. 2: stationary amplitudes against B]({f['amplitudes']})"
+      + (f"  ![bifurcation diagram]({f['diagram']})" if "diagram" in f else
+         f"  (no bifurcation diagram: {rep['bifurcation'].get('error')})"))
     w("")
     w("Left: the paper's Fig. 2 regenerated (stationary amplitudes of the noisy runs, 66 % intervals).  Right: the "
       "relative-equilibrium branches of the same filament (stable solid, unstable dashed; o pitchfork, s fold, "
