@@ -885,8 +885,8 @@ def _grid_paragraph(g: dict, n_rot: int, n_tri: int) -> str:
     """What was computed (the :class:`Grid` of this report), in words."""
     j = lambda xs: ", ".join(f"{x:g}" if isinstance(x, (int, float)) else str(x) for x in xs)  # noqa: E731
     return (f"**Grid `{g['name']}`** (N = {g['beads']} beads): B₁* of {len(g['readings'])} readings, B₂* of "
-            f"{len(g['b2_readings'])} ({', '.join(g['b2_readings']) or 'none'}), to ±{g['threshold_rtol']:g} and "
-            f"±{g['b2_rtol']:g} relative"
+            f"{len(g['b2_readings'])} ({'; '.join(g['b2_readings']) or 'none'}), to ±{g['threshold_rtol']:g} and "
+            f"±{g['b2_rtol']:g} "
             f"relative; the bifurcation diagram up to B = {g['bifurcation_B_max']:g}; noisy runs (D = {g['noise']:g}, "
             f"t = {g['noisy_t_min']:g}–{g['noisy_t_max']:g}) at B = {j(g['amp_B'])}, helices at B = {j(g['helix_B'])} "
             f"with {g['helix_seeds']} seeds; fixed shapes at χ₂,z = {j(g['fixed_chi2z'])}, d/L = {j(g['fixed_d_over_L'])}, "
