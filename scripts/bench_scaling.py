@@ -138,7 +138,8 @@ def step_cost(n_fil: int, method: str, n_steps: int) -> float:
     cfg = config_from_dict({
         "model": {"filaments": n_fil, "field": 1000.0},
         "hydrodynamics": {"method": method},
-        "initial": {"separation": 0.0, "offset": [[(k % side) * 40.0, (k // side) * 40.0] for k in range(n_fil)]},
+        "initial": ({"separation": 0.0, "offset": [[(k % side) * 40.0, (k // side) * 40.0] for k in range(n_fil)]}
+                    if n_fil > 1 else {}),
         "run": {"platform": "CPU", "threads": 1, "time": 1.0, "report_interval": 1.0},
     })
     sim = SedimentationSimulation(build_model(cfg), integrator=ExplicitEuler(0.004))
@@ -168,7 +169,7 @@ def implicit_step_cost(n_fil: int, beads: int, budget_s: float) -> dict:
     cfg = config_from_dict({
         "model": {"filaments": n_fil, "beads": beads, "field": 1000.0},
         "hydrodynamics": {"method": "numba"},
-        "initial": {"separation": 60.0},
+        "initial": {"separation": 60.0} if n_fil > 1 else {},
         "run": {"platform": "CPU", "threads": 1, "time": 1e6, "report_interval": 1e6},
     })
     sim = SedimentationSimulation(build_model(cfg))

@@ -41,8 +41,8 @@ from openmm_sedim.app.runner import run_job  # noqa: E402
 
 def make_config(filaments=1, B=1000.0, T=1e4, grid=False, platform="Reference", **integrator):
     """Stacked 40 b apart along z, or (``grid``) side by side on a square grid 40 b apart."""
-    initial = {"separation": 40.0}
-    if grid:
+    initial = {"separation": 40.0} if filaments > 1 else {}
+    if grid and filaments > 1:
         side = int(np.ceil(np.sqrt(filaments)))
         initial = {"separation": 0.0, "offset": [[(k % side) * 40.0, (k // side) * 40.0] for k in range(filaments)]}
     return config_from_dict({

@@ -54,7 +54,7 @@ def case(request, model_factory, rng):
     yukawa = dict(yukawa_strength=eps, yukawa_screening=lam, yukawa_cutoff=rc) if nf > 1 else {}  # refused for one
     model = model_factory(
         model=dict(beads=N, filaments=nf, bond_stiffness=kb, bending=kappa, field=B, **yukawa),
-        initial=dict(separation=1.5),
+        initial=dict(separation=1.5) if nf > 1 else {},  # refused for one filament
     )
     pos = ref.filament_positions(nf, N, rng, jitter=0.15, spacing=1.3)
     return model, pos, request.param
@@ -209,7 +209,7 @@ def test_cosine_bending_group_matches_reference(model_factory, rng, platform, nf
     """model.bending_form = "cosine": the OpenMM bending group, its energy and the total
     force equal the independent loop reference (κ/b) Σ (1 − cos θ)."""
     model = model_factory(model=dict(beads=N, filaments=nf, bending=kappa, bending_form="cosine"),
-                          initial=dict(separation=1.5))
+                          initial=dict(separation=1.5) if nf > 1 else {})
     pos = ref.filament_positions(nf, N, rng, jitter=0.3, spacing=1.3)
     ctx = make_context(model.system, platform, 1)
     ctx.setPositions(pos)

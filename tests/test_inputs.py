@@ -350,3 +350,13 @@ def test_scalar_rotation_error_names_the_key():
     with pytest.raises(ConfigError) as e:
         config_from_dict({"initial": {"rotation": float("nan")}})
     assert e.value.key == "initial.rotation"
+
+
+@pytest.mark.parametrize("d,keys", [
+    ({"initial": {"separation": 30.0}}, ("initial.separation", "model.filaments")),
+    ({"noise": {"seed": 7}}, ("noise.seed", "noise.amplitude", "noise.kT")),
+    ({"model": {"filaments": 2, "yukawa_strength": 0.0, "yukawa_cutoff": 4.0}}, ("model.yukawa_cutoff", "model.yukawa_strength")),
+])
+def test_keys_without_effect_exit_2_writing_nothing(capsys, tmp_path, d, keys):
+    _refused(capsys, tmp_path, d, *keys)
+

@@ -69,7 +69,8 @@ def long_sim(simulation_factory):
 
     def make(N, m=1, method="numba", mobility="rpy", bending_form="harmonic"):
         sim = simulation_factory(model=dict(beads=N, filaments=m, field=1000.0, bending_form=bending_form),
-                                 initial=dict(separation=30.0), hydrodynamics=dict(method=method, mobility=mobility))
+                                 initial=dict(separation=30.0) if m > 1 else {},  # refused for one filament
+                                 hydrodynamics=dict(method=method, mobility=mobility))
         sim.positions = wavy(N, m)
         return sim
 

@@ -131,7 +131,10 @@ EDGE_OK = [
 
 @pytest.mark.parametrize("section,key,value", EDGE_OK)
 def test_boundaries_allowed(section, key, value):
-    cfg = config_from_dict({section: {key: value}})
+    d = {section: {key: value}}
+    if (section, key) == ("noise", "seed"):
+        d["noise"]["amplitude"] = 1e-6  # a seed takes effect only with noise
+    cfg = config_from_dict(d)
     assert getattr(getattr(cfg, section), key) == value
 
 
@@ -196,6 +199,35 @@ def test_between_filament_keys_with_one_filament_name_both_keys(section, key, va
     two = config_from_dict(d)
     assert getattr(getattr(two, section), key) == value
     assert config_from_dict(Config().to_dict()) == Config()
+
+
+@pytest.mark.parametrize("d,key,other", [
+    ({"initial": {"separation": 30.0}}, "initial.separation", "model.filaments = 1"),
+    ({"initial": {"rotation": 30.0}}, "initial.rotation", "model.filaments = 1"),
+    ({"initial": {"rotation": [30.0]}}, "initial.rotation", "model.filaments = 1"),
+    ({"model": {"filaments": 2, "yukawa_strength": 0.0, "yukawa_screening": 2.0}}, "model.yukawa_screening",
+     "model.yukawa_strength = 0"),
+    ({"model": {"filaments": 2, "yukawa_strength": 0.0, "yukawa_cutoff": 4.0}}, "model.yukawa_cutoff",
+     "model.yukawa_strength = 0"),
+    ({"noise": {"seed": 7}}, "noise.seed", "noise.amplitude = 0"),
+])
+def test_keys_without_effect_name_both_keys(d, key, other):
+    """A key that cannot act in the combination is refused naming both: initial.separation and
+    initial.rotation with one filament (filament 0 sits at z = 0 and is turned by 0·θ), the Yukawa
+    range keys without a Yukawa force, a noise seed without noise."""
+    with pytest.raises(ConfigError) as e:
+        config_from_dict(d)
+    assert e.value.key == key and other in str(e.value)
+
+
+def test_the_same_keys_are_accepted_where_they_act():
+    assert config_from_dict({"model": {"filaments": 2}, "initial": {"separation": 30.0, "rotation": 30.0}}).initial.separation == 30.0
+    assert config_from_dict({"model": {"filaments": 2, "yukawa_strength": 0.5, "yukawa_screening": 2.0}}).model.yukawa_screening == 2.0
+    assert config_from_dict({"noise": {"seed": 7, "amplitude": 1e-6}}).noise.seed == 7
+    assert config_from_dict({"noise": {"seed": 7, "kT": 1e-3}, "integrator": {"method": "theta"}}).noise.seed == 7
+    assert config_from_dict({"model": {"filaments": 2, "yukawa_strength": 0.0}}).model.yukawa_strength == 0.0
+    one = config_from_dict({"initial": {"offset": [[3.0, 4.0]]}})  # an offset moves even one filament
+    assert config_from_dict(one.to_dict()) == one
 
 
 def test_replace_validates():

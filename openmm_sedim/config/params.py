@@ -64,8 +64,8 @@ class ModelParams:
     bending: float = _p(1.0, "bending rigidity κ [κ]; 1 in reduced units", 0.0, 1e8)
     bending_form: BendingForm = _p("harmonic", "bending energy: harmonic = the paper's eq. 2, (κ/2b³) Σ |R_{i+1} − R_i|² (also pushes along the bonds); cosine = (κ/b) Σ (1 − cos θ_i), θ_i the angle between consecutive bonds (the two are equal when every bond has length b)", choices=get_args(BendingForm))
     yukawa_strength: float = _p(0.2, "Yukawa prefactor ε between beads of different filaments [κ]; 0.2 gives the paper's minimal distance ≈ 5 b at B = 195", 0.0, 1e8)
-    yukawa_screening: float = _p(1.0, "Yukawa screening length λ [b]", 0.0, 1e4, lo_open=True)
-    yukawa_cutoff: float = _p(8.0, "Yukawa cutoff r_c [b] (force-shifted to zero there)", 0.0, 1e4, lo_open=True)
+    yukawa_screening: float = _p(1.0, "Yukawa screening length λ [b] (two or more filaments, yukawa_strength > 0)", 0.0, 1e4, lo_open=True)
+    yukawa_cutoff: float = _p(8.0, "Yukawa cutoff r_c [b] (force-shifted to zero there; two or more filaments, yukawa_strength > 0)", 0.0, 1e4, lo_open=True)
 
 
 @dataclass(frozen=True)
@@ -83,7 +83,7 @@ class NoiseParams:
 
     amplitude: float = _p(0.0, "diffusion constant D of the weak isotropic noise, dr += √(2D dt) ξ [b²κ/(γ₀b³)]", 0.0, 1e4)
     kT: float = _p(0.0, "thermal energy k_BT for fluctuation–dissipation noise √(2kT dt) H^{1/2} ξ [κ/b]", 0.0, 1e4)
-    seed: int = _p(1, "random seed (same seed, same trajectory)", 0, 2**63 - 1)
+    seed: int = _p(1, "random seed (same seed, same trajectory); only with noise.amplitude or noise.kT > 0", 0, 2**63 - 1)
 
 
 @dataclass(frozen=True)
@@ -116,8 +116,8 @@ class InitialParams:
     """``[initial]``: the starting configuration."""
 
     layout: Layout = _p("straight", "straight: filaments along x stacked along z; file: positions from a .npy", choices=get_args(Layout))
-    separation: float = _p(60.0, "vertical distance d between consecutive filaments [b]; filament k sits at z = −k d", 0.0, 1e8)
-    rotation: tuple[float, ...] = _p((), "rotation of each filament about z [degrees]: a list (one per filament) or one number θ (filament k turned by kθ)", kind="floatlist")
+    separation: float = _p(60.0, "vertical distance d between consecutive filaments [b]; filament k sits at z = −k d (two or more filaments)", 0.0, 1e8)
+    rotation: tuple[float, ...] = _p((), "rotation of each filament about z [degrees]: a list (one per filament) or one number θ (filament k turned by kθ); two or more filaments", kind="floatlist")
     offset: tuple[tuple[float, float], ...] = _p((), "horizontal offset [x, y] of each filament [b]: a list of pairs, one per filament", kind="pairlist")
     positions: str = _p("", "layout = \"file\": path to a .npy of shape (filaments·N, 3), filament by filament [b]")
 
@@ -361,6 +361,23 @@ def config_from_dict(d: dict) -> Config:
             if value != getattr(SECTIONS[sec], key):
                 raise ConfigError(f"{sec}.{key}", f"= {value!r} has no effect with model.filaments = 1 (it acts between "
                                   "beads of different filaments); drop the key or add filaments")
+        if ini.layout == "straight" and ini.separation != InitialParams.separation:
+            raise ConfigError("initial.separation", f"= {ini.separation:g} has no effect with model.filaments = 1 (it is "
+                              "the vertical distance between consecutive filaments); drop the key or add filaments")
+        if ini.layout == "straight" and ini.rotation:
+            raise ConfigError("initial.rotation", f"= {list(ini.rotation)!r} has no effect with model.filaments = 1 (one "
+                              "number θ turns filament k by kθ, so filament 0 is never turned); drop the key, or turn "
+                              "one filament with a [[filament]] table's filament.rotation")
+    elif model.yukawa_strength == 0:
+        for key in ("yukawa_screening", "yukawa_cutoff"):
+            value = getattr(model, key)
+            if value != getattr(ModelParams, key):
+                raise ConfigError(f"model.{key}", f"= {value:g} has no effect with model.yukawa_strength = 0 (no Yukawa "
+                                  "force); drop the key or set model.yukawa_strength > 0")
+    noise = secs["noise"]
+    if noise.amplitude == 0 and noise.kT == 0 and noise.seed != NoiseParams.seed:
+        raise ConfigError("noise.seed", f"= {noise.seed} has no effect with noise.amplitude = 0 and noise.kT = 0 (no "
+                          "random numbers are drawn); drop the key or set noise.amplitude or noise.kT > 0")
 
     return Config(filament=filament, **secs)
 

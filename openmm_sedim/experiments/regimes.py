@@ -94,7 +94,7 @@ def three_filament_point(layout: str = "stack crossed", B: float = 60.0, spacing
     """
     cfg = config_from_dict({
         "model": {"beads": int(beads), "field": float(B), "yukawa_strength": float(eps)},
-        "noise": {"amplitude": float(noise), "seed": int(seed)},
+        "noise": {"amplitude": float(noise), "seed": int(seed)} if noise > 0 else {},  # no seed without noise
         "filament": layout_filaments(layout, spacing),
     })
     b = analyze_bundle(simulate(cfg, float(t_end), float(interval)))

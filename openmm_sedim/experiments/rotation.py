@@ -76,7 +76,8 @@ def rotated_pair_point(B: float, theta0: float, d0: float, eps: float = 0.2, noi
     ``eps`` is ``model.yukawa_strength`` [κ]; ``noise`` the weak noise D (``noise.amplitude``)
     with ``seed``.  ``series``: also return ``"time"`` and ``"theta"`` (lists, for figures).
     """
-    over = {"model": {"yukawa_strength": float(eps)}, "noise": {"amplitude": float(noise), "seed": int(seed)}}
+    over = {"model": {"yukawa_strength": float(eps)},
+            "noise": {"amplitude": float(noise), "seed": int(seed)} if noise > 0 else {}}  # no seed without noise
     rp = rotated_pair(B=B, theta_deg=theta0, d=d0, t_end=t_end, interval=interval, beads=beads, overrides=over)
     row = summarize(rp, eps=eps, noise=noise)
     if series:

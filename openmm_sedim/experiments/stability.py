@@ -48,7 +48,7 @@ def single_filament_config(B: float, beads: int = 31, mobility: Mobility = "rpy"
     return config_from_dict(merge({
         "model": {"beads": beads, "field": float(B), "bond_stiffness": bond_stiffness},
         "hydrodynamics": hydro,
-        "noise": {"amplitude": noise, "seed": seed},
+        "noise": {"amplitude": noise, "seed": seed} if noise > 0 else {},  # a seed without noise is refused
         "integrator": {"tolerance": tolerance},
         "run": {"time": time, "report_interval": time},
     }, overrides or {}))
