@@ -292,7 +292,7 @@ def test_a_converged_orbit_returns_to_itself_under_time_stepping(drifting_branch
 
 @pytest.mark.validate
 def test_cli_bifurcation_with_orbits_writes_the_orbit_family(tmp_path):
-    """``--orbits`` up to B = 3918: the family born at the Hopf point (3917.335), its first orbits of
+    """``--orbits 3918`` (diagram to 4000): the family born at the Hopf point (3917.335), its first orbits of
     period 2π/1.7324e-3 within 0.5 %, stable (the radial multiplier → 1 at onset), no rotation, the last
     one at B = 3918 exactly; orbits.csv columns and the JSON keys."""
     import csv
@@ -302,7 +302,7 @@ def test_cli_bifurcation_with_orbits_writes_the_orbit_family(tmp_path):
     from openmm_sedim.experiments.periodic_orbits import ORBIT_COLUMNS
 
     out = tmp_path / "bif"
-    assert main(["bifurcation", "--out", str(out), "--B-max", "3918", "--orbits"]) == 0
+    assert main(["bifurcation", "--out", str(out), "--B-max", "4000", "--orbits", "3918"]) == 0
     rows = list(csv.DictReader(ln for ln in open(out / "orbits.csv") if not ln.startswith("#")))
     assert tuple(rows[0].keys()) == ORBIT_COLUMNS and len(rows) >= 3
     assert float(rows[-1]["B"]) == pytest.approx(3918.0, abs=1e-9)
@@ -315,3 +315,38 @@ def test_cli_bifurcation_with_orbits_writes_the_orbit_family(tmp_path):
     (fam,) = doc["orbit_branches"]
     assert fam["born_at_hopf"] == pytest.approx(HOPF_B, abs=1e-4) and fam["parent"] == "drifting"
     assert doc["orbit_bifurcations"] == []
+
+
+def test_arnoldi_finds_the_leading_multipliers_of_a_fast_decaying_non_normal_map():
+    """The Floquet eigen-solver on a known 88 × 88 map S diag(μ) S⁻¹ (non-normal S) with the spectrum of a
+    dissipative orbit: 1.2, 0.5 ± 0.3i, 0.05, then 1e-3 … 1e-12, plus difference-quotient-like noise 1e-7."""
+    from openmm_sedim.experiments.periodic_orbits import _arnoldi_leading
+
+    rng = np.random.default_rng(5)
+    lead = np.array([1.2, 0.5 + 0.3j, 0.5 - 0.3j, 0.05])
+    tail = np.logspace(-3, -12, 84)
+    D = np.zeros((88, 88))
+    D[0, 0], D[3, 3] = 1.2, 0.05
+    D[1:3, 1:3] = [[0.5, 0.3], [-0.3, 0.5]]
+    D[4:, 4:] = np.diag(tail)
+    S = np.eye(88) + 0.3 * rng.standard_normal((88, 88))
+    A = S @ D @ np.linalg.inv(S)
+    calls = []
+
+    def apply(v):
+        calls.append(1)
+        return A @ v + 1e-7 * rng.standard_normal(88)
+
+    mu = _arnoldi_leading(apply, rng.standard_normal(88), 4, 24, 1e-6)
+    assert np.sort_complex(mu[:4]) == pytest.approx(np.sort_complex(lead), abs=1e-5)
+    assert len(calls) <= 12
+
+
+@pytest.mark.parametrize("args", [["--orbits", "5"], ["--B-max", "4000", "--orbits", "5000"]])
+def test_cli_bifurcation_refuses_an_orbit_range_outside_the_diagram(tmp_path, capsys, args):
+    from openmm_sedim.app.cli import main
+
+    out = tmp_path / "bif"
+    assert main(["bifurcation", "--out", str(out)] + args) == 2
+    assert "--orbits" in capsys.readouterr().err
+    assert not out.exists()

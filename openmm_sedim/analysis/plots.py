@@ -246,7 +246,7 @@ def plot_bifurcation_diagram(rows, events, sweep_rows, path, orbit_rows=()) -> P
                           "stable": o["stable"]} for o in orbit_rows]
     names = list(dict.fromkeys(r["branch"] for r in rows))
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    markers = {"pitchfork": "o", "fold": "s", "hopf": "*", "period_doubling": "D", "torus": "P"}
+    markers = {"pitchfork": "o", "branch_point": "o", "fold": "s", "hopf": "*", "period_doubling": "D", "torus": "P"}
     for ax, (k, label) in zip(axes.flat, keys):
         for j, name in enumerate(names):
             pts = [r for r in rows if r["branch"] == name]

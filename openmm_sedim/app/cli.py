@@ -62,9 +62,9 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--mobility", choices=("rpy", "oseen"), default="rpy", help="mobility tensor (default rpy)")
     b.add_argument("--radius", type=float, default=None, help="hydrodynamic bead radius a [b] (hydrodynamics.radius; default b/2)")
     b.add_argument("--B-max", type=float, default=1e4, dest="B_max", help="largest field strength (default 1e4)")
-    b.add_argument("--orbits", action="store_true",
-                   help="also continue the relative periodic orbits born at the Hopf points (DIR/orbits.csv; slow: "
-                        "see README, Bifurcation analysis)")
+    b.add_argument("--orbits", nargs="?", type=float, const=-1.0, default=None, metavar="B_MAX",
+                   help="also continue the relative periodic orbits born at the Hopf points, up to B_MAX (default: "
+                        "--B-max) (DIR/orbits.csv; slow: see README, Bifurcation analysis)")
     rp = sub.add_parser("reproduce", help="run every experiment of the paper and write DIR/REPORT.md and DIR/report.json")
     rp.add_argument("--out", required=True, help="report directory (REPORT.md, report.json, report/ with the figures)")
     rp.add_argument("--quick", action="store_true", help="coarse grids and short runs (minutes), the same code paths")
@@ -167,17 +167,20 @@ def cmd_bifurcation(args) -> int:
         raise ConfigError("--beads", f"must be an integer >= 5, got {args.beads}")
     if not 10.0 < args.B_max <= 1e8:
         raise ConfigError("--B-max", f"must be in (10, 1e8], got {args.B_max:g}")
+    orbits_B_max = None if args.orbits is None else (args.B_max if args.orbits == -1.0 else args.orbits)
+    if orbits_B_max is not None and not 10.0 < orbits_B_max <= args.B_max:
+        raise ConfigError("--orbits", f"B_MAX must be in (10, --B-max = {args.B_max:g}], got {orbits_B_max:g}")
     if os.path.exists(args.out) and not os.path.isdir(args.out):
         raise ConfigError("--out", f"{args.out} exists and is not a directory")
     diagram = bifurcation.compute_diagram(args.beads, args.mobility, args.B_max, radius=args.radius,
-                                          log=lambda s: print(s, file=sys.stderr, flush=True), orbits=args.orbits)
+                                          log=lambda s: print(s, file=sys.stderr, flush=True), orbits_B_max=orbits_B_max)
     sweep = bifurcation.default_sweep_csv(args.beads, args.mobility) if args.radius in (None, 0.5) else None
     command = (f"openmm-sedim bifurcation --out {args.out} --beads {args.beads} --mobility {args.mobility} "
                f"--B-max {args.B_max:g}" + ("" if args.radius is None else f" --radius {args.radius:g}")
-               + (" --orbits" if args.orbits else ""))
+               + ("" if orbits_B_max is None else f" --orbits {orbits_B_max:g}"))
     paths = bifurcation.write_outputs(diagram, args.out, sweep, command)
     orbits = (f", {len(diagram.orbit_rows)} periodic orbits in {len(diagram.orbits)} families "
-              f"({diagram.orbits_wall_s:.1f} s of it)") if args.orbits else ""
+              f"({diagram.orbits_wall_s:.1f} s of it)") if orbits_B_max is not None else ""
     print(f"B1* = {diagram.B1_star:.10g}; {len(diagram.branches)} branches, {len(diagram.events)} bifurcations{orbits}, "
           f"{diagram.wall_s:.1f} s; wrote {', '.join(str(p) for p in paths)}")
     return EXIT_OK

@@ -19,7 +19,7 @@ Driver of :mod:`openmm_sedim.experiments.relative_equilibria` (the equations) an
 3. folds, branch points and Hopf points on every branch are located to ≪ 10⁻⁶
    relative in B (:class:`Continuation`).
 
-4. with ``orbits=True``, the relative periodic orbits born at every Hopf point
+4. with ``orbits_B_max``, the relative periodic orbits born at every Hopf point
    (:mod:`openmm_sedim.experiments.periodic_orbits`: the small orbit at two amplitudes,
    then pseudo-arclength in B with Floquet multipliers and the located changes of
    stability) — :func:`orbit_families`.
@@ -152,9 +152,10 @@ def _join(minus: Branch, plus: Branch, name: str) -> Branch:
 
 def compute_diagram(beads: int = 31, mobility: Mobility = "rpy", B_max: float = 1e4, B_start: float = 10.0,
                     radius: float | None = None, max_branches: int = 8, max_steps: int = 300,
-                    log: Callable[[str], None] | None = None, orbits: bool = False) -> Diagram:
+                    log: Callable[[str], None] | None = None, orbits_B_max: float | None = None) -> Diagram:
     """Continue every branch reachable from the planar one (see the module docstring); with
-    ``orbits`` also the relative periodic orbits born at the Hopf points (:func:`orbit_families`)."""
+    ``orbits_B_max`` also the relative periodic orbits born at the Hopf points, up to that B
+    (:func:`orbit_families`)."""
     log = log or (lambda s: None)
     wall0 = time.perf_counter()
     P = RelativeEquilibriumProblem(beads, mobility, radius=radius)
@@ -227,11 +228,12 @@ def compute_diagram(beads: int = 31, mobility: Mobility = "rpy", B_max: float = 
     settings: dict = {"beads": beads, "mobility": mobility, "radius": P.model.config.hydrodynamics.radius,
                       "B_max": B_max, "B_start": B_start,
                       "bond_stiffness": P.model.config.model.bond_stiffness, "newton_tol": C.tol, "fd_eps": P.eps}
-    if not orbits:
+    if orbits_B_max is None:
         return Diagram(branches, events, float(B1), rotation_onset, settings, time.perf_counter() - wall0)
     wall1 = time.perf_counter()
-    families, rows = orbit_families(P, branches, B_max, log=log)
-    settings["orbits"] = {"integration_tolerance": families[0].settings["tolerance"] if families else None,
+    families, rows = orbit_families(P, branches, orbits_B_max, log=log)
+    settings["orbits"] = {"B_max": orbits_B_max,
+                          "integration_tolerance": families[0].settings["tolerance"] if families else None,
                           "newton_tol": families[0].settings["newton_tol"] if families else None}
     now = time.perf_counter()
     return Diagram(branches, events, float(B1), rotation_onset, settings, now - wall0, families, rows, now - wall1)

@@ -46,9 +46,8 @@ trivial multipliers of the symmetry group and the time shift: 1 on the z
 translation, e^{±iφ} on the horizontal ones, 1 on the rotation (up to a translation)
 and 1 on the flow direction.  Their span is L-invariant, so the non-trivial
 multipliers are the eigenvalues of L on the quotient: Qᵀ L Q with Q an orthonormal
-basis of the orthogonal complement of those five directions (ARPACK's
-:func:`scipy.sparse.linalg.eigs` for the leading ones, each product one
-integration).  The orbit is stable when all of them lie inside the unit circle.
+basis of the orthogonal complement of those five directions (Arnoldi for the
+leading ones, each product one integration).  The orbit is stable when all of them lie inside the unit circle.
 
 **Helix.**  The centroid after k periods is g^k(0) for the screw motion
 g(x) = R_φ x + Δ.  A screw motion about z is a rotation about a vertical axis
@@ -379,10 +378,18 @@ class RelativePeriodicOrbitProblem:
         return self.orbit(res.x[:n], float(res.x[n]), res.residual, res.iterations), res
 
     # ------------------------------------------------------------------ stability
-    def floquet(self, orbit: RelativePeriodicOrbit, k: int = 6) -> RelativePeriodicOrbit:
-        """The orbit with its ``k`` leading non-trivial Floquet multipliers (by decreasing |μ|)."""
-        from scipy.sparse.linalg import LinearOperator, eigs
+    def floquet(self, orbit: RelativePeriodicOrbit, k: int = 6, max_krylov: int = 24,
+                rtol: float = 1e-6) -> RelativePeriodicOrbit:
+        """The orbit with its ``k`` leading non-trivial Floquet multipliers (by decreasing |μ|).
 
+        Arnoldi on the quotient map Qᵀ L Q (one integration per step): Ritz values of the
+        Hessenberg matrix after m = k + 2, k + 4, … ≤ ``max_krylov`` steps until the leading
+        k change by less than ``rtol`` (absolute, in |μ| units) between two sizes.  The
+        spectrum of a dissipative orbit decays so fast (at B = 3950: 0.0137, then ~10⁻⁶,
+        the noise of the difference quotients) that this takes ~k + 4 integrations; ARPACK
+        (``eigs``) spent ~50 restarting on the cluster of tiny multipliers.  Small quotients
+        (≤ 2k + 2 dimensions) are built densely.
+        """
         N, n = self.beads, 3 * self.beads
         x, T, B = orbit.positions, orbit.period, orbit.B
         c = orbit.drift / T
@@ -399,15 +406,41 @@ class RelativePeriodicOrbitProblem:
 
         m = n - 5
         if m <= 2 * k + 2:  # small: the dense quotient map
-            L = np.column_stack([apply(e) for e in np.eye(m)])
-            mu = np.linalg.eigvals(L)
+            mu = np.linalg.eigvals(np.column_stack([apply(e) for e in np.eye(m)]))
         else:
-            op = LinearOperator((m, m), matvec=apply, dtype=np.float64)
-            mu = eigs(op, k=k, which="LM", ncv=min(m, 2 * k + 4), tol=1e-8,
-                      v0=np.random.default_rng(0).standard_normal(m))[0]
+            mu = _arnoldi_leading(apply, np.random.default_rng(0).standard_normal(m), k, min(max_krylov, m), rtol)
         mu = mu[np.argsort(-np.abs(mu), kind="stable")]
         return RelativePeriodicOrbit(orbit.B, orbit.positions, orbit.period, orbit.rotation, orbit.drift,
                                      orbit.residual, orbit.iterations, mu[:k])
+
+
+def _arnoldi_leading(apply, v0: np.ndarray, k: int, m_max: int, rtol: float) -> np.ndarray:
+    """Ritz values (by decreasing |μ|) of ``apply`` from an Arnoldi process started at v0, grown two
+    steps at a time from k + 2 until the leading k move by < ``rtol`` or ``m_max`` steps (modified
+    Gram–Schmidt with one reorthogonalisation)."""
+    V = [v0 / np.linalg.norm(v0)]
+    H = np.zeros((m_max + 1, m_max))
+    prev = None
+    for j in range(m_max):
+        w = apply(V[j])
+        for _ in range(2):
+            for i in range(j + 1):
+                hij = float(V[i] @ w)
+                H[i, j] += hij
+                w = w - hij * V[i]
+        H[j + 1, j] = float(np.linalg.norm(w))
+        m = j + 1
+        if H[j + 1, j] <= 1e-14 * max(1.0, float(np.abs(H[:m, :m]).max())):  # invariant subspace: exact
+            break
+        V.append(w / H[j + 1, j])
+        if m >= k + 2 and (m - k) % 2 == 0:
+            ritz = np.linalg.eigvals(H[:m, :m])
+            ritz = ritz[np.argsort(-np.abs(ritz), kind="stable")][:k]
+            if prev is not None and np.max(np.abs(np.abs(ritz) - np.abs(prev))) < rtol:
+                return ritz
+            prev = ritz
+    ritz = np.linalg.eigvals(H[:m, :m])
+    return ritz[np.argsort(-np.abs(ritz), kind="stable")]
 
 
 def filament_orbit_problem(beads: int = 31, mobility: Mobility = "rpy", bond_stiffness: float = 100.0,
@@ -469,7 +502,7 @@ class OrbitBranch:
     """A continued family of relative periodic orbits.
 
     orbits : list of RelativePeriodicOrbit (with multipliers), in continuation order
-    events : list of dict  {"B", "kind" (fold | period_doubling | torus), "multiplier", "period"}
+    events : list of dict  {"B", "kind" (fold | branch_point | period_doubling | torus), "multiplier", "period"}
     end : str  why the continuation stopped
     """
 
@@ -523,10 +556,12 @@ def hopf_orbit(problem: RelativePeriodicOrbitProblem, re_problem: RelativeEquili
     return orbit
 
 
-def _crossing_kind(mu: complex) -> str:
+def _crossing_kind(mu: complex, turned: bool) -> str:
+    """fold (μ = +1 and B turns), branch_point (μ = +1, B goes on: a symmetry-breaking pitchfork of
+    orbits), period_doubling (μ = −1) or torus (complex pair)."""
     a = abs(math.atan2(mu.imag, mu.real))
     if a < 1e-2:
-        return "fold"
+        return "fold" if turned else "branch_point"
     if abs(a - math.pi) < 1e-2:
         return "period_doubling"
     return "torus"
@@ -549,8 +584,9 @@ def continue_orbits(problem: RelativePeriodicOrbitProblem, first: RelativePeriod
     outside the unit circle is located by Brent's method on |μ_k| − 1 along the secant
     between the two orbits (relative tolerance ``b_tol`` in B; the multipliers themselves
     are accurate to ~10⁻⁶, which bounds the location), kind from the crossing multiplier:
-    +1 a fold (or a symmetry-breaking branch point), −1 a period doubling, complex a torus
-    (Neimark–Sacker) bifurcation.
+    +1 a fold if B turns between the two orbits, else a branch point (a symmetry-breaking
+    pitchfork of orbits; the new family is not followed), −1 a period doubling, complex a
+    torus (Neimark–Sacker) bifurcation.
     """
     from scipy.optimize import brentq
 
@@ -604,7 +640,8 @@ def continue_orbits(problem: RelativePeriodicOrbitProblem, first: RelativePeriod
             s_star = brentq(f, 0.0, 1.0, xtol=s_tol)
             o = solve_at(s_star)
             mu = o.multipliers[int(np.argmin(np.abs(np.abs(o.multipliers) - 1.0)))]
-            ev = {"B": o.B, "kind": _crossing_kind(complex(mu)), "multiplier": [float(mu.real), float(mu.imag)],
+            turned = (orbit.B - b.B) * (b.B - a.B) < 0
+            ev = {"B": o.B, "kind": _crossing_kind(complex(mu), turned), "multiplier": [float(mu.real), float(mu.imag)],
                   "period": o.period, "branch": name}
             br.events.append(ev)
             log(f"{name}: {ev['kind']} at B = {o.B:.10g} (multiplier {complex(mu):.6g})")
