@@ -16,7 +16,7 @@ over a Dask cluster by ``openmm_sedim.app.sweep``: one worker per core, ``--work
 * ``helix.png`` — helix radius, pitch, |omega| of the COM path vs B (B > B2*; rotating runs only).
 
     python scripts/fig_single_filament.py                               # full, ~15-50 min on one core
-    python scripts/fig_single_filament.py --quick                       # 3 B values, < 60 s
+    python scripts/fig_single_filament.py --quick                       # 3 B values, short runs, ~3.5 min at load 6
     python scripts/fig_single_filament.py --thresholds-only             # B1*, B2* roots only, ~1 min
 """
 
@@ -52,15 +52,15 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--noise", type=float, default=1e-6, help="noise diffusion constant D (default 1e-6)")
     p.add_argument("--seed", type=int, default=1, help="base seed; each B gets sweep.seed_for(B, seed) (default 1)")
     p.add_argument("--t-max", type=float, default=None, help="longest noisy run (default 40000; --quick 3000)")
-    p.add_argument("--rtol", type=float, default=1e-4,
-                   help="relative tolerance of the B2* root (default 1e-4; B1* is located to 1e-6)")
+    p.add_argument("--rtol", type=float, default=None,
+                   help="relative tolerance of the B2* root (default 1e-4; --quick 5e-3; B1* is located to 1e-6)")
     p.add_argument("--thresholds-only", action="store_true", dest="thresholds_only",
                    help="only the B1*, B2* roots (bracket search from 2200 and 3240): writes thresholds.txt")
     p.add_argument("--helix-seeds", type=int, default=None,
                    help="seeds per rotating B for the helix fit, combined with their spread (default 3; --quick 1)")
     p.add_argument("--out", default="runs/fig_single_filament", help="output folder (default runs/fig_single_filament)")
     p.add_argument("--quick", action="store_true",
-                   help="3 B values, short runs, sigma at the end of a short transient (smoke test, < 60 s)")
+                   help="3 B values, short runs, sigma at the end of a short transient, B2* to 5e-3 (smoke test)")
     add_cluster_arguments(p, threads=False)
     return p
 
@@ -265,8 +265,9 @@ def main(argv: list[str] | None = None) -> int:
     a = parser.parse_args(argv)
     if a.helix_seeds is not None and a.helix_seeds < 1:
         parser.error(f"--helix-seeds: must be an integer >= 1, got {a.helix_seeds}")
-    if not 0 < a.rtol < 0.1:
-        parser.error(f"--rtol: must be in (0, 0.1), got {a.rtol}")
+    rtol = a.rtol if a.rtol is not None else (5e-3 if a.quick else 1e-4)
+    if not 0 < rtol < 0.1:
+        parser.error(f"--rtol: must be in (0, 0.1), got {rtol}")
     B = a.B if a.B is not None else (QUICK_B if a.quick else DEFAULT_B)
     t_max = a.t_max if a.t_max is not None else (3000.0 if a.quick else 40000.0)
     helix_seeds = a.helix_seeds if a.helix_seeds is not None else (1 if a.quick else 3)
@@ -285,7 +286,7 @@ def main(argv: list[str] | None = None) -> int:
         except ConfigError as err:
             print(f"error: {err}", file=sys.stderr)
             return 2
-    roots = _roots(res, a.rtol, tk["T"], tk["frames"], log)
+    roots = _roots(res, rtol, tk["T"], tk["frames"], log)
     os.makedirs(a.out, exist_ok=True)
     text = _thresholds_text(roots, prov)
     write_text_atomic(os.path.join(a.out, "thresholds.txt"), text)

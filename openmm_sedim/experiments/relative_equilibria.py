@@ -313,7 +313,8 @@ class RelativeEquilibriumProblem:
                 factor = math.sqrt(factor)
                 if abs(factor - 1.0) < 1e-6:
                     raise RuntimeError(f"planar relative equilibrium: the B step fell below 1e-6 B at B = {Bc:g} "
-                                       f"(target {B:g}; residual {res.residual:.3g})")
+                                       f"(target {B:g}; residual {res.residual:.3g}): the planar symmetric branch "
+                                       "does not continue there (a fold, e.g. short chains or soft bonds)")
         u = S @ xi
         r, V, w = self.unpack(u)
         return RelativeEquilibrium(B, r.copy(), V.copy(), w, float(np.max(np.abs(self.residual(u, B, u)))), its)
