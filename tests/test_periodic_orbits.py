@@ -125,6 +125,22 @@ def test_continuation_follows_a_fold_of_cycles_and_locates_it():
     assert br.orbits[0].stable and not br.orbits[-1].stable
 
 
+def test_orbit_from_a_run_state_off_the_orbit():
+    """A state off the toy's orbit (radius 0.5√μ): the run's signal s_z(t) settles to period 2π; the orbit
+    found from the run's last state is the known one (T, φ, radius √μ)."""
+    from openmm_sedim.experiments.periodic_orbits import orbit_from_run
+
+    mu = 0.2
+    P = _toy_problem()
+    x, T, phi = exact_orbit(mu)
+    s = np.array([RHO0 + 0.5 * math.sqrt(mu), 0.0, 0.0])
+    o = orbit_from_run(P, np.array([-s / 2, s / 2]), mu, 20 * T, frames=2000,
+                       signal=lambda path: path[:, 1, 2] - path[:, 0, 2])
+    assert o.period == pytest.approx(T, rel=1e-9) and o.rotation == pytest.approx(phi, rel=1e-9)
+    d = o.positions[1] - o.positions[0]
+    assert math.hypot(math.hypot(d[0], d[1]) - RHO0, d[2]) == pytest.approx(math.sqrt(mu), rel=1e-8)
+
+
 def test_trivial_multipliers_are_removed_and_the_flow_direction_has_multiplier_one():
     """The linearised period map R_{−φ}M of the toy: its five trivial directions (3 translations, the
     rotation, the flow) span an invariant subspace with eigenvalues 1, 1, 1, e^{±iφ}."""

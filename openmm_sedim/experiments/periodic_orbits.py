@@ -76,8 +76,8 @@ from openmm_sedim.experiments.helix import helix_angles
 from openmm_sedim.experiments.relative_equilibria import RelativeEquilibriumProblem, _cross_z
 
 __all__ = ["RelativePeriodicOrbit", "RelativePeriodicOrbitProblem", "helix_geometry", "rotation_z",
-           "filament_orbit_problem", "guess_from_state", "ORBIT_COLUMNS", "orbit_row", "OrbitBranch", "hopf_orbit",
-           "continue_orbits"]
+           "filament_orbit_problem", "guess_from_state", "orbit_from_run", "ORBIT_COLUMNS", "orbit_row",
+           "OrbitBranch", "hopf_orbit", "continue_orbits"]
 
 #: Default Newton tolerance: max-norm of the shooting residual [b].  The period map itself
 #: is accurate to ~10⁻⁹ b at the default integration tolerance (measured, N = 31).
@@ -473,6 +473,36 @@ def guess_from_state(problem: RelativePeriodicOrbitProblem, positions: np.ndarra
     end, _, path = problem.flow(x, period, B, samples=samples)
     phi = float(np.unwrap([_yaw(p, x) for p in path])[-1])
     return problem.pack(x, period, phi, end.mean(axis=0))
+
+
+def _chi2perp(path: np.ndarray) -> np.ndarray:
+    from openmm_sedim.model.modes import mode_amplitudes
+
+    chi = np.array([mode_amplitudes(p - p.mean(axis=0), len(p))[0, 2] for p in path])
+    return np.hypot(chi[:, 0], chi[:, 1])
+
+
+def orbit_from_run(problem: RelativePeriodicOrbitProblem, positions: np.ndarray, B: float, record: float,
+                   frames: int = 2000, multiples=(1, 2, 3), tol: float = TOLERANCE, signal=None) -> RelativePeriodicOrbit:
+    """The relative periodic orbit a state of a run lies on (or near).
+
+    The flow from ``positions`` for ``record`` time units (``frames`` frames) gives a signal
+    (``signal(path (frames + 1, N, 3))`` → (frames + 1,); default |χ₂,⊥|); its period P (:func:`openmm_sedim.analysis.timeseries.period_autocorr`) is a multiple
+    or a fraction of the orbit's (a shape that swings twice per period, as at B = 8000, has
+    P = T/2), so guesses T = m·P for m in ``multiples`` are built from the last state
+    (:func:`guess_from_state`) and Newton starts from the one with the smallest residual.
+    Raises RuntimeError if |χ₂,⊥| has no period or Newton does not converge.
+    """
+    from openmm_sedim.analysis.timeseries import period_autocorr
+
+    x = np.asarray(positions, dtype=np.float64)
+    end, t, path = problem.flow(x - x.mean(axis=0), record, B, samples=frames)
+    P = float(period_autocorr(t, (signal or _chi2perp)(path)))
+    if not math.isfinite(P):
+        raise RuntimeError(f"B = {B:g}: the run's signal has no period over {record:g} time units")
+    guesses = [guess_from_state(problem, end, B, m * P) for m in multiples]
+    sizes = [float(np.max(np.abs(problem.residual(g, B, g)))) for g in guesses]
+    return problem.solve(guesses[int(np.argmin(sizes))], B, tol=tol)
 
 
 #: Columns of ``orbits.csv`` (:func:`orbit_row`).
