@@ -83,3 +83,33 @@ def test_a_failing_point_is_a_row_with_its_cause():
     r = rp._three_point({"layout": "nope", "B": 60.0, "spacing": 8.0, "eps": 1.0, "noise": 0.0, "t_end": 10.0,
                          "interval": 5.0, "beads": 11})
     assert r["regime"] == "failed" and r["error"].startswith("failed: ValueError: unknown layout 'nope'")
+
+
+def test_render_only_rewrites_the_text_from_report_json(report, tmp_path, capsys):
+    """--render-only: REPORT.md again from report.json, the numbers untouched, the renderer recorded;
+    with a computing option or without a report.json: exit 2 and nothing written."""
+    import shutil
+
+    out, _ = report
+    d = tmp_path / "r"
+    shutil.copytree(out, d)
+    before = json.loads((d / "report.json").read_text())
+    assert cli.main(["reproduce", "--out", str(d), "--render-only", "--quick"]) == cli.EXIT_USAGE
+    assert "--quick" in capsys.readouterr().err and json.loads((d / "report.json").read_text()) == before
+    assert cli.main(["reproduce", "--out", str(d), "--render-only"]) == cli.EXIT_OK
+    after = json.loads((d / "report.json").read_text())
+    rendered = after["provenance"].pop("rendered")
+    assert after == before and rendered["version"] and len(rendered["git_commit"]) in (0, 40)
+    md = (d / "REPORT.md").read_text()
+    assert "rendered again from that `report.json`" in md
+    assert md == rp.render_markdown(json.loads((d / "report.json").read_text()))
+    empty = tmp_path / "empty"
+    assert cli.main(["reproduce", "--out", str(empty), "--render-only"]) == cli.EXIT_USAGE
+    assert "report.json" in capsys.readouterr().err and not empty.exists()
+
+
+def test_render_helpers_order_B_as_numbers_and_cut_at_words():
+    assert [k for k, _ in rp._by_B({"12000": 1, "8000": 2, "500.0": 3})] == ["500.0", "8000", "12000"]
+    assert rp._short("a short text", 80) == "a short text"
+    cut = rp._short("bond_strain: bond 22–23 strained by 0.5 > run.max_bond_strain = 0.5 (the mobility)", 70)
+    assert cut.endswith(" …") and len(cut) <= 72 and "(th" not in cut

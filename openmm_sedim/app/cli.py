@@ -70,6 +70,9 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--quick", action="store_true", help="coarse grids and short runs (minutes), the same code paths")
     add_cluster_arguments(rp)
     rp.add_argument("--no-progress", action="store_true", help="no progress bar")
+    rp.add_argument("--render-only", action="store_true",
+                    help="write DIR/REPORT.md again from DIR/report.json with this version's text (no computation; "
+                         "the numbers and figures stay those of the run)")
     return p
 
 
@@ -187,8 +190,18 @@ def cmd_bifurcation(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
-    from openmm_sedim.app.reproduce import check_out, reproduce
+    from openmm_sedim.app.reproduce import check_out, rerender, reproduce
     from openmm_sedim.app.sweep import client_mapper, sweep_client
+
+    if args.render_only:
+        given = [name for name, on in (("--quick", args.quick), ("--workers", args.workers is not None),
+                                       ("--scheduler", args.scheduler is not None),
+                                       ("--threads-per-worker", args.threads_per_worker != 1)) if on]
+        if given:
+            raise ConfigError(given[0], "has no effect with --render-only (nothing is computed); drop one of the two")
+        rep = rerender(args.out)
+        print(f"{os.path.join(args.out, 'REPORT.md')}: rendered again from report.json (B1* = {rep['B1_star']})")
+        return EXIT_OK
 
     def log(m):
         print(m, file=sys.stderr, flush=True)

@@ -27,7 +27,8 @@ import numpy as np
 
 from openmm_sedim.errors import BlowUpError, ConfigError
 
-__all__ = ["Grid", "FULL", "QUICK", "PAPER", "CRITERIA", "REPORT_KEYS", "reproduce", "render_markdown", "readme_summary"]
+__all__ = ["Grid", "FULL", "QUICK", "PAPER", "CRITERIA", "REPORT_KEYS", "reproduce", "render_markdown", "rerender",
+           "readme_summary"]
 
 #: The paper's numbers compared with (Saggiorato et al., Soft Matter 2015).
 PAPER = {
@@ -630,6 +631,48 @@ def _yes(ok) -> str:
     return "yes" if ok else "**no**"
 
 
+def _by_B(d: dict) -> list:
+    """Items of a dict keyed by B in increasing B (report.json's keys are strings, sorted as text)."""
+    return sorted(d.items(), key=lambda kv: float(kv[0]))
+
+
+def _short(text: str, n: int) -> str:
+    """``text`` cut to at most ``n`` characters at a word boundary, with an ellipsis when cut."""
+    text = " ".join(str(text).split())
+    if len(text) <= n:
+        return text
+    cut = text[:n].rsplit(" ", 1)[0].rstrip(" ,;:(")
+    return cut + " …"
+
+
+def rerender(out) -> dict:
+    """Write ``out/REPORT.md`` again from ``out/report.json`` with this version's renderer.
+
+    The numbers and figures are those of the run that wrote report.json; only the text
+    changes.  The renderer's version, git commit and date are recorded in
+    ``report.json`` under ``provenance.rendered`` (and named in the report's header).
+    Raises :class:`ConfigError` (``--out``) when there is no readable report.json.
+    """
+    from openmm_sedim._version import package_version
+    from openmm_sedim.io.fileio import git_revision, write_text_atomic
+
+    path = os.path.join(os.fspath(out), "report.json")
+    try:
+        with open(path) as fh:
+            rep = json.load(fh)
+    except (OSError, ValueError) as exc:
+        raise ConfigError("--out", f"no readable report.json in {out} ({type(exc).__name__}: {exc}); "
+                          "run `openmm-sedim reproduce --out DIR` first") from None
+    missing = [k for k in REPORT_KEYS + ("provenance",) if k not in rep]
+    if missing:
+        raise ConfigError("--out", f"{path} is not a report.json of openmm-sedim reproduce (no {', '.join(missing)})")
+    rep["provenance"]["rendered"] = {"version": package_version(), "git_commit": git_revision(short=False),
+                                     "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
+    write_text_atomic(path, json.dumps(rep, indent=1, sort_keys=True) + "\n")
+    write_text_atomic(os.path.join(os.fspath(out), "REPORT.md"), render_markdown(rep))
+    return rep
+
+
 def render_markdown(rep: dict) -> str:
     """REPORT.md from the content of report.json (pure: the same dict, the same text)."""
     c = rep["conventions"]
@@ -650,6 +693,12 @@ def render_markdown(rep: dict) -> str:
       f"{pv['started']}, finished {rep['generated']}, wall time {rep['wall_s']:.0f} s on {pv['workers'] or 1} worker(s), "
       f"machine {m['node']} ({m['cpus']} × {m['cpu']}, {m['system']}, Python {m['python']}); every number below is in "
       "`report.json` next to this file.  Nothing here is edited by hand.")
+    if pv.get("rendered"):
+        rd = pv["rendered"]
+        w("")
+        w(f"The text was rendered again from that `report.json` by `openmm-sedim reproduce --out DIR --render-only` "
+          f"(openmm_sedim {rd['version']}, git {rd['git_commit'] or 'unknown'}, {rd['date']}): the numbers and figures "
+          "are those of the run above.")
     w("")
     w("Wall time per section: " + ", ".join(f"{k.replace('_', ' ')} {rep['section_wall_s'][k]:.0f} s" for k in SECTIONS if k in rep["section_wall_s"])
       + ".")
@@ -673,7 +722,7 @@ def render_markdown(rep: dict) -> str:
     tol = rep["B1_star_rtol"]
     ratio = B2 / B1 if _finite(B1) and _finite(B2) else math.nan
     alpha = rep["helix_alpha_deg"]
-    a_vals = [(B, v) for B, v in alpha.items() if _finite(v.get("alpha_2piR"))]
+    a_vals = [(B, v) for B, v in _by_B(alpha) if _finite(v.get("alpha_2piR"))]
     w("## 1. One filament: shapes, thresholds, helices (Sec. 3.1, Figs. 1–3)")
     w("")
     w("| claim | paper | ours (uncertainty) | agrees? | command |")
@@ -736,10 +785,15 @@ def render_markdown(rep: dict) -> str:
             w(f"| α constant for all B > B₂* ({label}) | constant | mean {_fmt(ac['mean'], 4)} ± {_fmt(ac['mean_err'], 2)}°; "
               f"dα/dB = {_fmt(ac['slope'], 3)} ± {_fmt(ac['slope_err'], 2)} °/unit B over {ac['n']} B, χ²/dof against the "
               f"mean = {_fmt(ac['chi2_dof'], 3)} (constant: |slope| ≤ 2σ and χ²/dof ≤ 3) | {_yes(const)} | {cmd} |")
+        elif ac.get("n", 0) == 2:
+            const = ac["chi2_dof"] <= 3.0
+            w(f"| α constant for all B > B₂* ({label}) | constant | only 2 B with an accepted helix fit (no slope): "
+              f"mean {_fmt(ac['mean'], 4)} ± {_fmt(ac['mean_err'], 2)}°, χ²/dof of the two against their mean = "
+              f"{_fmt(ac['chi2_dof'], 3)} (constant: χ²/dof ≤ 3) | {_yes(const)} | {cmd} |")
         elif key == "alpha_2piR":
             w(f"| α constant for all B > B₂* | constant | only {ac.get('n', 0)} B with an accepted helix fit: not tested | "
               f"— | {cmd} |")
-    nofit = [f"{B} ({v.get('notes') or 'no accepted fit'})" for B, v in alpha.items() if not _finite(v.get("alpha_2piR"))]
+    nofit = [f"{B} ({v.get('notes') or 'no accepted fit'})" for B, v in _by_B(alpha) if not _finite(v.get("alpha_2piR"))]
     if nofit and a_vals:
         w(f"| helix at the other B | — | no accepted helix fit at B = {'; '.join(nofit)} | — | {cmd} |")
     w("")
@@ -768,8 +822,8 @@ def render_markdown(rep: dict) -> str:
     w("|---|---|---|---|---|---|")
     for r in rep["readings"]:
         b1, b2 = r.get("B1_star"), r.get("B2_star")
-        note = f" ({r['B1_error'][:80]})" if r.get("B1_error") else ""
-        note2 = f" ({r['B2_error'][:80]})" if r.get("B2_error") else ""
+        note = f" ({_short(r['B1_error'], 80)})" if r.get("B1_error") else ""
+        note2 = f" ({_short(r['B2_error'], 80)})" if r.get("B2_error") else ""
         w(f"| {r['name']} | {_fmt(b1, 5)}{note} | {_fmt(b1 / 1200.0, 3) if _finite(b1) else '—'} | {_fmt(b2, 5)}{note2} | "
           f"{_fmt(b2 / 1800.0, 3) if _finite(b2) else '—'} | {_fmt(b2 / b1, 3) if _finite(b1) and _finite(b2) else '—'} |")
     w("")
@@ -816,13 +870,13 @@ def render_markdown(rep: dict) -> str:
     w("")
     w("| claim | paper | ours (uncertainty) | agrees? | command |")
     w("|---|---|---|---|---|")
-    for B, p in rep["dv_exponent"].items():
+    for B, p in _by_B(rep["dv_exponent"]):
         w(f"| Δv ∝ d⁻² at B = {B} (co-planar pairs, d/L ≥ 3) | −2 | {_fmt(p, 4)} | "
           f"{_yes(_finite(p) and abs(p + 2) <= crit['exponent_abs'])} | {cmd} (`experiments.asymmetry.pair_asymmetry_point`) |")
     pairs = [r for r in rep["pairs"] if r["quasi_static"]]
     blown = [r for r in rep["pairs"] if r.get("error")]
     for r in blown:
-        w(f"| co-planar pair at B = {r['B']:g}, d₀/L = {r['d0_over_L']:g} | — | {r['error'][:120]} | **no** | {cmd} |")
+        w(f"| co-planar pair at B = {r['B']:g}, d₀/L = {r['d0_over_L']:g} | — | {_short(r['error'], 120)} | **no** | {cmd} |")
     if pairs:
         asym = [r["asym"] for r in pairs]
         w(f"| the upper filament bends more (Δ > 0) | upper | Δ from {_fmt(min(asym), 3)} to {_fmt(max(asym), 3)} over "
@@ -922,10 +976,10 @@ def _threshold_paragraph(rep) -> str:
         txt += "Within the criterion: " + ", ".join(f"*{r['name']}*" for r in near) + "."
     else:
         txt += ("No single reading brings B₁* within the criterion; each one is ruled out as the sole explanation of "
-                "the factor.")
+                "the factor, and no reading is offered as a preset (none reproduces B₁*, let alone both thresholds).")
     failed = [r for r in rep["readings"] if r.get("B1_error")]
     if failed:
-        txt += "  Not located: " + "; ".join(f"*{r['name']}* ({r['B1_error'][:120]})" for r in failed) + "."
+        txt += "  Not located: " + "; ".join(f"*{r['name']}* ({_short(r['B1_error'], 160)})" for r in failed) + "."
     return txt
 
 
@@ -977,7 +1031,7 @@ def _noisy_table(rep) -> str:
          "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if r.get("error"):
-            L.append(f"| {r['B']:g} | {r['k']} | — | — | — | — | {r['error'][:80]} | | | |")
+            L.append(f"| {r['B']:g} | {r['k']} | — | — | — | — | {_short(r['error'], 80)} | | | |")
             continue
         L.append(f"| {r['B']:g} | {r['k']} | {_fmt(r['t_end'], 5)} | {'yes' if r['stationary'] else 'no'} | "
                  f"{'yes' if r['out_of_plane'] else 'no'} | {'yes' if r['rotating'] else 'no'} | "
@@ -1081,6 +1135,15 @@ def _rotation_paragraph(rep) -> str:
                 "(t(θ_min) and t_contact of every run in the table below).  ")
     if len(touch) < len(rot):
         txt += f"{len(rot) - len(touch)} runs never come into contact.  "
+    ends = []
+    for B in sorted({r["B"] for r in rot}):
+        th = [r["theta_end"] for r in rot if r["B"] == B and _finite(r.get("theta_end"))]
+        if th:
+            crossed = sum(t >= 89.0 for t in th)
+            ends.append(f"at B = {B:g}, θ_end = {min(th):.3g}°–{max(th):.3g}° over {len(th)} runs"
+                        + (f" ({crossed} end crossed, θ ≥ 89°)" if crossed else ""))
+    if ends:
+        txt += "End states: " + "; ".join(ends) + ".  "
     det = {(r["B"], r["theta0"], r["d0"], r["eps"]): r for r in rot if r["noise"] == 0}
     pairs = [(det[k], r) for r in rot if r["noise"] > 0 and (k := (r["B"], r["theta0"], r["d0"], r["eps"])) in det]
     if pairs:
@@ -1105,7 +1168,7 @@ def readme_summary(rep: dict, path: str = "docs/REPORT.md") -> str:
     bif = rep["bifurcation"]
     hopf, wfold = bif["hopf_drifting"], bif["planar_saddle_node"]
     pv = rep["provenance"]
-    alphas = [(B, v) for B, v in rep["helix_alpha_deg"].items() if _finite(v.get("alpha_2piR"))]
+    alphas = [(B, v) for B, v in _by_B(rep["helix_alpha_deg"]) if _finite(v.get("alpha_2piR"))]
     rt = [r for r in rep["rotated_pair_theta_deg"] if not r.get("error")]
     reg = rep["three_filament_regimes"]
     kinds = sorted({r["regime"] for r in reg})
@@ -1128,7 +1191,7 @@ def readme_summary(rep: dict, path: str = "docs/REPORT.md") -> str:
                                                    f"{_fmt(v['alpha_R'], 3)}° (pitch/R)" for B, v in alphas) or "no fit")
          + " |",
          f"| Δv ∝ d⁻² | −2 | fixed shapes {_fmt(rep['dv_exponent_fixed_shape'], 3)}; pairs "
-         + ", ".join(f"{_fmt(p, 3)} (B = {B})" for B, p in rep["dv_exponent"].items()) + " |",
+         + ", ".join(f"{_fmt(p, 3)} (B = {B})" for B, p in _by_B(rep["dv_exponent"])) + " |",
          f"| δ (simulation ÷ appendix formula) | ≈ 11 | {_fmt(de.get('scalar_kernel'), 3)} (printed kernel), "
          f"{_fmt(de.get('full_far_field'), 3)} (full far field) |",
          f"| the upper filament bends more | upper | {'upper' if rep['upper_bends_more'] else 'not in every pair'} "
