@@ -165,6 +165,9 @@ def test_helix_of_the_screw_motion_matches_the_stroboscopic_centroids():
     R = rotation_z(phi)
     A = np.eye(2) - R[:2, :2]
     p = np.linalg.solve(A, d[:2])
+    from openmm_sedim.experiments.periodic_orbits import screw_axis
+
+    assert screw_axis(phi, d) == pytest.approx(p, rel=1e-12)
     c = np.zeros(3)
     pts = []
     for _ in range(12):

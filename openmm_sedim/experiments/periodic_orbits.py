@@ -76,7 +76,7 @@ from openmm_sedim.experiments.helix import helix_angles
 from openmm_sedim.experiments.relative_equilibria import RelativeEquilibriumProblem, _cross_z
 
 __all__ = ["RelativePeriodicOrbit", "RelativePeriodicOrbitProblem", "helix_geometry", "rotation_z",
-           "filament_orbit_problem", "guess_from_state", "orbit_from_run", "ORBIT_COLUMNS", "orbit_row",
+           "screw_axis", "filament_orbit_problem", "guess_from_state", "orbit_from_run", "ORBIT_COLUMNS", "orbit_row",
            "OrbitBranch", "hopf_orbit", "continue_orbits"]
 
 #: Default Newton tolerance: max-norm of the shooting residual [b].  The period map itself
@@ -110,6 +110,13 @@ def helix_geometry(rotation: float, drift) -> dict:
     radius = dperp / (2.0 * abs(math.sin(0.5 * rotation)))
     ang = helix_angles(radius, 0.0, pitch, 0.0) if radius > 0 else {"alpha_2piR": 90.0, "alpha_R": 90.0}
     return {"pitch": pitch, "radius": radius, "alpha_2piR": ang["alpha_2piR"], "alpha_R": ang["alpha_R"]}
+
+
+def screw_axis(rotation: float, drift) -> np.ndarray:
+    """The point p (x, y) of the vertical axis of the screw motion x ↦ R_φ x + Δ: (I − R_φ) p = Δ_⊥."""
+    c, s = math.cos(rotation), math.sin(rotation)
+    d = np.asarray(drift, dtype=np.float64)
+    return np.linalg.solve(np.array([[1.0 - c, s], [-s, 1.0 - c]]), d[:2])
 
 
 @dataclass(frozen=True)
@@ -511,17 +518,32 @@ ORBIT_COLUMNS = ("B", "branch", "period", "rotation", "drift_perp", "drift_z", "
 
 
 def orbit_row(problem: RelativePeriodicOrbitProblem, orbit: RelativePeriodicOrbit, branch: str, samples: int = 64) -> dict:
-    """The :data:`ORBIT_COLUMNS` of one orbit: T, φ, Δ_⊥ = |Δ_x, Δ_y|, Δ_z, the helix
-    (:func:`helix_geometry`), χ₂,z and |χ₂,⊥| averaged over the period and the range of |χ₂,⊥|
-    (``samples`` points of one integration), the largest non-trivial |μ|."""
+    """The :data:`ORBIT_COLUMNS` of one orbit: T, φ, Δ_⊥ = |Δ_x, Δ_y|, Δ_z, the helix, χ₂,z and |χ₂,⊥|
+    averaged over the period and the range of |χ₂,⊥| (``samples`` points of one integration), the
+    largest non-trivial |μ|.
+
+    The helix: pitch 2π|Δ_z|/|φ| (:func:`helix_geometry`) and as radius the period mean of the
+    centroid's distance from the screw axis (:func:`screw_axis`).  The stroboscopic radius
+    |Δ_⊥|/(2|sin(φ/2)|) of :func:`helix_geometry` is that distance at t = 0 only: the centroid
+    of a modulated orbit moves towards and away from the axis within a period, so Δ_⊥ depends on
+    the orbit point the shooting picked (at B = 8000 two shootings from different points of the same
+    orbit gave 222.8 and 261.0 b).
+    """
     from openmm_sedim.model.modes import mode_amplitudes
 
     _, _, path = problem.flow(orbit.positions, orbit.period, orbit.B, orbit.drift / orbit.period, samples=samples)
     chi = np.array([mode_amplitudes(p - p.mean(axis=0), problem.beads)[0, 2] for p in path[:-1]])
     perp = np.hypot(chi[:, 0], chi[:, 1])
+    helix = dict(orbit.helix)
+    if math.isfinite(helix["radius"]):  # the period mean of the centroid's distance from the screw axis
+        axis = screw_axis(orbit.rotation, orbit.drift)
+        c = path[:-1].mean(axis=1)
+        helix["radius"] = float(np.mean(np.hypot(c[:, 0] - axis[0], c[:, 1] - axis[1])))
+        ang = helix_angles(helix["radius"], 0.0, helix["pitch"], 0.0)
+        helix["alpha_2piR"], helix["alpha_R"] = ang["alpha_2piR"], ang["alpha_R"]
     return {"B": orbit.B, "branch": branch, "period": orbit.period, "rotation": orbit.rotation,
             "drift_perp": float(math.hypot(orbit.drift[0], orbit.drift[1])), "drift_z": float(orbit.drift[2]),
-            **orbit.helix, "chi2z": float(chi[:, 2].mean()), "chi2perp": float(perp.mean()),
+            **helix, "chi2z": float(chi[:, 2].mean()), "chi2perp": float(perp.mean()),
             "chi2perp_min": float(perp.min()), "chi2perp_max": float(perp.max()),
             "max_multiplier": orbit.max_multiplier, "stable": int(orbit.stable), "residual": orbit.residual}
 
