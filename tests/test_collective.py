@@ -133,9 +133,9 @@ def test_three_filament_preset_stays_bundled():
 
 
 @pytest.mark.validate
-@pytest.mark.xfail(strict=False, reason="no periodic three-filament bundle found in our model: the bundling layouts "
-                   "tried either become stationary (the preset) or break up after a transient (README, Reproducing the "
-                   "paper, three-filament row)")
+@pytest.mark.xfail(strict=True, reason="no periodic three-filament bundle in our model: 0 of the 132 runs of the "
+                   "reproduction report's search (docs/REPORT.md, section 4) is periodic, the preset's bundle is "
+                   "stationary. strict: if this ever passes, turn it into a plain test and the layout into a preset")
 def test_three_filament_preset_forms_a_periodic_bundle():
     b = bundles.three_filament_bundle()
     assert b.bundled
