@@ -226,6 +226,14 @@ def threads_check() -> dict:
     return {int(k): v for k, v in json.loads(res.stdout.strip().splitlines()[-1]).items()}
 
 
+def write_csv(path: Path, rows: list) -> None:
+    """``rows`` (dicts with the same keys) as a CSV file, written atomically."""
+    with atomic_path(str(path)) as tmp, open(tmp, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="small sizes only, a few seconds")
@@ -272,10 +280,7 @@ def main(argv=None) -> int:
             print(f"N={n:6d} {path:6s} {t_min * 1e3:10.3f} ms  (median {t_med * 1e3:.3f}, x{reps})"
                   f"  err vs {ref_name} {err:.1e}  dense/this {ratio:.1f}", flush=True)
 
-    with atomic_path(str(args.out / "bench_scaling.csv")) as tmp, open(tmp, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
+    write_csv(args.out / "bench_scaling.csv", rows)
 
     # whole simulation steps, per mobility path
     step_rows = []
@@ -287,10 +292,7 @@ def main(argv=None) -> int:
             sec = step_cost(n_fil, method, n_steps=3 if method == "fmm" else (5 if args.quick else 20))
             step_rows.append(dict(n_beads=n, method=method, seconds_per_step=sec, steps_per_second=1.0 / sec))
             print(f"step N={n:6d} {method:6s} {sec * 1e3:10.3f} ms/step  ({1.0 / sec:.1f} steps/s)", flush=True)
-    with atomic_path(str(args.out / "bench_step_scaling.csv")) as tmp, open(tmp, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(step_rows[0]))
-        w.writeheader()
-        w.writerows(step_rows)
+    write_csv(args.out / "bench_step_scaling.csv", step_rows)
 
     # the peer's product: PyStokes Rbm.mobilityTT (component-major arrays, mu0 = 1/(6 pi eta a))
     peer_rows = []
@@ -323,10 +325,7 @@ def main(argv=None) -> int:
                                   pystokes_version=getattr(pystokes, "__version__", "?")))
             print(f"peer N={n:6d} pystokes {t_peer * 1e3:9.3f} ms  numba {t_ours * 1e3:9.3f} ms  ratio {t_peer / t_ours:6.1f}"
                   f"  rel. difference {err:.1e} ({peer_rows[-1]['pairs_closer_than_2a']} pairs closer than 2a)", flush=True)
-        with atomic_path(str(args.out / "bench_peer.csv")) as tmp, open(tmp, "w", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=list(peer_rows[0]))
-            w.writeheader()
-            w.writerows(peer_rows)
+        write_csv(args.out / "bench_peer.csv", peer_rows)
 
     # whole implicit steps: one long filament, and many 31-bead filaments
     imp_rows = []
@@ -338,10 +337,7 @@ def main(argv=None) -> int:
         print(f"implicit {n_fil:5d} x {beads:6d} beads ({r['solver']}): {r['seconds_per_step'] * 1e3:10.2f} ms/step"
               f" = {r['step_over_product']:.1f} products of {r['seconds_per_product'] * 1e3:.3f} ms"
               f" ({r['products_per_step']:.1f} product calls/step, mean dt {r['mean_dt']:.3g})", flush=True)
-    with atomic_path(str(args.out / "bench_implicit_scaling.csv")) as tmp, open(tmp, "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=list(imp_rows[0]))
-        w.writeheader()
-        w.writerows(imp_rows)
+    write_csv(args.out / "bench_implicit_scaling.csv", imp_rows)
 
     # the engine's target case: 100 filaments × 31 beads
     pos = bundle(100, rng)
