@@ -20,6 +20,7 @@ import datetime as _dt
 import json
 import math
 import os
+import textwrap
 import time as _time
 from dataclasses import dataclass, field
 
@@ -638,11 +639,7 @@ def _by_B(d: dict) -> list:
 
 def _short(text: str, n: int) -> str:
     """``text`` cut to at most ``n`` characters at a word boundary, with an ellipsis when cut."""
-    text = " ".join(str(text).split())
-    if len(text) <= n:
-        return text
-    cut = text[:n].rsplit(" ", 1)[0].rstrip(" ,;:(")
-    return cut + " …"
+    return textwrap.shorten(str(text), n, placeholder=" …")
 
 
 def rerender(out) -> dict:
