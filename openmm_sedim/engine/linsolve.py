@@ -1,10 +1,13 @@
 """The linear solves of the linearly implicit integrators: (I + g H_kk K_k) x = b.
 
-Both :class:`~openmm_sedim.engine.integrators.RosenbrockW` and
-:class:`~openmm_sedim.engine.integrators.ThetaMaruyama` hold one of these solvers
-(composition): ``factor(dyn, pos, g)`` fixes the matrix at the positions ``pos``
-and the scalar g (γh for Rosenbrock, h/2 for θ = ½), ``solve(rhs)`` returns x for
-a right-hand side of shape (n, 3).  The matrix is block-diagonal over the
+:class:`~openmm_sedim.engine.integrators.RosenbrockW`,
+:class:`~openmm_sedim.engine.integrators.ThetaMaruyama` and
+:class:`~openmm_sedim.engine.bdf.BDF` hold one of these solvers (composition):
+``jacobian(dyn, pos)`` fixes the matrix at the positions ``pos``, ``refactor(g)``
+factors it at the scalar g (γh for Rosenbrock, h/2 for θ = ½, h/α_k for BDF;
+``factor(dyn, pos, g)`` does both), ``solve(rhs)`` returns x for a right-hand
+side of shape (n, 3).  BDF keeps one Jacobian over many steps and refactors
+only when g changes.  The matrix is block-diagonal over the
 flexible filaments (H_kk the filament's self mobility, K_k the Hessian of its
 bond + bending energy); the rows of frozen and rigid filaments are the identity.
 
@@ -62,27 +65,41 @@ def _flexible_index(dyn) -> np.ndarray:
 
 
 class DirectSolver:
-    """Dense per-filament blocks M_k = I + g H_kk K_k, LU-factored in one batched call per :meth:`factor`."""
+    """Dense per-filament blocks M_k = I + g H_kk K_k, LU-factored in one batched call per :meth:`refactor`."""
 
     name = "direct"
 
     def __init__(self):
         self.g: float | None = None
+        self.n_jacobian = 0
         self.n_factor = 0
         self.n_solve = 0
         self.n_iterations = 0  # no iterations: kept for a uniform report
+        self._HK = None
         self._lu = None
 
     def factor(self, dyn, pos: np.ndarray, g: float) -> None:
+        """:meth:`jacobian` at ``pos``, then :meth:`refactor` at ``g``."""
+        self.jacobian(dyn, pos)
+        self.refactor(g)
+
+    def jacobian(self, dyn, pos: np.ndarray) -> None:
+        """Form the blocks H_kk K_k at ``pos`` (kept for later :meth:`refactor` calls)."""
+        self.n_jacobian += 1
+        self._idx = _flexible_index(dyn)
+        self._HK = None
+        if dyn.flexible:
+            H, K = dyn.flexible_blocks(pos)
+            self._HK = np.matmul(H, K)
+
+    def refactor(self, g: float) -> None:
+        """LU-factor I + g H_kk K_k with the blocks of the last :meth:`jacobian`."""
         self.g = float(g)
         self.n_factor += 1
-        self._idx = _flexible_index(dyn)
         self._lu = None
-        if not dyn.flexible:
+        if self._HK is None:
             return
-        H, K = dyn.flexible_blocks(pos)
-        M = np.matmul(H, K)
-        M *= self.g
+        M = self._HK * self.g
         M += np.eye(M.shape[-1])
         self._lu = sla.lu_factor(M, check_finite=False)
 
@@ -107,6 +124,7 @@ class KrylovSolver:
         self.restart = int(restart)
         self.max_iter = int(max_iter)
         self.g: float | None = None
+        self.n_jacobian = 0
         self.n_factor = 0
         self.n_solve = 0
         self.n_iterations = 0  # total GMRES iterations (= mobility products) over all solves
@@ -114,14 +132,18 @@ class KrylovSolver:
         self._bend: tuple[tuple[int, int, float], Any] | None = None  # (key, sparse harmonic bending Hessian)
 
     def factor(self, dyn, pos: np.ndarray, g: float) -> None:
-        import scipy.sparse as sp
-        from scipy.sparse.linalg import splu
+        """:meth:`jacobian` at ``pos``, then :meth:`refactor` at ``g``."""
+        self.jacobian(dyn, pos)
+        self.refactor(g)
 
-        self.g = float(g)
-        self.n_factor += 1
+    def jacobian(self, dyn, pos: np.ndarray) -> None:
+        """Fix the operator at ``pos``: the sparse K_k, the positions of the mobility
+        product and the banded H_loc K_k of the preconditioner."""
+        self.n_jacobian += 1
         self._dyn = dyn
         self._idx = _flexible_index(dyn)
         self._pos = np.array(pos, dtype=np.float64, copy=True)
+        self._HK_loc = None
         if not dyn.flexible:
             return
         N = dyn.model.beads
@@ -143,11 +165,23 @@ class KrylovSolver:
             cols += [i + d, i] if d else [i]
             blocks += [Bd, Bd.transpose(0, 2, 1)] if d else [Bd]
         H_loc = block_sparse(np.concatenate(rows), np.concatenate(cols), np.concatenate(blocks), m * N)
-        P = sp.identity(3 * m * N, format="csc") + self.g * (H_loc @ self._K).tocsc()
-        self._P = splu(P.tocsc(), permc_spec="NATURAL")
+        self._HK_loc = (H_loc @ self._K).tocsc()
         sl = dyn.model.filament_slices()
         self._single = dyn.model.n_filaments == 1
         self._slices = [sl[k] for k in dyn.flexible]
+
+    def refactor(self, g: float) -> None:
+        """Sparse LU of the preconditioner I + g H_loc K_k of the last :meth:`jacobian`
+        (the operator itself is matrix-free: only g changes)."""
+        import scipy.sparse as sp
+        from scipy.sparse.linalg import splu
+
+        self.g = float(g)
+        self.n_factor += 1
+        if self._HK_loc is None:
+            return
+        P = sp.identity(self._HK_loc.shape[0], format="csc") + self.g * self._HK_loc
+        self._P = splu(P.tocsc(), permc_spec="NATURAL")
 
     # ------------------------------------------------------------------ operator
     def _mobility(self, F: np.ndarray) -> np.ndarray:
