@@ -47,6 +47,7 @@ _EXPORTS: dict[str, tuple[str, str]] = {
     "ExplicitEuler": ("openmm_sedim.engine.integrators", "ExplicitEuler"),
     "RosenbrockW": ("openmm_sedim.engine.integrators", "RosenbrockW"),
     "ThetaMaruyama": ("openmm_sedim.engine.integrators", "ThetaMaruyama"),
+    "BDF": ("openmm_sedim.engine.bdf", "BDF"),
     "make_integrator": ("openmm_sedim.engine.integrators", "make_integrator"),
     # run directories and their analysis
     "run_job": ("openmm_sedim.app.runner", "run_job"),
@@ -93,6 +94,7 @@ if TYPE_CHECKING:  # the same names, eagerly, for type checkers and IDEs
     from openmm_sedim.app.runner import resume_job, run_job
     from openmm_sedim.app.sweep import run_sweep
     from openmm_sedim.config.params import Config, FilamentSpec, config_from_dict, load_config, preset_path
+    from openmm_sedim.engine.bdf import BDF
     from openmm_sedim.engine.integrators import ExplicitEuler, RosenbrockW, ThetaMaruyama, make_integrator
     from openmm_sedim.engine.simulation import SedimentationSimulation
     from openmm_sedim.errors import BlowUpError, CheckpointError, ConfigError, MobilityError, SedimError

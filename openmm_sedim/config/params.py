@@ -35,7 +35,7 @@ INF = math.inf
 BendingForm = Literal["harmonic", "cosine"]
 Mobility = Literal["rpy", "oseen", "free"]
 MobilityMethod = Literal["auto", "dense", "numba", "fmm"]
-IntegratorMethod = Literal["rosenbrock", "euler", "theta"]
+IntegratorMethod = Literal["rosenbrock", "euler", "theta", "bdf"]
 RosenbrockScheme = Literal["ros2", "ros34pw2"]
 Platform = Literal["Reference", "CPU", "CUDA", "OpenCL"]
 Layout = Literal["straight", "file"]
@@ -90,11 +90,11 @@ class NoiseParams:
 class IntegratorParams:
     """``[integrator]``: time stepping."""
 
-    method: IntegratorMethod = _p("rosenbrock", "rosenbrock: adaptive linearly implicit (Rosenbrock-W, order 2); euler: fixed-step explicit; theta: fixed-step linearly implicit Crank–Nicolson–Maruyama, needed for thermal noise (exact equipartition of the bonded modes at any dt)", choices=get_args(IntegratorMethod))
-    dt: float = _p(0.01, "time step of euler; initial step of rosenbrock [γ₀b³/κ]", 0.0, 1e6, lo_open=True)
-    tolerance: float = _p(1e-4, "rosenbrock: local error tolerance per bead coordinate [b]", 0.0, 1.0, lo_open=True)
-    dt_min: float = _p(1e-7, "rosenbrock: smallest step before the run is stopped [γ₀b³/κ]", 0.0, 1e6, lo_open=True)
-    dt_max: float = _p(100.0, "rosenbrock: largest step [γ₀b³/κ]", 0.0, 1e6, lo_open=True)
+    method: IntegratorMethod = _p("rosenbrock", "rosenbrock: adaptive linearly implicit (Rosenbrock-W, order 2); euler: fixed-step explicit; theta: fixed-step linearly implicit Crank–Nicolson–Maruyama, needed for thermal noise (exact equipartition of the bonded modes at any dt); bdf: adaptive variable-order (1–5) BDF/NDF multistep method (Shampine & Reichelt, as SciPy's BDF) that keeps its Jacobian and LU over many steps; no noise", choices=get_args(IntegratorMethod))
+    dt: float = _p(0.01, "time step of euler and theta; initial step of rosenbrock and bdf [γ₀b³/κ]", 0.0, 1e6, lo_open=True)
+    tolerance: float = _p(1e-4, "rosenbrock, bdf: local error tolerance per bead coordinate (RMS over all coordinates, absolute) [b]", 0.0, 1.0, lo_open=True)
+    dt_min: float = _p(1e-7, "rosenbrock, bdf: smallest step before the run is stopped [γ₀b³/κ]", 0.0, 1e6, lo_open=True)
+    dt_max: float = _p(100.0, "rosenbrock, bdf: largest step [γ₀b³/κ]", 0.0, 1e6, lo_open=True)
     scheme: RosenbrockScheme = _p("ros2", "rosenbrock: the Rosenbrock-W pair: ros2 (2 stages, order 2, embedded order 1) or ros34pw2 (4 stages, order 3 for any W, embedded order 2; Rang & Angermann 2005; fewer steps, but a larger transient error at the same tolerance: see the README's performance table)", choices=get_args(RosenbrockScheme))
 
 
@@ -192,8 +192,12 @@ class Config:
         return ("flexible",) * self.model.filaments
 
 
-#: ``[integrator]`` keys that only the adaptive Rosenbrock-W method reads (refused with euler and theta).
-ROSENBROCK_ONLY = ("tolerance", "dt_min", "dt_max", "scheme")
+#: ``[integrator]`` keys that only the adaptive methods read (refused with euler and theta).
+ADAPTIVE_ONLY = ("tolerance", "dt_min", "dt_max")
+#: Methods that read :data:`ADAPTIVE_ONLY`.
+ADAPTIVE_METHODS = ("rosenbrock", "bdf")
+#: ``[integrator]`` keys that only the Rosenbrock-W method reads (refused with every other method).
+ROSENBROCK_ONLY = ("scheme",)
 #: Keys that act only between beads of different filaments (refused for a single filament).
 BETWEEN_FILAMENTS = (("model", "yukawa_strength"), ("model", "yukawa_screening"), ("model", "yukawa_cutoff"),
                      ("run", "min_distance"))
@@ -339,11 +343,22 @@ def config_from_dict(d: dict) -> Config:
         raise ConfigError("run.report_interval", f"{run.report_interval:g} exceeds run.time = {run.time:g}")
     if integ.dt_min > integ.dt_max:
         raise ConfigError("integrator.dt_min", f"{integ.dt_min:g} exceeds integrator.dt_max = {integ.dt_max:g}")
+    for key in ADAPTIVE_ONLY:
+        if integ.method not in ADAPTIVE_METHODS and getattr(integ, key) != getattr(IntegratorParams, key):
+            raise ConfigError(f"integrator.{key}", f"= {getattr(integ, key)!r} has no effect with integrator.method = "
+                              f"\"{integ.method}\" (a fixed-step method: only integrator.dt sets it; the key sets the "
+                              "adaptive methods); drop the key or use method = \"rosenbrock\" or \"bdf\"")
     for key in ROSENBROCK_ONLY:
         if integ.method != "rosenbrock" and getattr(integ, key) != getattr(IntegratorParams, key):
             raise ConfigError(f"integrator.{key}", f"= {getattr(integ, key)!r} has no effect with integrator.method = "
-                              f"\"{integ.method}\" (a fixed-step method: only integrator.dt sets it; the key sets the "
-                              "adaptive Rosenbrock-W method); drop the key or use method = \"rosenbrock\"")
+                              f"\"{integ.method}\" (it picks the Rosenbrock-W pair); drop the key or use "
+                              "method = \"rosenbrock\"")
+    noise = secs["noise"]
+    if integ.method == "bdf" and (noise.amplitude > 0 or noise.kT > 0):
+        key = "noise.amplitude" if noise.amplitude > 0 else "noise.kT"
+        raise ConfigError(key, f"= {getattr(noise, key.split('.')[1]):g} > 0 cannot run with integrator.method = "
+                          "\"bdf\": random kicks invalidate the multistep history; use method = \"rosenbrock\" "
+                          "(noise.amplitude) or \"theta\" (noise.kT), or no noise")
     if secs["noise"].kT > 0 and integ.method == "rosenbrock":
         raise ConfigError("integrator.method", "thermal noise (noise.kT > 0) needs method = \"theta\" (or \"euler\" with a small dt): "
                           "the adaptive step grows past the bond relaxation time and breaks equipartition")

@@ -52,6 +52,7 @@ from typing import TYPE_CHECKING, Union
 
 if TYPE_CHECKING:
     from openmm_sedim.config.params import IntegratorParams
+    from openmm_sedim.engine.bdf import BDF
     from openmm_sedim.engine.dynamics import Dynamics
     from openmm_sedim.engine.noise import Noise
 
@@ -329,7 +330,7 @@ class ThetaMaruyama(_LinearlyImplicit):
 
 
 #: Any of the integrators (what :class:`~openmm_sedim.engine.simulation.SedimentationSimulation` takes).
-Integrator = Union["ExplicitEuler", "RosenbrockW", "ThetaMaruyama"]
+Integrator = Union["ExplicitEuler", "RosenbrockW", "ThetaMaruyama", "BDF"]
 
 
 def make_integrator(params: IntegratorParams) -> Integrator:
@@ -338,4 +339,8 @@ def make_integrator(params: IntegratorParams) -> Integrator:
         return ExplicitEuler(params.dt)
     if params.method == "theta":
         return ThetaMaruyama(params.dt)
+    if params.method == "bdf":
+        from openmm_sedim.engine.bdf import BDF  # bdf.py builds on this module
+
+        return BDF(params.dt, params.tolerance, params.dt_min, params.dt_max)
     return RosenbrockW(params.dt, params.tolerance, params.dt_min, params.dt_max, scheme=params.scheme)

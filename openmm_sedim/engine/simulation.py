@@ -66,7 +66,7 @@ class SedimentationSimulation:
     Parameters
     ----------
     model : Model
-    integrator : ExplicitEuler, RosenbrockW or ThetaMaruyama, optional
+    integrator : ExplicitEuler, RosenbrockW, ThetaMaruyama or BDF, optional
         Default: from ``model.config.integrator``.  An integrator with
         ``stochastic = True`` (ThetaMaruyama) receives the noise source and puts the
         increment inside its linear solve; otherwise the driver adds it after the step.

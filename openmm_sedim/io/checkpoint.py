@@ -6,7 +6,9 @@ A checkpoint is one ``.npz`` file (NumPy, no pickle) in the run directory::
         positions        (n_beads, 3) float64 [b]     exact, not rounded
         meta             JSON text: format, reason ("periodic", "end", "interrupt",
                          "blowup"), time, step, integrator name and state (trial
-                         dt, last dt, counters), RNG bit-generator state (PCG64),
+                         dt, last dt, counters; its arrays, e.g. the BDF
+                         history, as entries ``integrator.<key>``), RNG
+                         bit-generator state (PCG64),
                          field B, next report time / step of every reporter,
                          frames written to every output, blow-up details
         config_toml      the resolved configuration of the run (TOML text)
@@ -40,6 +42,8 @@ from openmm_sedim.io.fileio import atomic_path
 CHECKPOINT_NAME = "checkpoint.npz"
 FORMAT = "openmm_sedim-checkpoint-1"
 REASONS = ("periodic", "end", "interrupt", "blowup")
+#: prefix of the npz entries holding the integrator state's arrays (the BDF history)
+INTEGRATOR_ARRAY = "integrator."
 #: entries every checkpoint holds (``load_checkpoint`` refuses one without them)
 REQUIRED = ("time", "step", "integrator", "rng", "frames", "reason")
 
@@ -50,12 +54,18 @@ def save_checkpoint(path: str, state: dict, config_toml: str, reason: str = "per
     if reason not in REASONS:
         raise ValueError(f"reason must be one of {REASONS}, got {reason!r}")
     meta = {k: v for k, v in state.items() if k != "positions"}
+    integ = dict(state.get("integrator", {}))
+    integ_arrays = {k: v for k, v in integ.items() if isinstance(v, np.ndarray)}
+    meta["integrator"] = {k: v for k, v in integ.items() if k not in integ_arrays}
+    meta["integrator_arrays"] = sorted(integ_arrays)
     meta.update(format=FORMAT, reason=reason, blowup=blowup)
     arrays: dict[str, Any] = {
         "positions": np.asarray(state["positions"], dtype=np.float64),
         "meta": np.array(json.dumps(meta)),
         "config_toml": np.array(config_toml),
     }
+    for k, v in integ_arrays.items():
+        arrays[INTEGRATOR_ARRAY + k] = v
     if bad_positions is not None:
         arrays["bad_positions"] = np.asarray(bad_positions, dtype=np.float64)
     with atomic_path(path) as tmp:
@@ -81,6 +91,8 @@ def load_checkpoint(path: str) -> dict:
             state = dict(meta)
             state["positions"] = np.array(d["positions"], dtype=np.float64)
             state["config_toml"] = str(d["config_toml"])
+            for k in state.pop("integrator_arrays", []):
+                state["integrator"][k] = np.array(d[INTEGRATOR_ARRAY + k])
             if "bad_positions" in d:
                 state["bad_positions"] = np.array(d["bad_positions"])
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile, zlib.error) as exc:

@@ -1,0 +1,361 @@
+"""Variable-order, variable-step BDF/NDF integrator for dr/dt = v(r) = H(r)·F(r).
+
+The algorithm is the quasi-constant-step backward-difference form of Shampine &
+Reichelt (the NDF of MATLAB's ode15s: L. F. Shampine, M. W. Reichelt, "The MATLAB
+ODE suite", SIAM J. Sci. Comput. 18, 1 (1997)), ported from SciPy's
+``scipy/integrate/_ivp/bdf.py`` (BSD-3-Clause; the same coefficients κ, γ, α, the
+difference-array update and rescaling ``change_D``, the Newton iteration and the
+order/step selection).  The state is the array D of backward differences of the
+interpolating polynomial at spacing h (D[0] = r_n, D[j] = ∇ʲ r_n).  A step of
+order k predicts r⁽⁰⁾ = Σ_{j≤k} D[j] and solves
+
+    r − r⁽⁰⁾ = c v(r) − ψ,    c = h/α_k,   ψ = Σ_{1≤j≤k} γ_j D[j] / α_k
+
+by modified Newton with the matrix I + c H_kk K_k of the package's approximate
+Jacobian W = −H_kk K_k (block-diagonal over filaments: the same matrix and the same
+solver, :mod:`openmm_sedim.engine.linsolve`, as :class:`RosenbrockW`).  The LU is
+refactored only when c changes; the Jacobian is recomputed only when Newton fails
+to converge with one formed in an earlier step.  A multistep method keeps the
+Jacobian and the factors over many steps, which a Rosenbrock method cannot.
+
+Differences from SciPy:
+
+* the error norm is RMS(error)/``tolerance`` over all coordinates, ``tolerance``
+  an absolute length in b (positions are not translation invariant, so no rtol);
+  the Newton tolerance is SciPy's with rtol = ``tolerance``;
+* the first step (and the first step after a restart) is ``dt``;
+* a step rejected for its error refactors at the new c (SciPy keeps the stale LU);
+* the order and step change decided after a step is applied at the start of the
+  next one, so that :meth:`BDF.interpolate` and :meth:`BDF.get_state` see the
+  polynomial of the step just taken;
+* a step is never clipped by ``dt_limit``: when the natural step overshoots it,
+  :meth:`BDF.advance` returns the dense output at ``t + dt_limit`` and the rest of
+  the step on the next call (the history is untouched, and a run cut into
+  ``run_until`` pieces gives the same bits as one run).
+
+The history restarts (order 1, step ``dt``) when :meth:`BDF.advance` gets other
+positions than the ones it returned last, another :class:`Dynamics` or another
+field B.  Noise is refused: random kicks make the history invalid.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from openmm_sedim.engine.integrators import _LinearlyImplicit
+from openmm_sedim.engine.linsolve import LinearSolveError
+from openmm_sedim.errors import BlowUpError
+
+if TYPE_CHECKING:
+    from openmm_sedim.engine.dynamics import Dynamics
+
+MAX_ORDER = 5
+NEWTON_MAXITER = 4
+MIN_FACTOR = 0.2
+MAX_FACTOR = 10.0
+#: The Krylov solves of a Newton iteration stop at an RMS residual of
+#: KRYLOV_NEWTON × the Newton tolerance × ``tolerance`` [b].
+KRYLOV_NEWTON = 0.1
+_EPS = float(np.finfo(float).eps)
+_KAPPA = np.array([0.0, -0.1850, -1.0 / 9.0, -0.0823, -0.0415, 0.0])  # NDF coefficients (κ₅ = 0: BDF5)
+_GAMMA = np.hstack((0.0, np.cumsum(1.0 / np.arange(1, MAX_ORDER + 1))))
+_ALPHA = (1.0 - _KAPPA) * _GAMMA
+_ERROR_CONST = _KAPPA * _GAMMA + 1.0 / np.arange(1, MAX_ORDER + 2)
+
+
+def _compute_R(order: int, factor: float) -> np.ndarray:
+    """Matrix that changes the difference array to a step ``factor`` times the old one."""
+    i = np.arange(1, order + 1)[:, None]
+    j = np.arange(1, order + 1)
+    M = np.zeros((order + 1, order + 1))
+    M[1:, 1:] = (i - 1 - factor * j) / i
+    M[0] = 1.0
+    return np.cumprod(M, axis=0)
+
+
+_U = [_compute_R(k, 1.0) for k in range(MAX_ORDER + 1)]
+
+
+def change_D(D: np.ndarray, order: int, factor: float) -> None:
+    """Rescale the differences D[:order+1] in place to a step ``factor`` times the old one."""
+    RU = _compute_R(order, factor) @ _U[order]
+    D[:order + 1] = RU.T @ D[:order + 1]
+
+
+class BDF(_LinearlyImplicit):
+    """Adaptive variable-order (1–5) BDF/NDF with modified Newton (see the module docstring).
+
+    Parameters
+    ----------
+    dt : float
+        First step after a (re)start [γ₀b³/κ].
+    tolerance : float
+        Accepted RMS local error per bead coordinate [b] (as ``RosenbrockW``).
+    dt_min, dt_max : float
+        Bounds of the step [γ₀b³/κ]; needing a step below ``dt_min`` stops the run.
+    linear_solver : {"auto", "direct", "krylov"}
+        See :func:`openmm_sedim.engine.linsolve.make_linear_solver`.
+
+    Counters: ``n_accepted``, ``n_rejected`` (steps), ``n_rhs`` (velocity
+    evaluations), ``n_jacobian`` (Jacobians), ``n_lu`` (factorizations),
+    ``n_restarts`` (history starts).
+    """
+
+    name = "bdf"
+    adaptive = True
+
+    def __init__(self, dt: float = 0.01, tolerance: float = 1e-4, dt_min: float = 1e-7, dt_max: float = 100.0,
+                 linear_solver: str = "auto"):
+        super().__init__(min(dt, dt_max), linear_solver)
+        self.tolerance = float(tolerance)
+        self.dt_min = float(dt_min)
+        self.dt_max = float(dt_max)
+        self.newton_tol = max(10.0 * _EPS / self.tolerance, min(0.03, self.tolerance ** 0.5))
+        self._krylov_atol = KRYLOV_NEWTON * self.newton_tol * self.tolerance
+        self.n_rhs = self.n_jacobian = self.n_lu = self.n_restarts = 0
+        self._D: np.ndarray | None = None  # differences, (MAX_ORDER + 3, 3n); None: restart at the next advance
+        self.order = 1  # order of the polynomial in D
+        self._h_D = 0.0  # the spacing D is expressed in
+        self._h_next = 0.0  # step decided after the last accepted step
+        self._order_next = 1
+        self.n_equal_steps = 0
+        self._J_pos: np.ndarray | None = None  # positions of the solver's Jacobian
+        self._g: float | None = None  # c of the solver's LU (None: not factored)
+        self._rebuild = False  # set_state: rebuild the factors at (J_pos, g) at the next advance
+        self._dyn: Any = None
+        self._B = math.nan
+        self._tau = 0.0  # driver time − internal time (≤ 0: the rest of the last step is still to return)
+        self._seg = (0.0, 0.0)  # the last returned step as offsets from the internal time, for interpolate()
+        self._y_out: np.ndarray | None = None  # positions returned inside the last step (when tau < 0)
+
+    # ------------------------------------------------------------------ helpers
+    def _rms(self, x: np.ndarray) -> float:
+        return float(np.linalg.norm(x)) / math.sqrt(x.size) / self.tolerance
+
+    def _dense(self, tau: float) -> np.ndarray:
+        """The polynomial of the last accepted step at internal time + tau (tau ≤ 0), flat."""
+        D, k, h = self._D, self.order, self._h_D
+        assert D is not None
+        j = np.arange(k)
+        p = np.cumprod((tau + h * j) / (h * (j + 1)))
+        return D[0] + p @ D[1:k + 1]
+
+    def _continues(self, dyn, pos: np.ndarray) -> bool:
+        """True when ``pos`` and ``dyn`` are those of the last returned step."""
+        D = self._D
+        if D is None or (self._dyn is not None and dyn is not self._dyn) or dyn.B != self._B:
+            return False
+        ref = self._y_out if self._tau < 0.0 else D[0]
+        assert ref is not None
+        return pos.size == ref.size and np.array_equal(pos.reshape(-1), ref)
+
+    def _start(self, dyn, solver, pos: np.ndarray) -> None:
+        """New history at ``pos``: order 1, step ``dt``, Jacobian at ``pos``."""
+        y = np.array(pos, dtype=np.float64).reshape(-1)
+        f = dyn.velocity(y.reshape(-1, 3))
+        self.n_rhs += 1
+        h = min(self.dt, self.dt_max)
+        D = np.zeros((MAX_ORDER + 3, y.size))
+        D[0] = y
+        D[1] = h * f.reshape(-1)
+        self._D = D
+        self.order = self._order_next = 1
+        self._h_D = self._h_next = h
+        self.n_equal_steps = 0
+        self._tau = 0.0
+        self._seg = (0.0, 0.0)
+        self._y_out = None
+        self._jacobian(dyn, solver, y)
+        self._dyn, self._B = dyn, dyn.B
+        self.n_restarts += 1
+
+    def _jacobian(self, dyn, solver, y: np.ndarray) -> None:
+        solver.jacobian(dyn, y.reshape(-1, 3))
+        self._J_pos = y
+        self._g = None
+        self.n_jacobian += 1
+
+    def _newton(self, dyn, solver, y_predict: np.ndarray, c: float, psi: np.ndarray):
+        """Modified Newton for r − r⁽⁰⁾ = c v(r) − ψ (SciPy's ``solve_bdf_system``).
+
+        Returns (converged, iterations, r, d = r − r⁽⁰⁾)."""
+        y = y_predict.copy()
+        d = np.zeros_like(y)
+        dy_norm_old = None
+        converged = False
+        k = 0
+        for k in range(NEWTON_MAXITER):
+            if not np.all(np.isfinite(y)):
+                break
+            f = dyn.velocity(y.reshape(-1, 3))
+            self.n_rhs += 1
+            rhs = c * f.reshape(-1)
+            rhs -= psi
+            rhs -= d
+            try:
+                dy = solver.solve(rhs.reshape(-1, 3), self._krylov_atol).reshape(-1)
+            except LinearSolveError:
+                break
+            dy_norm = self._rms(dy)
+            rate = None if dy_norm_old is None else dy_norm / dy_norm_old
+            if rate is not None and (rate >= 1.0 or rate ** (NEWTON_MAXITER - k) / (1.0 - rate) * dy_norm > self.newton_tol):
+                break
+            y += dy
+            d += dy
+            if dy_norm == 0.0 or (rate is not None and rate / (1.0 - rate) * dy_norm < self.newton_tol):
+                converged = True
+                break
+            dy_norm_old = dy_norm
+        return converged, k + 1, y, d
+
+    def _reject(self, D: np.ndarray, h: float, factor: float, t: float, why: str) -> float:
+        self.n_rejected += 1
+        h *= factor
+        change_D(D, self.order, factor)
+        self.n_equal_steps = 0
+        self._h_D = h
+        if h < self.dt_min:
+            raise BlowUpError(
+                "dt_min",
+                f"the BDF step fell to {h:.3g} < integrator.dt_min = {self.dt_min:g} ({why}); "
+                "the dynamics is unstable or too stiff",
+                t,
+            )
+        return h
+
+    # ------------------------------------------------------------------ one internal step
+    def _step(self, dyn, solver, t: float) -> float:
+        """One accepted step of the history; returns its length."""
+        D = self._D
+        assert D is not None
+        h = min(self._h_next, self.dt_max)
+        if self._order_next != self.order or h != self._h_D:
+            change_D(D, self._order_next, h / self._h_D)
+            self.order = self._order_next
+            self._h_D = h
+        order = self.order
+        current_jac = False
+        while True:
+            y_predict = D[:order + 1].sum(axis=0)
+            psi = _GAMMA[1:order + 1] @ D[1:order + 1] / _ALPHA[order]
+            c = h / _ALPHA[order]
+            while True:
+                if self._g != c:
+                    solver.refactor(c)
+                    self._g = c
+                    self.n_lu += 1
+                converged, n_iter, y_new, d = self._newton(dyn, solver, y_predict, c, psi)
+                if converged or current_jac:
+                    break
+                self._jacobian(dyn, solver, y_predict)
+                current_jac = True
+            if not converged:
+                h = self._reject(D, h, 0.5, t, "Newton did not converge")
+                continue
+            safety = 0.9 * (2 * NEWTON_MAXITER + 1) / (2 * NEWTON_MAXITER + n_iter)
+            error_norm = self._rms(_ERROR_CONST[order] * d)
+            if error_norm > 1.0:
+                factor = max(MIN_FACTOR, safety * error_norm ** (-1.0 / (order + 1)))
+                h = self._reject(D, h, factor, t, f"error estimate {error_norm:.3g}× the tolerance")
+                continue
+            break
+        # accepted: D^{j+1} r_{n+1} = D^j r_{n+1} − D^j r_n (SciPy's update)
+        self.n_accepted += 1
+        self.n_equal_steps += 1
+        D[order + 2] = d - D[order + 1]
+        D[order + 1] = d
+        for i in reversed(range(order + 1)):
+            D[i] += D[i + 1]
+        self._h_next, self._order_next = h, order
+        if self.n_equal_steps >= order + 1:  # choose the order and step for the next step
+            e_m = self._rms(_ERROR_CONST[order - 1] * D[order]) if order > 1 else math.inf
+            e_p = self._rms(_ERROR_CONST[order + 1] * D[order + 2]) if order < MAX_ORDER else math.inf
+            with np.errstate(divide="ignore"):
+                factors = np.array([e_m, error_norm, e_p]) ** (-1.0 / np.arange(order, order + 3))
+            self._order_next = order + int(np.argmax(factors)) - 1
+            self._h_next = h * min(MAX_FACTOR, safety * float(np.max(factors)))
+            self.n_equal_steps = 0
+        return h
+
+    # ------------------------------------------------------------------ interface
+    def advance(self, dyn: Dynamics, pos: np.ndarray, t: float, dt_limit: float = math.inf) -> tuple[np.ndarray, float]:
+        if dyn.noise_variance_rate > 0.0:
+            raise ValueError("the BDF integrator cannot run with noise (noise.amplitude or noise.kT > 0): "
+                             "random kicks invalidate its multistep history; use method = \"rosenbrock\" or \"theta\"")
+        solver = self._linear(dyn)
+        if not self._continues(dyn, pos):
+            self._start(dyn, solver, pos)
+        elif self._rebuild:
+            assert self._J_pos is not None
+            solver.jacobian(dyn, self._J_pos.reshape(-1, 3))
+            if self._g is not None:
+                solver.refactor(self._g)
+            self._dyn = dyn
+        self._rebuild = False
+        D = self._D
+        assert D is not None
+        if self._tau < 0.0:  # the rest of a step that overshot the last dt_limit
+            rest = -self._tau
+            if dt_limit >= rest:
+                return self._out(D[0].reshape(-1, 3).copy(), (self._tau, 0.0), rest)
+            return self._out(None, (self._tau, self._tau + dt_limit), dt_limit)
+        h = self._step(dyn, solver, t)
+        if h <= dt_limit:
+            return self._out(D[0].reshape(-1, 3).copy(), (-h, 0.0), h)
+        return self._out(None, (-h, dt_limit - h), dt_limit)
+
+    def _out(self, new: np.ndarray | None, seg: tuple[float, float], h: float) -> tuple[np.ndarray, float]:
+        """Return a step covering ``seg`` (offsets from the internal time); ``new`` None: dense output."""
+        self._seg = seg
+        self._tau = seg[1]
+        if new is None:
+            y = self._dense(seg[1])
+            self._y_out = y
+            new = y.reshape(-1, 3).copy()
+        else:
+            self._y_out = None
+        self.last_dt = h
+        return new, h
+
+    def interpolate(self, dyn: Dynamics, theta: float) -> np.ndarray:
+        """Dense output: positions at t₀ + θh, 0 ≤ θ ≤ 1, inside the last returned step,
+        from the BDF polynomial of the step (degree = its order, no extra evaluation)."""
+        if self._D is None or self._seg == (0.0, 0.0):
+            raise RuntimeError("interpolate() needs an accepted step")
+        a, b = self._seg
+        return self._dense(a + float(theta) * (b - a)).reshape(-1, 3)
+
+    def get_state(self) -> dict:
+        """Counters and, once a history exists, everything a resume needs to continue bit
+        for bit: the differences D, the order, the steps, the positions and c of the
+        solver's Jacobian and LU (rebuilt by :meth:`set_state` at the next step)."""
+        state = super().get_state()
+        if self._D is not None:
+            state.update(D=self._D.copy(), order=self.order, order_next=self._order_next, h_D=self._h_D,
+                         h_next=self._h_next, n_equal_steps=self.n_equal_steps, J_pos=self._J_pos, g=self._g,
+                         B=self._B, tau=self._tau, seg=list(self._seg))
+        return state
+
+    def set_state(self, state: dict) -> None:
+        super().set_state(state)
+        self._dyn = None
+        self._rebuild = False
+        if "D" not in state:
+            self._D = None
+            return
+        self._D = np.array(state["D"], dtype=np.float64)
+        self.order = int(state["order"])
+        self._order_next = int(state["order_next"])
+        self._h_D = float(state["h_D"])
+        self._h_next = float(state["h_next"])
+        self.n_equal_steps = int(state["n_equal_steps"])
+        self._J_pos = np.array(state["J_pos"], dtype=np.float64).reshape(-1)
+        self._g = None if state["g"] is None else float(state["g"])
+        self._B = float(state["B"])
+        self._tau = float(state["tau"])
+        self._seg = (float(state["seg"][0]), float(state["seg"][1]))
+        self._y_out = self._dense(self._tau) if self._tau < 0.0 else None
+        self._rebuild = True

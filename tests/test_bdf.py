@@ -1,0 +1,258 @@
+"""The variable-order BDF/NDF integrator (``openmm_sedim.engine.bdf``): accuracy against an
+analytic limit and a tight independent reference, the Krylov path, bit-identical resume,
+dense output, history restarts and the configuration refusals."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import scipy.linalg as sla
+
+from openmm_sedim.app.cli import main
+from openmm_sedim.config.params import config_from_dict
+from openmm_sedim.engine.bdf import BDF
+from openmm_sedim.engine.integrators import RosenbrockW, make_integrator
+from openmm_sedim.engine.simulation import SedimentationSimulation
+from openmm_sedim.io.checkpoint import load_checkpoint, save_checkpoint
+from openmm_sedim.model.build import build_model
+from openmm_sedim.model.kernels import bending_matrix
+from openmm_sedim.model.modes import mode_amplitudes
+
+
+def rms(a, b):
+    return float(np.sqrt(np.mean((np.asarray(a) - np.asarray(b)) ** 2)))
+
+
+class _Chi:
+    """Time-triggered reporter: χ₂,z of filament 0 and the positions at every report time."""
+
+    def __init__(self, interval):
+        self.time_interval = interval
+        self.times, self.chi, self.positions = [], [], []
+
+    def report(self, simulation, state):
+        self.times.append(simulation.time)
+        self.chi.append(mode_amplitudes(simulation.positions, simulation.model.beads)[0, 2, 2])
+        self.positions.append(simulation.positions.copy())
+
+
+def _kicked(integrator, beads=31, filaments=1, field=1000.0, **model):
+    """The work–precision case (scripts/bench_work_precision.py): straight, field B, a seeded
+    1e-4 kick; ``filaments`` > 1 are stacked 60 b apart."""
+    d = {"model": {"beads": beads, "field": field, "filaments": filaments, **model},
+         "run": {"time": 1e4, "report_interval": 1e4}}
+    if filaments > 1:
+        d["initial"] = {"separation": 60.0}
+    sim = SedimentationSimulation(build_model(config_from_dict(d)), integrator=integrator)
+    sim.positions = sim.positions + 1e-4 * np.random.default_rng(1).standard_normal(sim.positions.shape)
+    return sim
+
+
+def _run(integrator, T, interval, **kw):
+    sim = _kicked(integrator, **kw)
+    rec = _Chi(interval)
+    sim.reporters.append(rec)
+    sim.report_now()
+    sim.run_until(T)
+    return sim, rec
+
+
+# ---------------------------------------------------------------------- (a) analytic limit
+def test_linear_chain_matches_the_matrix_exponential(simulation_factory):
+    """Free draining (H = I/γ₀, γ₀ = 1), no field, harmonic bending and bonds of stiffness
+    1e-9 (the smallest allowed order of magnitude: their force, ≤ 1e-9 × the strain, is far
+    below the tolerances): dr/dt = −K r with the constant bending matrix K, so
+    r(t) = expm(−K t) r₀ per coordinate.  The flow is contractive (K ⪰ 0): the error of each
+    step is damped by the later ones rather than amplified, so the global error stays of the
+    order of the local tolerance (measured 0.73 × at 1e-8 in 172 steps, 0.24 × at 1e-5 in 64);
+    the test asks for < 3 × tolerance at both and for an error that shrinks > 100× from
+    tolerance 1e-5 to 1e-8 (measured 330×; order ≥ 2 would give ≥ 1000^(2/3) = 100)."""
+    N, T = 31, 5.0
+    x0 = np.stack([np.arange(N) - N / 2, np.zeros(N), np.zeros(N)], axis=1)
+    x0 = x0 + 0.3 * np.random.default_rng(4).standard_normal(x0.shape)
+    exact = sla.expm(-bending_matrix(N) * T) @ x0
+    errs = {}
+    for tol in (1e-5, 1e-8):
+        integ = BDF(0.01, tol)
+        sim = simulation_factory(positions=x0, integrator_obj=integ, model=dict(field=0.0, bond_stiffness=1e-9),
+                                 hydrodynamics=dict(mobility="free"),
+                                 run=dict(time=T, report_interval=T, max_bond_strain=1e3))
+        np.testing.assert_allclose(sim.dynamics.velocity(x0), -bending_matrix(N) @ x0, rtol=0, atol=1e-8)
+        sim.run_until(T)
+        errs[tol] = (rms(sim.positions, exact), integ.n_accepted)
+    assert errs[1e-8][0] < 3e-8 and errs[1e-5][0] < 3e-5, errs
+    assert errs[1e-5][0] > 100 * errs[1e-8][0], errs
+    assert rms(x0, exact) > 0.1  # the flow moved the chain far more than either error
+
+
+# ---------------------------------------------------------------------- (b) one filament
+@pytest.fixture(scope="module")
+def one_filament_reference():
+    """χ₂,z every 10 to t = 300 (the transient's peak), ROS34PW2 at tolerance 1e-9 (1229 steps);
+    it differs from ROS34PW2 at 1e-8 by 1.0e-5, so its own error is ≈ 1e-6."""
+    return np.array(_run(RosenbrockW(0.01, 1e-9, scheme="ros34pw2"), 300.0, 10.0)[1].chi)
+
+
+def test_one_filament_transient_against_reference(one_filament_reference):
+    """B = 1000, kicked: the max χ₂,z error over the frames stays below 10 × tolerance (measured
+    6.4 × at 1e-5, 4.8 × at 1e-6), and at tolerance 1e-6 BDF is more accurate than ROS2 at 1e-5
+    (4.8e-6 against 2.7e-5) with under a third of its velocity evaluations (283 against 1136)."""
+    ref = one_filament_reference
+    out = {}
+    for tol in (1e-5, 1e-6):
+        integ = BDF(0.01, tol)
+        chi = np.array(_run(integ, 300.0, 10.0)[1].chi)
+        out[tol] = (float(np.max(np.abs(chi - ref))), integ.n_rhs)
+        assert out[tol][0] < 10 * tol, out
+    ros = RosenbrockW(0.01, 1e-5)
+    sim, rec = _run(ros, 300.0, 10.0)
+    ros_err = float(np.max(np.abs(np.array(rec.chi) - ref)))
+    assert out[1e-6][0] < ros_err, (out, ros_err)
+    assert out[1e-6][1] < 2 * ros.n_accepted / 3, (out, ros.n_accepted)
+
+
+# ---------------------------------------------------------------------- (c) several filaments
+def test_three_filaments_against_reference():
+    """3 × 31 beads, 60 b apart, B = 195, t = 0 → 100 at tolerance 1e-5, against ROS34PW2 at 1e-9:
+    RMS position error below the tolerance (measured 3.1e-6), and fewer LUs than steps (16 for 36)."""
+    ref = _run(RosenbrockW(0.01, 1e-9, scheme="ros34pw2"), 100.0, 100.0, filaments=3, field=195.0)[0].positions
+    integ = BDF(0.01, 1e-5)
+    sim = _run(integ, 100.0, 100.0, filaments=3, field=195.0)[0]
+    err = rms(sim.positions, ref)
+    assert err < 1e-5, err
+    assert integ.n_lu < integ.n_accepted  # the LU is kept over steps
+
+
+# ---------------------------------------------------------------------- (d) Krylov path
+def test_krylov_and_direct_agree_on_a_long_filament():
+    """300 beads, B = 1000, kicked, t = 0 → 0.5 at tolerance 1e-6 (17 steps): the Krylov solves
+    (RMS residual 0.1 × the Newton tolerance 1e-3 × tolerance = 1e-10 per solve) give the same
+    trajectory as the dense LU to 1e-9 RMS (measured 2.8e-11)."""
+    pos = {}
+    for solver in ("direct", "krylov"):
+        integ = BDF(0.01, 1e-6, linear_solver=solver)
+        sim = _kicked(integ, beads=300)
+        sim.run_until(0.5)
+        assert integ.solver.name == solver
+        pos[solver] = sim.positions
+    assert rms(pos["direct"], pos["krylov"]) < 1e-9, rms(pos["direct"], pos["krylov"])
+
+
+# ---------------------------------------------------------------------- (e) resume
+def test_state_round_trip_is_bit_identical(tmp_path):
+    """Run to t = 40 (B = 1000, kicked), checkpoint through save_checkpoint/load_checkpoint
+    (the arrays of the BDF history as npz entries), restore into a new simulation with a new
+    integrator, continue to t = 120: the positions equal an uninterrupted run's bit for bit."""
+    a = _kicked(BDF(0.01, 1e-5))
+    a.run_until(120.0)
+    b = _kicked(BDF(0.01, 1e-5))
+    b.run_until(40.0)
+    b.step(3)  # a state right after a full step, with the LU kept from an earlier one
+    st = b.capture_state()
+    assert st["integrator"]["order"] > 1 and isinstance(st["integrator"]["D"], np.ndarray)
+    p = str(tmp_path / "c.npz")
+    save_checkpoint(p, st, "x = 1\n")
+    back = load_checkpoint(p)
+    c = _kicked(BDF(0.01, 1e-5))
+    c.restore_state(back)
+    c.run_until(120.0)
+    assert c.integrator.n_restarts == 0
+    assert np.array_equal(a.positions, c.positions)
+    assert c.integrator.n_accepted == a.integrator.n_accepted
+
+
+def test_pieces_of_run_until_keep_the_history():
+    """run_until in 13 pieces (each end inside a step) takes the same internal steps as one call:
+    the same difference array bit for bit, and the end positions agree to round-off."""
+    one = _kicked(BDF(0.01, 1e-5))
+    one.run_until(100.0)
+    many = _kicked(BDF(0.01, 1e-5))
+    for t in np.linspace(0.0, 100.0, 14)[1:]:
+        many.run_until(float(t))
+    assert many.integrator.n_restarts == 1 and many.integrator.n_accepted == one.integrator.n_accepted
+    assert np.array_equal(many.integrator.get_state()["D"], one.integrator.get_state()["D"])
+    assert rms(many.positions, one.positions) < 1e-12
+
+
+# ---------------------------------------------------------------------- (f) dense output
+def test_dense_output_frames_against_reference(one_filament_reference):
+    """Frames every 10 come from the BDF polynomial inside steps that the report times do not
+    clip (the same steps as a run without reporters): at tolerance 1e-6 they agree with the
+    reference within 10 × tolerance, as the step ends do (max over the frames 4.8e-6)."""
+    integ = BDF(0.01, 1e-6)
+    sim, rec = _run(integ, 300.0, 10.0)
+    bare = _kicked(BDF(0.01, 1e-6))
+    bare.run_until(300.0)
+    assert sim.dense_output and len(rec.chi) == 31
+    assert integ.n_accepted == bare.integrator.n_accepted and np.array_equal(sim.positions, bare.positions)
+    assert rec.times == pytest.approx(list(np.arange(31) * 10.0), abs=1e-9)
+    err = float(np.max(np.abs(np.array(rec.chi) - one_filament_reference)))
+    assert err < 1e-5, err
+    theta = integ.interpolate(sim.dynamics, 1.0)
+    assert np.array_equal(theta, sim.positions)  # the end of the step is the step's, not an interpolation
+
+
+# ---------------------------------------------------------------------- (g) restarts
+def test_restart_on_new_positions_and_new_field():
+    """Positions set between run_until calls, or a new B, restart the history (order 1, step dt):
+    the continuation equals a fresh BDF started there, bit for bit."""
+    sim = _kicked(BDF(0.01, 1e-5))
+    sim.run_until(20.0)
+    assert sim.integrator.n_restarts == 1
+    sim.positions = sim.positions * 1.0 + 1e-3
+    start = sim.positions.copy()
+    sim.run_until(30.0)
+    assert sim.integrator.n_restarts == 2
+    fresh = _kicked(BDF(0.01, 1e-5))
+    fresh.positions, fresh.time = start, 20.0
+    fresh.run_until(30.0)
+    assert np.array_equal(sim.positions, fresh.positions)
+    sim.set_field(500.0)
+    before = sim.positions.copy()
+    sim.run_until(40.0)
+    assert sim.integrator.n_restarts == 3
+    fresh = _kicked(BDF(0.01, 1e-5))
+    fresh.set_field(500.0)
+    fresh.positions, fresh.time = before, 30.0
+    fresh.run_until(40.0)
+    assert np.array_equal(sim.positions, fresh.positions)
+
+
+def test_dt_min_stops_the_run():
+    from openmm_sedim.errors import BlowUpError
+
+    sim = _kicked(BDF(10.0, 1e-9, dt_min=1.0))
+    with pytest.raises(BlowUpError) as e:
+        sim.run_until(50.0)
+    assert e.value.cause == "dt_min"
+
+
+# ---------------------------------------------------------------------- (h) configuration
+def test_config_builds_bdf():
+    cfg = config_from_dict({"integrator": {"method": "bdf", "tolerance": 1e-5, "dt": 0.02, "dt_min": 1e-6, "dt_max": 50.0}})
+    integ = make_integrator(cfg.integrator)
+    assert isinstance(integ, BDF) and integ.name == "bdf"
+    assert (integ.tolerance, integ.dt, integ.dt_min, integ.dt_max) == (1e-5, 0.02, 1e-6, 50.0)
+
+
+@pytest.mark.parametrize("settings,keys", [
+    (["integrator.scheme=\"ros34pw2\""], ("integrator.scheme", "integrator.method")),
+    (["noise.amplitude=1e-4"], ("noise.amplitude", "integrator.method")),
+    (["noise.kT=0.01"], ("noise.kT", "integrator.method")),
+])
+def test_bdf_refusals_exit_2_naming_both_keys(capsys, tmp_path, settings, keys):
+    argv = ["run", "--out", str(tmp_path / "o"), "--set", "integrator.method=\"bdf\"", "--no-progress", "--no-plot"]
+    for s in settings:
+        argv += ["--set", s]
+    code = main(argv)
+    err = capsys.readouterr().err
+    assert code == 2 and all(k in err for k in keys) and "Traceback" not in err, err
+    assert not (tmp_path / "o").exists()
+
+
+def test_noise_is_refused_through_the_api(simulation_factory):
+    sim = simulation_factory(integrator_obj=BDF(), noise=dict(amplitude=1e-4))
+    with pytest.raises(ValueError, match="noise"):
+        sim.run_until(0.5)
