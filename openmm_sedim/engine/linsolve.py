@@ -53,6 +53,9 @@ GMRES_RESTART = 40
 GMRES_MAX_ITER = 400
 
 
+_getrs = sla.get_lapack_funcs("getrs", dtype=np.float64)
+
+
 class LinearSolveError(RuntimeError):
     """The iterative solve did not reach its tolerance within :data:`GMRES_MAX_ITER` iterations."""
 
@@ -87,6 +90,7 @@ class DirectSolver:
         """Form the blocks H_kk K_k at ``pos`` (kept for later :meth:`refactor` calls)."""
         self.n_jacobian += 1
         self._idx = _flexible_index(dyn)
+        self._all_flexible = len(self._idx) == dyn.model.n_beads
         self._HK = None
         if dyn.flexible:
             H, K = dyn.flexible_blocks(pos)
@@ -108,9 +112,17 @@ class DirectSolver:
         self.n_solve += 1
         out = np.array(rhs, dtype=np.float64, copy=True)
         if self._lu is not None:
-            m, n3 = self._lu[0].shape[0], self._lu[0].shape[1]
-            b = rhs[self._idx].reshape(m, n3, 1)
-            out[self._idx] = sla.lu_solve(self._lu, b, check_finite=False).reshape(-1, 3)
+            lu, piv = self._lu
+            # LAPACK getrs per block, as scipy.linalg.lu_solve calls it, without its per-call batch wrapper
+            if self._all_flexible:
+                b = out.reshape(lu.shape[0], lu.shape[1])
+                for k in range(len(lu)):
+                    b[k] = _getrs(lu[k], piv[k], b[k])[0]
+            else:
+                b = rhs[self._idx].reshape(lu.shape[0], lu.shape[1])
+                for k in range(len(lu)):
+                    b[k] = _getrs(lu[k], piv[k], b[k])[0]
+                out[self._idx] = b.reshape(-1, 3)
         return out
 
 
