@@ -97,8 +97,8 @@ def one_filament_reference():
 
 def test_one_filament_transient_against_reference(one_filament_reference):
     """B = 1000, kicked: the max χ₂,z error over the frames stays below 10 × tolerance (measured
-    6.4 × at 1e-5, 4.8 × at 1e-6), and at tolerance 1e-6 BDF is more accurate than ROS2 at 1e-5
-    (4.8e-6 against 2.7e-5) with under a third of its velocity evaluations (283 against 1136)."""
+    6.6 × at 1e-5, 5.0 × at 1e-6), and at tolerance 1e-6 BDF is more accurate than ROS2 at 1e-5
+    (5.0e-6 against 2.7e-5) with under a third of its velocity evaluations (221 against 1136)."""
     ref = one_filament_reference
     out = {}
     for tol in (1e-5, 1e-6):
@@ -116,7 +116,7 @@ def test_one_filament_transient_against_reference(one_filament_reference):
 # ---------------------------------------------------------------------- (c) several filaments
 def test_three_filaments_against_reference():
     """3 × 31 beads, 60 b apart, B = 195, t = 0 → 100 at tolerance 1e-5, against ROS34PW2 at 1e-9:
-    RMS position error below the tolerance (measured 3.1e-6), and fewer LUs than steps (16 for 36)."""
+    RMS position error below the tolerance (measured 4.9e-6), and fewer LUs than steps (17 for 35)."""
     ref = _run(RosenbrockW(0.01, 1e-9, scheme="ros34pw2"), 100.0, 100.0, filaments=3, field=195.0)[0].positions
     integ = BDF(0.01, 1e-5)
     sim = _run(integ, 100.0, 100.0, filaments=3, field=195.0)[0]
@@ -141,26 +141,35 @@ def test_krylov_and_direct_agree_on_a_long_filament():
 
 
 # ---------------------------------------------------------------------- (e) resume
-def test_state_round_trip_is_bit_identical(tmp_path):
-    """Run to t = 40 (B = 1000, kicked), checkpoint through save_checkpoint/load_checkpoint
-    (the arrays of the BDF history as npz entries), restore into a new simulation with a new
-    integrator, continue to t = 120: the positions equal an uninterrupted run's bit for bit."""
+@pytest.mark.parametrize("t_cut", [40.0, 1400.0])
+def test_state_round_trip_is_bit_identical(tmp_path, t_cut):
+    """Run to t_cut (B = 1000, kicked), checkpoint through save_checkpoint/load_checkpoint (the
+    arrays of the BDF history as npz entries), restore into a new simulation with a new
+    integrator, continue for 200: the positions equal an uninterrupted run's bit for bit.  At
+    t = 40 the steps form fresh Jacobians (the transient); at t = 1400 they keep the one of the
+    checkpoint, so the factors rebuilt from its stored positions and c are the ones used."""
+    T = t_cut + 200.0
     a = _kicked(BDF(0.01, 1e-5))
-    a.run_until(120.0)
+    a.run_until(T)
     b = _kicked(BDF(0.01, 1e-5))
-    b.run_until(40.0)
-    b.step(3)  # a state right after a full step, with the LU kept from an earlier one
+    b.run_until(t_cut)
+    b.step(2)  # a state right after a full step
     st = b.capture_state()
     assert st["integrator"]["order"] > 1 and isinstance(st["integrator"]["D"], np.ndarray)
+    assert (st["integrator"]["fresh_left"] > 0) == (t_cut < 1000.0)
     p = str(tmp_path / "c.npz")
     save_checkpoint(p, st, "x = 1\n")
     back = load_checkpoint(p)
     c = _kicked(BDF(0.01, 1e-5))
     c.restore_state(back)
-    c.run_until(120.0)
+    n_jac = b.integrator.n_jacobian
+    c.run_until(T)
     assert c.integrator.n_restarts == 0
     assert np.array_equal(a.positions, c.positions)
     assert c.integrator.n_accepted == a.integrator.n_accepted
+    if t_cut > 1000.0:
+        b.run_until(T)
+        assert b.integrator.n_jacobian == n_jac  # the checkpoint's Jacobian served to the end
 
 
 def test_pieces_of_run_until_keep_the_history():
@@ -180,7 +189,7 @@ def test_pieces_of_run_until_keep_the_history():
 def test_dense_output_frames_against_reference(one_filament_reference):
     """Frames every 10 come from the BDF polynomial inside steps that the report times do not
     clip (the same steps as a run without reporters): at tolerance 1e-6 they agree with the
-    reference within 10 × tolerance, as the step ends do (max over the frames 4.8e-6)."""
+    reference within 10 × tolerance, as the step ends do (max over the frames 5.0e-6)."""
     integ = BDF(0.01, 1e-6)
     sim, rec = _run(integ, 300.0, 10.0)
     bare = _kicked(BDF(0.01, 1e-6))
@@ -256,3 +265,51 @@ def test_noise_is_refused_through_the_api(simulation_factory):
     sim = simulation_factory(integrator_obj=BDF(), noise=dict(amplitude=1e-4))
     with pytest.raises(ValueError, match="noise"):
         sim.run_until(0.5)
+
+
+def test_kill9_then_resume_is_bit_identical(tmp_path):
+    """The CLI path: a bdf run killed (SIGKILL) after a periodic checkpoint and resumed with
+    ``run --resume`` writes the same frames and the same final checkpoint, bit for bit, as an
+    uninterrupted run (the history D, the Jacobian's positions and c travel in checkpoint.npz)."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    import h5py
+    import tomli_w
+
+    d = {"model": {"field": 1000.0}, "integrator": {"method": "bdf", "tolerance": 1e-5},
+         "run": {"time": 2000.0, "report_interval": 0.5, "checkpoint_interval": 20}}
+    cfg = tmp_path / "bdf.toml"
+    cfg.write_text(tomli_w.dumps(d))
+    env = dict(os.environ, OMP_NUM_THREADS="1", NUMBA_NUM_THREADS="1", PYTHONWARNINGS="ignore")
+
+    def run(*args):
+        return [sys.executable, "-m", "openmm_sedim", "run", *args, "--no-progress", "--no-plot"]
+
+    killed, ref = str(tmp_path / "killed"), str(tmp_path / "ref")
+    proc = subprocess.Popen(run(str(cfg), "--out", killed), env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    t0 = time.monotonic()
+    while not os.path.exists(os.path.join(killed, "checkpoint.npz")):
+        assert proc.poll() is None and time.monotonic() - t0 < 60, "no checkpoint before the run ended"
+        time.sleep(0.01)
+    time.sleep(0.3)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL, "the run finished before it was killed"
+    ck = load_checkpoint(os.path.join(killed, "checkpoint.npz"))
+    assert ck["reason"] == "periodic" and ck["time"] < 2000.0 and "D" in ck["integrator"]
+    res = subprocess.run(run("--resume", killed), env=env, capture_output=True, text=True)
+    assert res.returncode == 0 and "resuming" in res.stderr, res.stderr
+    assert subprocess.run(run(str(cfg), "--out", ref), env=env, capture_output=True).returncode == 0
+    frames = []
+    for out in (killed, ref):
+        with h5py.File(os.path.join(out, "trajectory.h5md"), "r") as f:
+            g = f["particles/all/position"]
+            frames.append((g["time"][:], g["value"][:]))
+    assert len(frames[0][0]) == len(frames[1][0]) == 4001
+    assert np.array_equal(frames[0][0], frames[1][0]) and np.array_equal(frames[0][1], frames[1][1])
+    ka, kb = (load_checkpoint(os.path.join(o, "checkpoint.npz")) for o in (killed, ref))
+    assert np.array_equal(ka["positions"], kb["positions"]) and ka["step"] == kb["step"]

@@ -14,9 +14,10 @@ order k predicts r⁽⁰⁾ = Σ_{j≤k} D[j] and solves
 by modified Newton with the matrix I + c H_kk K_k of the package's approximate
 Jacobian W = −H_kk K_k (block-diagonal over filaments: the same matrix and the same
 solver, :mod:`openmm_sedim.engine.linsolve`, as :class:`RosenbrockW`).  The LU is
-refactored only when c changes; the Jacobian is recomputed only when Newton fails
-to converge with one formed in an earlier step.  A multistep method keeps the
-Jacobian and the factors over many steps, which a Rosenbrock method cannot.
+refactored only when c changes; the Jacobian is recomputed when Newton fails to
+converge with one formed in an earlier step, and (see below) at the start of the
+steps right after such a failure.  A multistep method keeps the Jacobian and the
+factors over many steps, which a Rosenbrock method cannot.
 
 Differences from SciPy:
 
@@ -25,6 +26,16 @@ Differences from SciPy:
   the Newton tolerance is SciPy's with rtol = ``tolerance``;
 * the first step (and the first step after a restart) is ``dt``;
 * a step rejected for its error refactors at the new c (SciPy keeps the stale LU);
+* after a kept Jacobian failed, the next 1 step forms a fresh one at its start
+  (at the predictor) instead of trying the kept one first; each time the kept one
+  fails again right after such a run, the run doubles (up to :data:`FRESH_MAX`), and
+  it ends when a kept one converges.  While the shape changes, a one-step-old W
+  makes Newton diverge (c k_b × the bonds' rotation couples the stiff bonds into the
+  soft modes: measured contraction 0.3–1.5 against 0.003–0.1 with a fresh W, one
+  filament, B = 1000), so SciPy's rule spends two velocity evaluations and an LU on
+  a failed attempt in most steps of a transient; this rule saves ~30 % of the
+  evaluations there (one filament, tolerance 3e-5: 343 → 242) and changes nothing
+  where the kept Jacobian converges;
 * the order and step change decided after a step is applied at the start of the
   next one, so that :meth:`BDF.interpolate` and :meth:`BDF.get_state` see the
   polynomial of the step just taken;
@@ -56,6 +67,8 @@ MAX_ORDER = 5
 NEWTON_MAXITER = 4
 MIN_FACTOR = 0.2
 MAX_FACTOR = 10.0
+#: Longest run of steps that form a fresh Jacobian at their start after kept ones failed.
+FRESH_MAX = 8
 #: The Krylov solves of a Newton iteration stop at an RMS residual of
 #: KRYLOV_NEWTON × the Newton tolerance × ``tolerance`` [b].
 KRYLOV_NEWTON = 0.1
@@ -122,6 +135,8 @@ class BDF(_LinearlyImplicit):
         self._h_next = 0.0  # step decided after the last accepted step
         self._order_next = 1
         self.n_equal_steps = 0
+        self._fresh_left = 0  # steps still to start with a fresh Jacobian
+        self._fresh_window = 0  # length of the last such run (0: the kept Jacobian last converged)
         self._J_pos: np.ndarray | None = None  # positions of the solver's Jacobian
         self._g: float | None = None  # c of the solver's LU (None: not factored)
         self._rebuild = False  # set_state: rebuild the factors at (J_pos, g) at the next advance
@@ -165,6 +180,7 @@ class BDF(_LinearlyImplicit):
         self.order = self._order_next = 1
         self._h_D = self._h_next = h
         self.n_equal_steps = 0
+        self._fresh_left = self._fresh_window = 0
         self._tau = 0.0
         self._seg = (0.0, 0.0)
         self._y_out = None
@@ -238,10 +254,15 @@ class BDF(_LinearlyImplicit):
             self._h_D = h
         order = self.order
         current_jac = False
+        stale_failed = False
+        proactive = self._fresh_left > 0
         while True:
             y_predict = D[:order + 1].sum(axis=0)
             psi = _GAMMA[1:order + 1] @ D[1:order + 1] / _ALPHA[order]
             c = h / _ALPHA[order]
+            if proactive and not current_jac:  # a kept Jacobian failed lately: form one now
+                self._jacobian(dyn, solver, y_predict)
+                current_jac = True
             while True:
                 if self._g != c:
                     solver.refactor(c)
@@ -250,6 +271,7 @@ class BDF(_LinearlyImplicit):
                 converged, n_iter, y_new, d = self._newton(dyn, solver, y_predict, c, psi)
                 if converged or current_jac:
                     break
+                stale_failed = True
                 self._jacobian(dyn, solver, y_predict)
                 current_jac = True
             if not converged:
@@ -264,6 +286,13 @@ class BDF(_LinearlyImplicit):
             break
         # accepted: D^{j+1} r_{n+1} = D^j r_{n+1} − D^j r_n (SciPy's update)
         self.n_accepted += 1
+        if proactive:
+            self._fresh_left -= 1
+        elif stale_failed:  # a kept Jacobian failed: form fresh ones for 1, 2, 4, … steps while that repeats
+            self._fresh_window = min(FRESH_MAX, 2 * self._fresh_window) if self._fresh_window else 1
+            self._fresh_left = self._fresh_window
+        else:
+            self._fresh_window = 0
         self.n_equal_steps += 1
         D[order + 2] = d - D[order + 1]
         D[order + 1] = d
@@ -335,7 +364,8 @@ class BDF(_LinearlyImplicit):
         state = super().get_state()
         if self._D is not None:
             state.update(D=self._D.copy(), order=self.order, order_next=self._order_next, h_D=self._h_D,
-                         h_next=self._h_next, n_equal_steps=self.n_equal_steps, J_pos=self._J_pos, g=self._g,
+                         h_next=self._h_next, n_equal_steps=self.n_equal_steps, fresh_left=self._fresh_left,
+                         fresh_window=self._fresh_window, J_pos=self._J_pos, g=self._g,
                          B=self._B, tau=self._tau, seg=list(self._seg))
         return state
 
@@ -352,6 +382,8 @@ class BDF(_LinearlyImplicit):
         self._h_D = float(state["h_D"])
         self._h_next = float(state["h_next"])
         self.n_equal_steps = int(state["n_equal_steps"])
+        self._fresh_left = int(state["fresh_left"])
+        self._fresh_window = int(state["fresh_window"])
         self._J_pos = np.array(state["J_pos"], dtype=np.float64).reshape(-1)
         self._g = None if state["g"] is None else float(state["g"])
         self._B = float(state["B"])
