@@ -125,6 +125,32 @@ def test_continuation_follows_a_fold_of_cycles_and_locates_it():
     assert br.orbits[0].stable and not br.orbits[-1].stable
 
 
+def test_arclength_corrector_keeps_the_phase_conditions_of_the_reference_and_converges_quadratically():
+    """A pseudo-arclength corrector from orbits at μ = 0.10, 0.12 (secant predictor 0.4 ahead): B is an
+    unknown, and the time-phase direction v(x_ref; B) of the reference turns with B (ȧ = a(μ − μ_ref) on
+    the reference).  The phase conditions are those of the reference at its own μ (so the converged orbit
+    satisfies them exactly there), and Newton converges quadratically: ≤ 3 iterations to 1e-11.  (With the
+    direction recomputed at every iterate's B, the condition was missing from the Jacobian: 5
+    iterations here, and a stall of the N = 31 family past B = 3979.)"""
+    P = _toy_problem()
+    n = P.size
+
+    def z(mu):
+        x, T, phi = exact_orbit(mu)
+        o = P.solve(P.pack(x, T, phi, exact_drift(mu, x)), mu, tol=1e-11)
+        return np.concatenate([P.pack(o.positions, o.period, o.rotation, o.drift), [mu]])
+
+    za, zb = z(0.10), z(0.12)
+    t = (zb - za) / np.linalg.norm(zb - za)
+    zp = zb + 0.4 * t
+    o, res = P.solve_extended(zp, zb[:n], t, float(t @ zp), tol=1e-11, ref_B=0.12, monotone=True)
+    assert res.converged and res.iterations <= 3 and o.B > 0.25
+    u = P.pack(o.positions, o.period, o.rotation, o.drift)
+    assert np.max(np.abs(P.residual(u, o.B, zb[:n], ref_B=0.12))) <= 1e-11
+    s_ = o.positions[1] - o.positions[0]
+    assert math.hypot(math.hypot(s_[0], s_[1]) - RHO0, s_[2]) == pytest.approx(math.sqrt(o.B), rel=1e-9)
+
+
 def test_orbit_from_a_run_state_off_the_orbit():
     """A state off the toy's orbit (radius 0.5√μ): the run's signal s_z(t) settles to period 2π; the orbit
     found from the run's last state is the known one (T, φ, radius √μ)."""

@@ -52,6 +52,26 @@ def test_newton_solves_a_small_system_quadratically():
     assert res.x == pytest.approx([math.sqrt(2.0)] * 2, abs=1e-14)
 
 
+def test_monotone_newton_stops_at_the_first_step_that_raises_the_residual():
+    """Newton on arctan from x₀ = 2 overshoots (|x| grows: 2 → −3.54 → 13.95 …): a continuation corrector
+    (``monotone``) gives up after that first step, at x₀ (one residual evaluation of the step, no wandering);
+    from x₀ = 0.5, inside the basin, it converges as usual."""
+    calls = []
+
+    def fun(x):
+        calls.append(float(x[0]))
+        return np.arctan(x)
+
+    def jac(x):
+        return np.array([[1.0 / (1.0 + x[0] ** 2)]])
+
+    res = newton(fun, jac, [2.0], tol=1e-12, maxiter=20, halvings=0, monotone=True)
+    assert not res.converged and res.x == pytest.approx([2.0]) and res.iterations == 1
+    assert len(calls) == 2 and calls[1] == pytest.approx(2.0 - 5.0 * math.atan(2.0))
+    res = newton(fun, jac, [0.5], tol=1e-12, maxiter=20, halvings=0, monotone=True)
+    assert res.converged and abs(res.x[0]) <= 1e-12
+
+
 def test_jacobian_and_parameter_derivative_match_differences_of_the_residual():
     P = RelativeEquilibriumProblem(beads=7)
     rng = np.random.default_rng(3)

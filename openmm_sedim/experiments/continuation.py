@@ -65,7 +65,7 @@ class NewtonResult:
 
 
 def newton(fun, jac, x0, tol: float, maxiter: int = 20, halvings: int = 6, J0=None,
-           chord_iterations: int = 12, project=None, lu0=None) -> NewtonResult:
+           chord_iterations: int = 12, project=None, lu0=None, monotone: bool = False) -> NewtonResult:
     """Newton's method; converged when ‖fun‖∞ ≤ tol.
 
     With ``J0`` (a Jacobian near x0, e.g. at the previous point of a branch) the
@@ -81,7 +81,10 @@ def newton(fun, jac, x0, tol: float, maxiter: int = 20, halvings: int = 6, J0=No
     (:class:`numpy.linalg.LinAlgError` or :class:`~openmm_sedim.engine.linsolve.LinearSolveError`)
     ends the iteration unconverged.  ``lu0``: the LU
     factors (:func:`scipy.linalg.lu_factor`) of such a J0, already computed.  ``maxiter = 0``:
-    chord iterations only.
+    chord iterations only.  ``monotone``: every full-Newton step (after halvings) must lower the residual,
+    else the iteration ends unconverged at once — for the corrector of a continuation, whose predictor
+    may lie outside Newton's basin: a step that raises the residual there leads Newton far away (at
+    shooting, to states whose integration alone takes minutes), and the caller shortens the step instead.
     """
     from scipy.linalg import lu_factor, lu_solve
 
@@ -116,15 +119,19 @@ def newton(fun, jac, x0, tol: float, maxiter: int = 20, halvings: int = 6, J0=No
         full = P(x + dx)
         Rf = fun(full)
         best = (full, Rf, float(np.max(np.abs(Rf))))
+        growth = 1.0 if monotone else 100.0
         step = 1.0
-        for _ in range(halvings + 1):  # the full step unless it raises the residual 100-fold
+        for _ in range(halvings + 1):  # the full step unless it raises the residual 100-fold (monotone: at all)
             xt = full if step == 1.0 else P(x + step * dx)
             Rt = Rf if step == 1.0 else fun(xt)
             rt = float(np.max(np.abs(Rt)))
-            if rt < 100.0 * res:
+            if rt < growth * res:
                 best = (xt, Rt, rt)
                 break
             step *= 0.5
+        else:
+            if monotone:
+                return NewtonResult(x, res, its, False)
         x, R, res = best
     return NewtonResult(x, res, its, False)
 

@@ -235,7 +235,9 @@ class RelativePeriodicOrbitProblem:
 
     # ------------------------------------------------------------------ the equations
     def _reference(self, ref: np.ndarray, B: float):
-        """(x_ref centred, ẑ × x_ref / ‖·‖, time-phase direction / ‖·‖, frame velocity) of a reference u."""
+        """(x_ref centred, ẑ × x_ref / ‖·‖, time-phase direction / ‖·‖, frame velocity) of a reference u
+        at field B (the time-phase direction is the velocity v(x_ref; B), so it depends on B: with B an
+        unknown the reference B must stay fixed, see :meth:`solve_extended`)."""
         key = (float(B), ref.tobytes())
         if self._ref_cache[0] != key:
             x, T, _, d = self.unpack(ref)
@@ -258,22 +260,25 @@ class RelativePeriodicOrbitProblem:
     def _phase(self, x: np.ndarray, xr: np.ndarray, rot: np.ndarray, tdir: np.ndarray) -> np.ndarray:
         return np.concatenate([x.mean(axis=0), [rot @ x.reshape(-1), tdir @ (x - xr).reshape(-1)]])
 
-    def residual(self, u: np.ndarray, B: float, ref: np.ndarray, end: np.ndarray | None = None) -> np.ndarray:
-        """Φ_T(x) − R_φ x − Δ (3N), then the five phase conditions ([b]).  ``end``: Φ_T(x) if known."""
+    def residual(self, u: np.ndarray, B: float, ref: np.ndarray, end: np.ndarray | None = None,
+                 ref_B: float | None = None) -> np.ndarray:
+        """Φ_T(x) − R_φ x − Δ (3N), then the five phase conditions ([b]).  ``end``: Φ_T(x) if known;
+        ``ref_B``: the field of the reference's phase conditions (default B)."""
         x, T, phi, d = self.unpack(u)
-        xr, rot, tdir, c = self._reference(ref, B)
+        xr, rot, tdir, c = self._reference(ref, B if ref_B is None else ref_B)
         if end is None:
             end = self.flow(x, T, B, c)
         F = end - x @ rotation_z(phi).T - d
         return np.concatenate([F.reshape(-1), self._phase(x, xr, rot, tdir)])
 
-    def linearization(self, u: np.ndarray, B: float, ref: np.ndarray, end: np.ndarray, with_B: bool = False):
+    def linearization(self, u: np.ndarray, B: float, ref: np.ndarray, end: np.ndarray, with_B: bool = False,
+                      ref_B: float | None = None):
         """(apply, P) for Newton–Krylov: apply(δu) = J δu (δu of length n, or n + 1 with δB when
         ``with_B``) by a forward difference of the flow, P the dense Jacobian without the
-        monodromy term (the preconditioner, (n, n))."""
+        monodromy term (the preconditioner, (n, n)); ``ref_B`` as in :meth:`residual`."""
         N, n = self.beads, 3 * self.beads
         x, T, phi, d = self.unpack(u)
-        xr, rot, tdir, c = self._reference(ref, B)
+        xr, rot, tdir, c = self._reference(ref, B if ref_B is None else ref_B)
         R = rotation_z(phi)
         vT = self.velocity(end, B).reshape(-1)
         dphi = -_cross_z(x @ R.T).reshape(-1)
@@ -341,34 +346,43 @@ class RelativePeriodicOrbitProblem:
         return self.orbit(res.x, B, res.residual, res.iterations)
 
     def solve_extended(self, z0: np.ndarray, ref: np.ndarray, row: np.ndarray, rhs: float, tol: float = TOLERANCE,
-                       maxiter: int = 12):
+                       maxiter: int = 12, ref_B: float | None = None, monotone: bool = False):
         """Newton–Krylov on z = (u, B): the shooting equations plus rowᵀz = rhs (an amplitude or
-        pseudo-arclength condition).  Returns (orbit, NewtonResult) — the result unconverged on failure."""
+        pseudo-arclength condition).  Returns (orbit, NewtonResult) — the result unconverged on failure.
+
+        The phase conditions are those of ``ref`` at the fixed field ``ref_B`` (default the B of z0):
+        the time-phase direction v(x_ref; B) varies with B, and a condition that moved with the
+        unknown B would be missing from the Jacobian (Newton then converges only linearly and
+        stalls where the phase conditions are sensitive to B).  ``monotone``: see
+        :func:`~openmm_sedim.experiments.continuation.newton` (no step halving then).
+        """
         from scipy.linalg import lu_factor, lu_solve
 
         n = self.size
         cache: dict = {}
+        B_ref = float(z0[n]) if ref_B is None else float(ref_B)
+        frame = self._reference(ref, B_ref)[3]
 
         def ends(z):
             if not np.array_equal(cache.get("z"), z):
                 x, T, _, _ = self.unpack(z[:n])
-                cache["z"], cache["end"] = z.copy(), self.flow(x, T, float(z[n]), self._reference(ref, float(z[n]))[3])
+                cache["z"], cache["end"] = z.copy(), self.flow(x, T, float(z[n]), frame)
             return cache["end"]
 
         def fun(z):
             try:
-                return np.concatenate([self.residual(z[:n], float(z[n]), ref, ends(z)), [float(row @ z) - rhs]])
+                return np.concatenate([self.residual(z[:n], float(z[n]), ref, ends(z), B_ref), [float(row @ z) - rhs]])
             except (BlowUpError, RuntimeError):  # a wild Newton step: the step is halved
                 return np.full(n + 1, np.nan)
 
         def jac(z):
             u, B = z[:n], float(z[n])
             end = ends(z)
-            apply, P = self.linearization(u, B, ref, end, with_B=True)
+            apply, P = self.linearization(u, B, ref, end, with_B=True, ref_B=B_ref)
             x, T, _, _ = self.unpack(u)
             dB = 1e-6 * max(abs(B), 1.0)
             GB = np.zeros(n)
-            GB[:3 * self.beads] = ((self.flow(x, T, B + dB, self._reference(ref, B)[3]) - end) / dB).reshape(-1)
+            GB[:3 * self.beads] = ((self.flow(x, T, B + dB, frame) - end) / dB).reshape(-1)
             Pz = np.zeros((n + 1, n + 1))
             Pz[:n, :n], Pz[:n, n], Pz[n] = P, GB, row
             lu = lu_factor(Pz)
@@ -381,7 +395,8 @@ class RelativePeriodicOrbitProblem:
 
             return solve
 
-        res = newton(fun, jac, np.asarray(z0, dtype=np.float64), tol, maxiter)
+        res = newton(fun, jac, np.asarray(z0, dtype=np.float64), tol, maxiter, halvings=0 if monotone else 6,
+                     monotone=monotone)
         return self.orbit(res.x[:n], float(res.x[n]), res.residual, res.iterations), res
 
     # ------------------------------------------------------------------ stability
@@ -608,6 +623,10 @@ def hopf_orbit(problem: RelativePeriodicOrbitProblem, re_problem: RelativeEquili
     return orbit
 
 
+#: Newton iterations of a continuation corrector before the step is halved (a good predictor needs 2–4).
+CORRECTOR_ITERATIONS = 8
+
+
 def _crossing_kind(mu: complex, turned: bool) -> str:
     """fold (μ = +1 and B turns), branch_point (μ = +1, B goes on: a symmetry-breaking pitchfork of
     orbits), period_doubling (μ = −1) or torus (complex pair)."""
@@ -625,14 +644,19 @@ def _unstable_count(orbit) -> int:
 
 def continue_orbits(problem: RelativePeriodicOrbitProblem, first: RelativePeriodicOrbit, second: RelativePeriodicOrbit,
                     B_max: float, B_min: float = 0.0, name: str = "orbits", dB_max: float = 250.0, max_steps: int = 60,
-                    B_scale: float = 100.0, b_tol: float = 1e-6, log=None, k: int = 4) -> OrbitBranch:
+                    B_scale: float = 100.0, b_tol: float = 1e-6, log=None, k: int = 4,
+                    corrector_iterations: int = CORRECTOR_ITERATIONS, h_min: float = 1e-4) -> OrbitBranch:
     """Pseudo-arclength continuation of an orbit family from two converged orbits (secant predictor).
 
     Each step: predictor z + h·t (t the unit secant in the scaled variables of :func:`_scales`),
-    corrector :meth:`RelativePeriodicOrbitProblem.solve_extended` with tᵀ(z − z_pred) = 0, then
-    the Floquet multipliers.  The step grows ×1.5 after ≤ 3 Newton iterations and halves
-    after a failure; |ΔB| per step ≤ ``dB_max``; the orbit past ``B_max`` is replaced by the one
-    at B = ``B_max`` (fixed-B corrector).  A change in the number of multipliers
+    corrector :meth:`RelativePeriodicOrbitProblem.solve_extended` with tᵀ(z − z_pred) = 0 (phase
+    conditions of the last orbit at its own B), then the Floquet multipliers.  The corrector fails
+    after ``corrector_iterations`` Newton iterations or at the first step that does not lower the
+    residual (``monotone``: the predictor lies outside Newton's basin; going on would lead the
+    iterates far away — past B = 3979 on N = 31, to B < 0 and T = 12000, where one integration
+    takes half a minute); the step then halves, and the family ends with a clear reason when it
+    falls below ``h_min``.  The step grows ×1.5 after ≤ 3 Newton iterations; |ΔB| per step ≤ ``dB_max``; the orbit past ``B_max`` is replaced by the one
+    at B = ``B_max`` (fixed-B corrector from the secant between the last two).  A change in the number of multipliers
     outside the unit circle is located by Brent's method on |μ_k| − 1 along the secant
     between the two orbits (relative tolerance ``b_tol`` in B; the multipliers themselves
     are accurate to ~10⁻⁶, which bounds the location), kind from the crossing multiplier:
@@ -658,11 +682,13 @@ def continue_orbits(problem: RelativePeriodicOrbitProblem, first: RelativePeriod
         zp = zb + h * t * S
         row = t / S
         u_ref = zb[:n]
-        orbit, res = problem.solve_extended(zp, u_ref, row, float(row @ zp))
+        orbit, res = problem.solve_extended(zp, u_ref, row, float(row @ zp), maxiter=corrector_iterations,
+                                            ref_B=b.B, monotone=True)
         if not res.converged:
             h *= 0.5
-            log(f"{name}: corrector failed at h = {2 * h:.3g} (residual {res.residual:.3g}); halving")
-            if h < 1e-4:
+            log(f"{name}: corrector failed at h = {2 * h:.3g} from B = {zp[n]:.6g} (residual {res.residual:.3g} "
+                f"after {res.iterations} iterations); halving")
+            if h < h_min:
                 br.end = f"step too small at B = {b.B:g}"
                 break
             continue
@@ -679,7 +705,7 @@ def continue_orbits(problem: RelativePeriodicOrbitProblem, first: RelativePeriod
 
             def solve_at(sv):
                 zz = zb + sv * line
-                o, rr = problem.solve_extended(zz, u_ref, rrow, float(rrow @ zz))
+                o, rr = problem.solve_extended(zz, u_ref, rrow, float(rrow @ zz), ref_B=b.B)
                 if not rr.converged:
                     raise RuntimeError(f"{name}: corrector failed while locating a bifurcation (s = {sv:g})")
                 return problem.floquet(o, k)
@@ -692,18 +718,23 @@ def continue_orbits(problem: RelativePeriodicOrbitProblem, first: RelativePeriod
             s_star = brentq(f, 0.0, 1.0, xtol=s_tol)
             o = solve_at(s_star)
             mu = o.multipliers[int(np.argmin(np.abs(np.abs(o.multipliers) - 1.0)))]
-            turned = (orbit.B - b.B) * (b.B - a.B) < 0
+            # B turns between the two orbits (a fold) if it turns at b or at the located point: the
+            # corrector may land past a fold on the far side of it, with a.B, b.B, orbit.B still monotone
+            turned = (orbit.B - b.B) * (b.B - a.B) < 0 or (o.B - b.B) * (orbit.B - o.B) < 0
             ev = {"B": o.B, "kind": _crossing_kind(complex(mu), turned), "multiplier": [float(mu.real), float(mu.imag)],
                   "period": o.period, "branch": name}
             br.events.append(ev)
             log(f"{name}: {ev['kind']} at B = {o.B:.10g} (multiplier {complex(mu):.6g})")
-        if orbit.B > B_max or orbit.B < B_min:  # land on the end of the interval (fixed B, from this orbit)
+        if orbit.B > B_max or orbit.B < B_min:  # land on the end of the interval (fixed B)
             Bend = B_max if orbit.B > B_max else B_min
             eB = np.zeros(n + 1)
             eB[n] = 1.0
-            zf = _z(problem, orbit)
+            # guess: the secant between the last orbit inside and this one, at B = Bend (this orbit alone
+            # can be far from the end: a family that ends past B_max, e.g. at a Hopf point, is not there)
+            zo = _z(problem, orbit)
+            zf = zb + (Bend - b.B) / (orbit.B - b.B) * (zo - zb) if orbit.B != b.B else zo
             zf[n] = Bend
-            end_orbit, rr = problem.solve_extended(zf, u_ref, eB, Bend)
+            end_orbit, rr = problem.solve_extended(zf, u_ref, eB, Bend, ref_B=b.B)
             if rr.converged:
                 orbit = problem.floquet(end_orbit, k)
         br.orbits.append(orbit)
