@@ -72,6 +72,21 @@ def test_monotone_newton_stops_at_the_first_step_that_raises_the_residual():
     assert res.converged and abs(res.x[0]) <= 1e-12
 
 
+def test_monotone_newton_with_a_floor_accepts_a_residual_at_the_noise_of_the_function():
+    """f(x) = x + noise of size 1e-9 (a deterministic saw, like an integration's error): Newton cannot get
+    below ~1e-9, so with tol = 1e-10 it stops unconverged; with floor = 1e-8 that stop counts as converged."""
+    def fun(x):
+        return x + 1e-9 * np.sin(1e12 * x)
+
+    def jac(x):
+        return np.eye(1)
+
+    res = newton(fun, jac, [0.3], tol=1e-10, maxiter=10, halvings=0, monotone=True)
+    assert not res.converged and res.residual <= 2e-9
+    res = newton(fun, jac, [0.3], tol=1e-10, maxiter=10, halvings=0, monotone=True, floor=1e-8)
+    assert res.converged and res.residual <= 2e-9 and abs(res.x[0]) <= 2e-9
+
+
 def test_jacobian_and_parameter_derivative_match_differences_of_the_residual():
     P = RelativeEquilibriumProblem(beads=7)
     rng = np.random.default_rng(3)

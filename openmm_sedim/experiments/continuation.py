@@ -65,7 +65,8 @@ class NewtonResult:
 
 
 def newton(fun, jac, x0, tol: float, maxiter: int = 20, halvings: int = 6, J0=None,
-           chord_iterations: int = 12, project=None, lu0=None, monotone: bool = False) -> NewtonResult:
+           chord_iterations: int = 12, project=None, lu0=None, monotone: bool = False,
+           floor: float | None = None) -> NewtonResult:
     """Newton's method; converged when ‖fun‖∞ ≤ tol.
 
     With ``J0`` (a Jacobian near x0, e.g. at the previous point of a branch) the
@@ -85,6 +86,9 @@ def newton(fun, jac, x0, tol: float, maxiter: int = 20, halvings: int = 6, J0=No
     else the iteration ends unconverged at once — for the corrector of a continuation, whose predictor
     may lie outside Newton's basin: a step that raises the residual there leads Newton far away (at
     shooting, to states whose integration alone takes minutes), and the caller shortens the step instead.
+    ``floor`` (with ``monotone``): an iteration that stops there — no step lowers the residual, or
+    ``maxiter`` is reached — at a residual ≤ ``floor`` counts as converged: the residual has reached
+    the noise of ``fun`` (an integration's error, which grows with the period of an orbit).
     """
     from scipy.linalg import lu_factor, lu_solve
 
@@ -131,9 +135,9 @@ def newton(fun, jac, x0, tol: float, maxiter: int = 20, halvings: int = 6, J0=No
             step *= 0.5
         else:
             if monotone:
-                return NewtonResult(x, res, its, False)
+                return NewtonResult(x, res, its, floor is not None and res <= floor)
         x, R, res = best
-    return NewtonResult(x, res, its, False)
+    return NewtonResult(x, res, its, monotone and floor is not None and res <= floor)
 
 
 @dataclass(frozen=True)

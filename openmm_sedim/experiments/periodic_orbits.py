@@ -346,7 +346,8 @@ class RelativePeriodicOrbitProblem:
         return self.orbit(res.x, B, res.residual, res.iterations)
 
     def solve_extended(self, z0: np.ndarray, ref: np.ndarray, row: np.ndarray, rhs: float, tol: float = TOLERANCE,
-                       maxiter: int = 12, ref_B: float | None = None, monotone: bool = False):
+                       maxiter: int = 12, ref_B: float | None = None, monotone: bool = False,
+                       floor: float | None = None):
         """Newton–Krylov on z = (u, B): the shooting equations plus rowᵀz = rhs (an amplitude or
         pseudo-arclength condition).  Returns (orbit, NewtonResult) — the result unconverged on failure.
 
@@ -354,7 +355,7 @@ class RelativePeriodicOrbitProblem:
         the time-phase direction v(x_ref; B) varies with B, and a condition that moved with the
         unknown B would be missing from the Jacobian (Newton then converges only linearly and
         stalls where the phase conditions are sensitive to B).  ``monotone``: see
-        :func:`~openmm_sedim.experiments.continuation.newton` (no step halving then).
+        :func:`~openmm_sedim.experiments.continuation.newton` (no step halving then), and ``floor`` with it.
         """
         from scipy.linalg import lu_factor, lu_solve
 
@@ -396,7 +397,7 @@ class RelativePeriodicOrbitProblem:
             return solve
 
         res = newton(fun, jac, np.asarray(z0, dtype=np.float64), tol, maxiter, halvings=0 if monotone else 6,
-                     monotone=monotone)
+                     monotone=monotone, floor=floor)
         return self.orbit(res.x[:n], float(res.x[n]), res.residual, res.iterations), res
 
     # ------------------------------------------------------------------ stability
@@ -625,6 +626,9 @@ def hopf_orbit(problem: RelativePeriodicOrbitProblem, re_problem: RelativeEquili
 
 #: Newton iterations of a continuation corrector before the step is halved (a good predictor needs 2–4).
 CORRECTOR_ITERATIONS = 8
+#: Residual [b] at which a continuation corrector that no longer improves counts as converged: the noise
+#: of the period map grows with T (N = 31, T ≈ 4000: correctors stalled at 1.05–1.5e-8 > TOLERANCE).
+NOISE_FLOOR = 10 * TOLERANCE
 
 
 def _crossing_kind(mu: complex, turned: bool) -> str:
@@ -652,11 +656,13 @@ def continue_orbits(problem: RelativePeriodicOrbitProblem, first: RelativePeriod
     corrector :meth:`RelativePeriodicOrbitProblem.solve_extended` with tᵀ(z − z_pred) = 0 (phase
     conditions of the last orbit at its own B), then the Floquet multipliers.  The corrector fails
     after ``corrector_iterations`` Newton iterations or at the first step that does not lower the
-    residual (``monotone``: the predictor lies outside Newton's basin; going on would lead the
-    iterates far away — past B = 3979 on N = 31, to B < 0 and T = 12000, where one integration
-    takes half a minute); the step then halves, and the family ends with a clear reason when it
-    falls below ``h_min``.  The step grows ×1.5 after ≤ 3 Newton iterations; |ΔB| per step ≤ ``dB_max``; the orbit past ``B_max`` is replaced by the one
-    at B = ``B_max`` (fixed-B corrector from the secant between the last two).  A change in the number of multipliers
+    residual (``monotone``), unless it stopped at a residual ≤ :data:`NOISE_FLOOR` (the period map's
+    own noise).  A failure means the predictor lies outside Newton's basin; going on would lead the
+    iterates far away (past B = 3979 on N = 31: to B < 0 and T = 12000, where one integration takes
+    half a minute).  The step then halves, and the family ends with a clear reason below ``h_min``.
+    The step grows ×1.5 after ≤ 3 Newton iterations; |ΔB| per step ≤ ``dB_max``; the orbit past
+    ``B_max`` is replaced by the one at B = ``B_max`` (fixed-B corrector from the secant between the
+    last two).  A change in the number of multipliers
     outside the unit circle is located by Brent's method on |μ_k| − 1 along the secant
     between the two orbits (relative tolerance ``b_tol`` in B; the multipliers themselves
     are accurate to ~10⁻⁶, which bounds the location), kind from the crossing multiplier:
@@ -683,7 +689,7 @@ def continue_orbits(problem: RelativePeriodicOrbitProblem, first: RelativePeriod
         row = t / S
         u_ref = zb[:n]
         orbit, res = problem.solve_extended(zp, u_ref, row, float(row @ zp), maxiter=corrector_iterations,
-                                            ref_B=b.B, monotone=True)
+                                            ref_B=b.B, monotone=True, floor=NOISE_FLOOR)
         if not res.converged:
             h *= 0.5
             log(f"{name}: corrector failed at h = {2 * h:.3g} from B = {zp[n]:.6g} (residual {res.residual:.3g} "
