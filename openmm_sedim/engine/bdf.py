@@ -34,15 +34,15 @@ Differences from SciPy:
   soft modes: measured contraction 0.3–1.5 against 0.003–0.1 with a fresh W, one
   filament, B = 1000), so SciPy's rule spends two velocity evaluations and an LU on
   a failed attempt in most steps of a transient; this rule saves ~30 % of the
-  evaluations there (one filament, tolerance 3e-5: 343 → 242) and changes nothing
-  where the kept Jacobian converges;
+  evaluations there (one filament, tolerance 3e-5: 343 → 242); where a kept one would
+  converge it costs at most one run of fresh Jacobians;
 * the order and step change decided after a step is applied at the start of the
   next one, so that :meth:`BDF.interpolate` and :meth:`BDF.get_state` see the
   polynomial of the step just taken;
 * a step is never clipped by ``dt_limit``: when the natural step overshoots it,
   :meth:`BDF.advance` returns the dense output at ``t + dt_limit`` and the rest of
-  the step on the next call (the history is untouched, and a run cut into
-  ``run_until`` pieces gives the same bits as one run).
+  the step on the next call (the history is untouched: a run cut into
+  ``run_until`` pieces takes the same steps, bit for bit, as one run).
 
 The history restarts (order 1, step ``dt``) when :meth:`BDF.advance` gets other
 positions than the ones it returned last, another :class:`Dynamics` or another
