@@ -2,7 +2,8 @@
 """Benchmark: many filaments against a baseline commit, as ratios measured in one run.
 
 100 filaments × 31 beads stacked 60 b apart along z, B = 195, RPY, CPU platform,
-t = 0 → 300 with no reporters, at the default tolerance 1e-4.  Every variant runs
+t = 0 → 300 with no reporters, at the default tolerance 1e-4, for the
+Rosenbrock-W schemes and the variable-order BDF (``integrator.method = "bdf"``).  Every variant runs
 in its own subprocess (threads pinned through the environment: BLAS 1, OpenMM and
 numba as stated), the baseline from ``git archive`` of the given commit on
 PYTHONPATH, this tree for the others.  Reported: wall time, time units per second
@@ -99,6 +100,8 @@ def main():
             ("ros34pw2", HERE, config(T, 1, scheme="ros34pw2"), 1),
             ("ros2, 2 threads", HERE, config(T, 2), 2),
             ("ros34pw2, 2 threads", HERE, config(T, 2, scheme="ros34pw2"), 2),
+            ("bdf", HERE, config(T, 1, method="bdf"), 1),
+            ("bdf, 2 threads", HERE, config(T, 2, method="bdf"), 2),
         ]
         best = {}
         for rep in range(args.repeat):

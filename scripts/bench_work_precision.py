@@ -10,10 +10,20 @@ Runs, all on one thread (BLAS, OpenMM, numba pinned before import):
 * explicit Euler at fixed dt (``--euler-dt``; its frames are step boundaries);
 * each Rosenbrock-W scheme of the package (ros2, ros34pw2) at tolerances
   1e-2 … 1e-8, frames by its dense output;
+* the package's variable-order BDF (``integrator.method = "bdf"``) at the
+  same tolerances, frames by its dense output;
 * ``scipy.integrate.solve_ivp`` with ``Radau`` and ``BDF`` given the same
   Jacobian information as the package's integrators (``jac = −H K``, the analytic
   bonded Hessian times the mobility), ``rtol`` 1e-2 … 1e-8 and ``atol = rtol``
   (positions are O(10) b), frames by ``t_eval``: what a user who writes this with SciPy would pick;
+* ODEPACK's LSODA through ``scipy.integrate.ode`` (its stiff part is a
+  variable-order BDF) with the same ``jac`` and tolerances, frames by its own
+  interpolation (``integrate(t)`` at each report time); with ``--vode`` also
+  VODE's BDF the same way.  VODE is off by default because SciPy 1.17.1's C
+  translation of VODE is unusable here: it reads a full Jacobian transposed
+  (scipy/scipy#24933, the script passes the transpose on 1.17), and even so it
+  needed 105 380 RHS evaluations to t = 1000 from straight at rtol 1e-6, where
+  LSODA needs 456;
 * the peer's set-up, when ``pystokes`` is installed: the same forces (the
   package's OpenMM forces) through PyStokes' RPY product ``Rbm.mobilityTT``
   inside ``solve_ivp`` BDF with its own finite-difference Jacobian (``jac``
@@ -23,14 +33,18 @@ Runs, all on one thread (BLAS, OpenMM, numba pinned before import):
   rtol 1e-10, same product), and the distance between the two references is
   printed.
 
-Prints a table (wall, steps, error) and, per B, the wall time of each method
-interpolated in log–log at an error of 1e-4 with the ratios of the package's
-default (ros2) to the faster of Radau/BDF and to Euler; writes
+``--straight`` starts from the straight filament without the kick (issue 14's
+"straight → t = 10⁴" case: ``--straight --t-max 10000 --interval 100 --fields 1000``).
+
+Prints a table (wall, steps or RHS evaluations, error) and, per B, the wall time
+of each method interpolated in log–log at an error of 1e-4 with the ratios of the
+package's default integrator to the faster of Radau/BDF, to LSODA (and VODE) and to Euler; writes
 ``work_precision.csv`` and ``work_precision.png`` under ``--out``.  The load
 average is printed with every line (the machine is shared).
 
     python scripts/bench_work_precision.py                     # T = 2000 (long: Euler dominates)
     python scripts/bench_work_precision.py --t-max 500 --quick # minutes
+    python scripts/bench_work_precision.py --straight --t-max 10000 --interval 100 --fields 1000 --quick
 """
 
 import os
@@ -49,10 +63,14 @@ import numpy as np  # noqa: E402
 from scipy.integrate import solve_ivp  # noqa: E402
 
 from openmm_sedim import SedimentationSimulation, build_model, config_from_dict  # noqa: E402
-from openmm_sedim.engine.integrators import ExplicitEuler, RosenbrockW  # noqa: E402
+from openmm_sedim.config.params import IntegratorParams  # noqa: E402
+from openmm_sedim.engine.bdf import BDF  # noqa: E402
+from openmm_sedim.engine.integrators import ExplicitEuler, RosenbrockW, make_integrator  # noqa: E402
 from openmm_sedim.model.modes import mode_amplitudes  # noqa: E402
 
 N = 31
+#: The initial kick (b); 0 with --straight.
+KICK = [1e-4]
 
 
 class Frames:
@@ -69,7 +87,7 @@ class Frames:
 def simulation(B, integrator):
     cfg = config_from_dict({"model": {"beads": N, "field": B}, "run": {"time": 1e4, "report_interval": 1e4}})
     sim = SedimentationSimulation(build_model(cfg), integrator=integrator)
-    sim.positions = sim.positions + 1e-4 * np.random.default_rng(1).standard_normal(sim.positions.shape)
+    sim.positions = sim.positions + KICK[0] * np.random.default_rng(1).standard_normal(sim.positions.shape)
     return sim
 
 
@@ -124,6 +142,50 @@ def run_scipy(B, method, rtol, T, interval, peer=False):
     return wall, int(sol.t.size and sol.nfev), chi
 
 
+def run_odepack(B, integrator, rtol, T, interval):
+    """ODEPACK's LSODA or VODE's BDF through ``scipy.integrate.ode`` with jac = −H K.
+
+    Returns (wall, RHS evaluations, χ₂,z frames).  SciPy 1.17 reads VODE's
+    Jacobian transposed (scipy/scipy#24933): there the transpose is passed so that
+    VODE receives −H K.
+    """
+    import scipy
+    from scipy.integrate import ode
+
+    sim = simulation(B, None)
+    dyn, y0 = sim.dynamics, sim.positions.ravel().copy()
+    nfev = [0]
+    transpose = integrator == "vode" and scipy.__version__.startswith("1.17.")
+
+    def f(t, y):
+        nfev[0] += 1
+        return dyn.velocity(y.reshape(-1, 3)).ravel()
+
+    def jac(t, y):
+        p = y.reshape(-1, 3)
+        J = -dyn.filament_mobility(p, 0) @ dyn.stiffness(p, 0)
+        return J.T.copy() if transpose else J
+
+    options = {"method": "bdf", "with_jacobian": True, "order": 5} if integrator == "vode" else {}
+    times = np.arange(0.0, T + 1e-9, interval)
+    frames = [y0]
+    t = time.perf_counter()
+    solver = ode(f, jac).set_integrator(integrator, rtol=rtol, atol=rtol, nsteps=10**7, **options)
+    solver.set_initial_value(y0, 0.0)
+    for t_r in times[1:]:
+        frames.append(solver.integrate(t_r).copy())
+        if not solver.successful():
+            return time.perf_counter() - t, nfev[0], None
+    wall = time.perf_counter() - t
+    return wall, nfev[0], np.array([mode_amplitudes(y.reshape(-1, 3), N)[0, 2, 2] for y in frames])
+
+
+def default_label():
+    """The row label of the package's default integrator (``IntegratorParams()``)."""
+    integ = make_integrator(IntegratorParams())
+    return integ.tableau.name if isinstance(integ, RosenbrockW) else integ.name
+
+
 def at_error(points, target):
     """Wall time at ``target`` error by log–log interpolation between the bracketing runs, or None."""
     pts = sorted((e, w) for w, e in points if e is not None and e > 0)
@@ -141,17 +203,23 @@ def main():
     ap.add_argument("--fields", type=float, nargs="+", default=[1000.0, 3000.0])
     ap.add_argument("--euler-dt", type=float, nargs="+", default=[0.016, 0.008])
     ap.add_argument("--quick", action="store_true", help="tolerances 1e-2, 1e-4, 1e-6 only; one Euler dt")
+    ap.add_argument("--straight", action="store_true", help="start straight, without the 1e-4 b kick")
+    ap.add_argument("--vode", action="store_true", help="also VODE's BDF (slow in SciPy 1.17.1: see the docstring)")
+    ap.add_argument("--no-euler", action="store_true", help="skip explicit Euler (minutes per run at T = 10^4)")
     ap.add_argument("--out", type=Path, default=Path("runs/bench_work_precision"))
     args = ap.parse_args()
     T, iv = args.t_max, args.interval
+    if args.straight:
+        KICK[0] = 0.0
     tols = [1e-2, 1e-4, 1e-6] if args.quick else [1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8]
-    euler = args.euler_dt[:1] if args.quick else args.euler_dt
+    euler = [] if args.no_euler else args.euler_dt[:1] if args.quick else args.euler_dt
+    default = default_label()
     import numba
     import openmm
     import scipy
     print(f"# {platform.node()} {platform.machine()}, {os.cpu_count()} CPUs; python {platform.python_version()}, "
           f"numpy {np.__version__}, scipy {scipy.__version__}, numba {numba.__version__}, openmm {openmm.__version__}; "
-          f"one thread")
+          f"one thread; package default integrator: {default}; start: {'straight' if args.straight else 'kicked'}")
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []
     for B in args.fields:
@@ -164,8 +232,12 @@ def main():
         for scheme in ("ros2", "ros34pw2"):
             runs += [(scheme, tol, lambda s=scheme, tol=tol: run_package(B, RosenbrockW(0.01, tol, scheme=s), T, iv))
                      for tol in tols]
+        runs += [("bdf", tol, lambda tol=tol: run_package(B, BDF(0.01, tol), T, iv)) for tol in tols]
         for method in ("Radau", "BDF"):
             runs += [(method, tol, lambda m=method, tol=tol: run_scipy(B, m, tol, T, iv)) for tol in tols]
+        runs += [("LSODA", tol, lambda tol=tol: run_odepack(B, "lsoda", tol, T, iv)) for tol in tols]
+        if args.vode:
+            runs += [("VODE", tol, lambda tol=tol: run_odepack(B, "vode", tol, T, iv)) for tol in tols]
         refs = {}
         if peer_velocity(simulation(B, None).dynamics) is not None:
             _, _, refs["pystokes BDF"] = run_scipy(B, "Radau", 1e-10, T, iv, peer=True)
@@ -184,19 +256,25 @@ def main():
             print(f"{name:>12s} {setting:9.0e} {wall:8.2f} {steps:10d} {err if err is not None else float('nan'):9.1e} "
                   f"{t_err if t_err is not None else float('nan'):8.0f} {load:5.1f}", flush=True)
         at = {m: at_error([(r["wall_s"], r["max_err"]) for r in rows if r["B"] == B and r["method"] == m], 1e-4)
-              for m in ("ros2", "ros34pw2", "Radau", "BDF", "pystokes BDF")}
+              for m in ("ros2", "ros34pw2", "bdf", "Radau", "BDF", "LSODA", "VODE", "pystokes BDF")}
         eul = [r for r in rows if r["B"] == B and r["method"] == "euler" and r["max_err"] is not None]
-        print("wall at an error of 1e-4: " + ", ".join(f"{m} {w:.2f} s" if w else f"{m} not bracketed"
+        print("wall at an error of 1e-4: " + ", ".join(f"{m} {w:.3f} s" if w else f"{m} not bracketed"
                                                       for m, w in at.items()))
-        sp = [w for w in (at["Radau"], at["BDF"]) if w]
-        if at["ros2"] and sp:
-            print(f"ros2 vs the faster of Radau/BDF: {min(sp) / at['ros2']:.1f}x")
-        if at["ros2"] and at["pystokes BDF"]:
-            print(f"ros2 vs the peer (PyStokes product in BDF, finite-difference Jacobian): "
-                  f"{at['pystokes BDF'] / at['ros2']:.1f}x")
-        if at["ros2"] and eul:
-            best = min(eul, key=lambda r: r["wall_s"])
-            print(f"ros2 vs Euler dt = {best['setting']:g} (error {best['max_err']:.1e}): {best['wall_s'] / at['ros2']:.0f}x")
+        for cand in dict.fromkeys([default, "bdf"]):  # the default, and the package's BDF if it is not the default
+            d, who = at[cand], f"{cand} (default)" if cand == default else cand
+            sp = [w for w in (at["Radau"], at["BDF"]) if w]
+            if d and sp:
+                print(f"{who} vs the faster of Radau/BDF: {min(sp) / d:.1f}x")
+            for m in ("LSODA", "VODE"):
+                if d and at[m]:
+                    print(f"{who} vs {m} (ODEPACK, jac = -H K): {at[m] / d:.1f}x")
+            if d and at["pystokes BDF"]:
+                print(f"{who} vs the peer (PyStokes product in BDF, finite-difference Jacobian): "
+                      f"{at['pystokes BDF'] / d:.1f}x")
+            if d and eul:
+                best = min(eul, key=lambda r: r["wall_s"])
+                print(f"{who} vs Euler dt = {best['setting']:g} (error {best['max_err']:.1e}): "
+                      f"{best['wall_s'] / d:.0f}x")
     with open(args.out / "work_precision.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(rows[0]))
         w.writeheader()
@@ -208,8 +286,8 @@ def main():
 
     fig, axes = plt.subplots(1, len(args.fields), figsize=(5.5 * len(args.fields), 4.2), squeeze=False)
     for ax, B in zip(axes[0], args.fields):
-        for m, style in (("euler", "ks"), ("ros2", "o-"), ("ros34pw2", "^-"), ("Radau", "s--"), ("BDF", "d--"),
-                         ("pystokes BDF", "x:")):
+        for m, style in (("euler", "ks"), ("ros2", "o-"), ("ros34pw2", "^-"), ("bdf", "v-"), ("Radau", "s--"),
+                         ("BDF", "d--"), ("LSODA", "p--"), ("VODE", "h:"), ("pystokes BDF", "x:")):
             pts = [(r["wall_s"], r["max_err"]) for r in rows if r["B"] == B and r["method"] == m and r["max_err"]]
             if pts:
                 ax.loglog(*zip(*pts), style, label=m)
