@@ -140,10 +140,12 @@ def test_zero_bending_with_field_is_refused(tmp_path, capsys):
 
 # ------------------------------------------------------------------ 5. the mobility method
 def test_auto_never_builds_a_dense_matrix_for_a_long_filament(monkeypatch):
-    """A single filament above the limit uses the matrix-free product under ``auto``."""
+    """A single filament uses the matrix-free product under ``auto`` (short ones too: the
+    direct solve builds its own H_kk for the Jacobian); only bodies need the dense H."""
     n = dynamics.LONG_FILAMENT_BEADS
-    assert dynamics.choose_product("auto", 31, 1, False) is True
+    assert dynamics.choose_product("auto", 31, 1, False) is False
     assert dynamics.choose_product("auto", n, 1, False) is False
+    assert dynamics.choose_product("auto", 31, 1, True) is True
     cfg = config_from_dict({"model": {"beads": n}, "integrator": {"method": "euler", "dt": 1e-3},
                             "run": {"time": 1e-3, "report_interval": 1e-3}})
     sim = SedimentationSimulation(build_model(cfg))

@@ -208,7 +208,7 @@ def test_errors_name_the_argument(call, key, rng):
 
 # --------------------------------------------------------------------------- dispatcher
 @pytest.mark.parametrize("kind", ["rpy", "oseen", "free"])
-@pytest.mark.parametrize("n_fil", [1, 4])  # 31 beads (< AUTO_NUMBA_MIN_BEADS) and 124 (>)
+@pytest.mark.parametrize("n_fil", [1, 4])  # 31 and 124 beads (both >= AUTO_NUMBA_MIN_BEADS)
 def test_dispatcher_methods_agree(kind, n_fil, rng):
     pos = bundle(rng, n_fil)
     f = rng.normal(size=pos.shape)
@@ -435,10 +435,21 @@ def test_rpy_blocks_equal_dense_batch():
         np.testing.assert_allclose(want[k], rpy_tensor(X[k]), rtol=0, atol=1e-15)
 
 
-def test_dispatch_threads_select_the_parallel_kernel(rng):
-    """``mobility_apply(threads=2)`` (what ``run.threads = 2`` passes) agrees with one thread."""
-    pos = filaments(rng, n_fil=4)
-    f = rng.normal(size=pos.shape)
+def test_dispatch_threads_select_the_parallel_kernel(rng, monkeypatch):
+    """``mobility_apply(threads=2)`` (what ``run.threads = 2`` passes) takes the threaded kernel
+    from PARALLEL_MIN_BEADS beads on and agrees with one thread; below, the serial kernel (same bits)."""
+    small = filaments(rng, n_fil=4)
+    large = filaments(rng, n_fil=-(-dispatch.PARALLEL_MIN_BEADS // 31))
     for kind in ("rpy", "oseen"):
-        one = dispatch.mobility_apply(pos, f, kind, "numba", threads=1)
-        assert rel_err(dispatch.mobility_apply(pos, f, kind, "numba", threads=2), one) < RTOL
+        f = rng.normal(size=small.shape)
+        one = dispatch.mobility_apply(small, f, kind, "numba", threads=1)
+        assert np.array_equal(dispatch.mobility_apply(small, f, kind, "numba", threads=2), one)
+        f = rng.normal(size=large.shape)
+        one = dispatch.mobility_apply(large, f, kind, "numba", threads=1)
+        assert rel_err(dispatch.mobility_apply(large, f, kind, "numba", threads=2), one) < RTOL
+    seen = []
+    real = nk.rpy_apply
+    monkeypatch.setattr(nk, "rpy_apply", lambda p, f, **kw: seen.append(kw["parallel"]) or real(p, f, **kw))
+    dispatch.mobility_apply(small, small, "rpy", "numba", threads=2)
+    dispatch.mobility_apply(large, large, "rpy", "numba", threads=2)
+    assert seen == [False, True]

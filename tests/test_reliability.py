@@ -242,16 +242,20 @@ PLATFORMS = [
 def test_kill9_then_resume_is_bit_identical(tmp_path, over, env):
     seed = {"Reference": 11, "CPU": 12}[over["run"]["platform"]] + len(env)
     rest = {k: v for k, v in over.items() if k != "run"}
-    d = _cfg(run=dict(SMALL["run"], **over["run"]), **rest)
-    ref_d = _cfg(run=dict(SMALL["run"], platform=over["run"]["platform"], threads=1), **rest)
+    # Longer than SMALL (which takes ~0.5 s of wall on an idle machine), and the kill at most
+    # 0.25 s after the first checkpoint, so that it lands before the end-of-run checkpoint
+    # (the CPU cases, without Yukawa, would collide at t ≈ 113).
+    run = dict(SMALL["run"], time=100.0)
+    d = _cfg(run=dict(run, **over["run"]), **rest)
+    ref_d = _cfg(run=dict(run, platform=over["run"]["platform"], threads=1), **rest)
     cfg_path = _write(tmp_path, d)
     out = str(tmp_path / "killed")
     proc = _start(cfg_path, out, env=dict(ENV, **env))
     _wait_for_checkpoint(proc, out)
-    time.sleep(random.Random(seed).uniform(0.0, 0.6))
+    time.sleep(random.Random(seed).uniform(0.0, 0.25))
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    assert proc.returncode == -signal.SIGKILL, "the run finished before it was killed: make SMALL longer"
+    assert proc.returncode == -signal.SIGKILL, "the run finished before it was killed: make the run longer"
     natoms = 2 * 11
     _assert_readable(out, natoms)
     ck = load_checkpoint(os.path.join(out, "checkpoint.npz"))
@@ -264,7 +268,7 @@ def test_kill9_then_resume_is_bit_identical(tmp_path, over, env):
     ref = _reference(tmp_path, ref_d)
     _assert_same_run(out, ref, natoms)
     with h5py.File(os.path.join(out, "trajectory.h5md"), "r") as f:  # cleanly closed: plain open works
-        assert f["particles/all/position/time"].shape[0] == int(60.0 / 0.5) + 1
+        assert f["particles/all/position/time"].shape[0] == int(run["time"] / run["report_interval"]) + 1
 
 
 def test_sigterm_saves_state_and_resume_continues(tmp_path):

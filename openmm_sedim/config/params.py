@@ -73,7 +73,7 @@ class HydroParams:
     """``[hydrodynamics]``: the mobility tensor."""
 
     mobility: Mobility = _p("rpy", "mobility tensor", choices=get_args(Mobility))
-    method: MobilityMethod = _p("auto", "mobility product: dense matrix, matrix-free numba, or FMM (needs fmm3dpy); auto: dense for one filament of fewer than 200 beads, numba otherwise, never a dense matrix of 200 beads or more (frozen/rigid filaments need one: they override numba/fmm with a warning, and from 200 beads on need method = \"dense\")", choices=get_args(MobilityMethod))
+    method: MobilityMethod = _p("auto", "mobility product: dense matrix, matrix-free numba, or FMM (needs fmm3dpy); auto: numba from 8 beads (dense below), never a dense matrix of 200 beads or more (frozen/rigid filaments need one: they override numba/fmm with a warning, and from 200 beads on need method = \"dense\")", choices=get_args(MobilityMethod))
     radius: float = _p(0.5, "hydrodynamic bead radius a [b] of rpy and oseen: self mobility 1/(6πηa) at the fixed viscosity η = γ₀/(3πb), so the bead friction is 6πηa = (2a/b) γ₀ and the far field 1/(8πηr) does not change; oseen becomes eq. 6 with the bead diameter 2a in place of b; a = b/2 gives the self term 1/γ₀. Not used by mobility = \"free\"", 0.0, 10.0, lo_open=True)
 
 

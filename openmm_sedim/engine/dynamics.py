@@ -27,10 +27,10 @@ if TYPE_CHECKING:
     from openmm_sedim.model.build import Model
 
 
-#: Beads per filament from which nothing builds a dense 3N×3N matrix for it: ``method =
-#: "auto"`` takes the matrix-free product for one filament too, and the implicit
-#: integrators solve by preconditioned GMRES (:mod:`openmm_sedim.engine.linsolve`)
-#: instead of dense LU.  Measured crossover of a whole Rosenbrock step (one filament,
+#: Beads per filament from which nothing builds a dense 3N×3N matrix for it: the
+#: implicit integrators solve by preconditioned GMRES (:mod:`openmm_sedim.engine.linsolve`)
+#: instead of dense LU, and ``method = "auto"`` refuses frozen/rigid bodies (which need
+#: the dense H).  Measured crossover of a whole Rosenbrock step (one filament,
 #: B = 1000, ``scripts/bench_scaling.py``): see the README performance table.
 LONG_FILAMENT_BEADS = 200
 
@@ -148,9 +148,11 @@ def choose_product(method: str, n_beads: int, n_filaments: int, bodies: bool) ->
       ``"numba"``/``"fmm"`` is overridden with a warning, and ``"auto"`` refuses from
       :data:`LONG_FILAMENT_BEADS` beads on (a :class:`ConfigError`: ask for ``method = "dense"``
       to accept the cost);
-    * ``"auto"`` for one filament: dense below :data:`LONG_FILAMENT_BEADS` beads (the implicit
-      integrator's direct solve reuses the matrix), matrix-free from there;
-    * otherwise the method is passed on (``"auto"`` lets ``mobility_apply`` choose).
+    * otherwise the method is passed on (``"auto"`` lets ``mobility_apply`` choose: numba
+      from :data:`~openmm_sedim.hydro.dispatch.AUTO_NUMBA_MIN_BEADS` beads).  This holds
+      for one short filament too: a velocity at new positions costs 0.014 ms by numba
+      against 0.5 ms for rebuilding the dense H at 31 beads, and the direct linear
+      solve builds its own H_kk only when it forms a Jacobian.
     """
     if method == "dense":
         return True
@@ -167,8 +169,6 @@ def choose_product(method: str, n_beads: int, n_filaments: int, bodies: bool) ->
                 f"filaments need it ({n_beads} beads: a {3 * n_beads}×{3 * n_beads} matrix of {mb:.0f} MB, built every "
                 f"step); set hydrodynamics.method = \"dense\" to accept that, or use flexible filaments")
         return True
-    if method == "auto":
-        return n_filaments == 1 and n_beads < LONG_FILAMENT_BEADS
     return False
 
 

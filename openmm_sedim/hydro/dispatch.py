@@ -81,12 +81,19 @@ if TYPE_CHECKING:
 METHODS = ("auto", "dense", "numba", "fmm")
 
 #: Bead count from which ``method="auto"`` uses the numba pair loop instead of the
-#: dense build + matvec.  Measured with ``scripts/bench_scaling.py`` (one core, AMD
-#: EPYC): numba is faster at every size (31 beads: dense 0.10 ms, numba 0.014 ms;
-#: 124 beads: 1.2 ms vs 0.042 ms); below this count the dense path is kept only
-#: so that tiny systems and tests never pay numba's cache load (~0.2 s once).
+#: dense build + matvec.  numba is faster at every size: one product at fresh
+#: positions (the dense path must rebuild H each time) costs 0.15 / 0.51 / 2.1 /
+#: 8.1 ms dense against 0.051 / 0.014 / 0.062 / 0.14 ms numba at 11 / 31 / 62 / 124
+#: beads (one core, load ~3: absolute times ~1.5-2x an idle machine's; the 11-bead
+#: numba figure is call overhead).  Below this count the dense path is kept only so
+#: that tiny test systems never pay numba's cache load (~0.2 s once per process).
 #: ``"auto"`` never picks the FMM: numba is faster up to N ~ 2·10⁵ on one core.
-AUTO_NUMBA_MIN_BEADS = 64
+AUTO_NUMBA_MIN_BEADS = 8
+#: Bead count from which ``threads != 1`` selects the threaded numba kernel.  Below it
+#: the serial loop (≤ 0.1 ms) is kept: threads would cost more than they save, and
+#: small systems then give the same bits for every thread setting (as the dense path
+#: did before numba served them).
+PARALLEL_MIN_BEADS = 1000
 
 
 # --------------------------------------------------------------------------- #
@@ -139,11 +146,12 @@ def mobility_apply(
     if method == "dense":
         p, f = nk._check_pair(pos, forces)
         return _dense.apply_mobility(p, f, kind, radius)
+    parallel = threads != 1 and len(np.asarray(pos)) >= PARALLEL_MIN_BEADS
     if kind == "rpy":
         if method == "numba":
-            return nk.rpy_apply(pos, forces, a=radius, parallel=threads != 1, threads=threads)
+            return nk.rpy_apply(pos, forces, a=radius, parallel=parallel, threads=threads)
         return rpy_apply_fmm(pos, forces, a=radius, eps=eps)
     g, b = _dense.oseen_parameters(radius)
     if method == "numba":
-        return nk.oseen_apply(pos, forces, gamma0=g, b=b, parallel=threads != 1, threads=threads)
+        return nk.oseen_apply(pos, forces, gamma0=g, b=b, parallel=parallel, threads=threads)
     return oseen_apply_fmm(pos, forces, gamma0=g, b=b, eps=eps)
