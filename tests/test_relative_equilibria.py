@@ -54,8 +54,9 @@ def test_newton_solves_a_small_system_quadratically():
 
 def test_monotone_newton_stops_at_the_first_step_that_raises_the_residual():
     """Newton on arctan from x₀ = 2 overshoots (|x| grows: 2 → −3.54 → 13.95 …): a continuation corrector
-    (``monotone``) gives up after that first step, at x₀ (one residual evaluation of the step, no wandering);
-    from x₀ = 0.5, inside the basin, it converges as usual."""
+    (``monotone``) lets the first step raise the residual (by 1.17×, below MONOTONE_FIRST_GROWTH) and gives
+    up at the second, at −3.54 (one residual evaluation per step, no wandering); a first step that raises
+    it more than MONOTONE_FIRST_GROWTH-fold ends it at x₀; from x₀ = 0.5, inside the basin, it converges."""
     calls = []
 
     def fun(x):
@@ -66,8 +67,13 @@ def test_monotone_newton_stops_at_the_first_step_that_raises_the_residual():
         return np.array([[1.0 / (1.0 + x[0] ** 2)]])
 
     res = newton(fun, jac, [2.0], tol=1e-12, maxiter=20, halvings=0, monotone=True)
-    assert not res.converged and res.x == pytest.approx([2.0]) and res.iterations == 1
-    assert len(calls) == 2 and calls[1] == pytest.approx(2.0 - 5.0 * math.atan(2.0))
+    x1 = 2.0 - 5.0 * math.atan(2.0)
+    assert not res.converged and res.x == pytest.approx([x1]) and res.iterations == 2
+    assert len(calls) == 3 and calls[1] == pytest.approx(x1) and abs(calls[2]) > 13.0
+    calls.clear()
+    res = newton(lambda x: fun(x) * (1.0 + 20.0 * (x[0] != 2.0)), jac, [2.0], tol=1e-12, maxiter=20, halvings=0,
+                 monotone=True)  # the same step, now raising the residual 21 × 1.17-fold
+    assert not res.converged and res.x == pytest.approx([2.0]) and res.iterations == 1 and len(calls) == 2
     res = newton(fun, jac, [0.5], tol=1e-12, maxiter=20, halvings=0, monotone=True)
     assert res.converged and abs(res.x[0]) <= 1e-12
 

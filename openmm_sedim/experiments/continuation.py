@@ -64,6 +64,10 @@ class NewtonResult:
     converged: bool
 
 
+#: With ``monotone``, the largest growth of the residual the first Newton step may cause.
+MONOTONE_FIRST_GROWTH = 10.0
+
+
 def newton(fun, jac, x0, tol: float, maxiter: int = 20, halvings: int = 6, J0=None,
            chord_iterations: int = 12, project=None, lu0=None, monotone: bool = False,
            floor: float | None = None) -> NewtonResult:
@@ -123,9 +127,12 @@ def newton(fun, jac, x0, tol: float, maxiter: int = 20, halvings: int = 6, J0=No
         full = P(x + dx)
         Rf = fun(full)
         best = (full, Rf, float(np.max(np.abs(Rf))))
-        growth = 1.0 if monotone else 100.0
+        # the full step unless it raises the residual 100-fold; monotone: the first step may raise it
+        # up to MONOTONE_FIRST_GROWTH-fold (from a predictor near a degenerate point, e.g. an orbit
+        # family's start at a Hopf point, the first step raises it a little), later ones not at all
+        growth = (MONOTONE_FIRST_GROWTH if it == 0 else 1.0) if monotone else 100.0
         step = 1.0
-        for _ in range(halvings + 1):  # the full step unless it raises the residual 100-fold (monotone: at all)
+        for _ in range(halvings + 1):
             xt = full if step == 1.0 else P(x + step * dx)
             Rt = Rf if step == 1.0 else fun(xt)
             rt = float(np.max(np.abs(Rt)))
