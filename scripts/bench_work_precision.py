@@ -74,14 +74,18 @@ KICK = [1e-4]
 
 
 class Frames:
-    """Time-triggered reporter that keeps χ₂,z of every frame."""
+    """Time-triggered reporter that keeps the positions of every frame (χ₂,z is computed after the
+    timing, as for the SciPy runs)."""
 
     def __init__(self, interval):
         self.time_interval = interval
-        self.chi = []
+        self.frames = []
 
     def report(self, simulation, state):
-        self.chi.append(float(mode_amplitudes(simulation.positions, N)[0, 2, 2]))
+        self.frames.append(np.array(simulation.positions, copy=True))
+
+    def chi(self):
+        return np.array([mode_amplitudes(p, N)[0, 2, 2] for p in self.frames])
 
 
 def simulation(B, integrator):
@@ -98,7 +102,8 @@ def run_package(B, integrator, T, interval):
     sim.report_now()
     t = time.perf_counter()
     sim.run_until(T)
-    return time.perf_counter() - t, sim.currentStep, np.array(rec.chi)
+    wall = time.perf_counter() - t
+    return wall, sim.currentStep, rec.chi()
 
 
 def peer_velocity(dyn):
