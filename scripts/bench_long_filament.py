@@ -2,7 +2,7 @@
 """Benchmark: one long filament by the matrix-free Krylov path against the dense direct path.
 
 One filament of N beads (RPY, B = 1000, straight + a seeded 1e-3 b kick), adaptive
-ROS2 at tolerance 1e-4 for ``--steps`` accepted steps from t = 0.  Each (N, solver)
+ROS2 (or ``--method bdf``) at tolerance 1e-4 for ``--steps`` accepted steps from t = 0.  Each (N, solver)
 runs in its own subprocess with BLAS, OpenMM and numba pinned to one thread, so its
 peak memory (``ru_maxrss``) is its own.  Printed per run: seconds per step, the step
 in units of one matrix-free product at the same N (timed in the same process), GMRES
@@ -13,6 +13,7 @@ The load average is printed beside every number (the machine is shared).
 
     python scripts/bench_long_filament.py            # N = 250 … 3000 (a few minutes)
     python scripts/bench_long_filament.py --quick    # N = 250, 1000
+    python scripts/bench_long_filament.py --quick --steps 24 --method bdf
 """
 
 import argparse
@@ -28,13 +29,15 @@ WORKER = r"""
 import json, resource, sys, time
 import numpy as np
 from openmm_sedim import SedimentationSimulation, build_model, config_from_dict
+from openmm_sedim.engine.bdf import BDF
 from openmm_sedim.engine.integrators import RosenbrockW
 from openmm_sedim.hydro.dispatch import mobility_apply
-N, solver, steps = int(sys.argv[1]), sys.argv[2], int(sys.argv[3])
+N, solver, steps, method = int(sys.argv[1]), sys.argv[2], int(sys.argv[3]), sys.argv[4]
 cfg = config_from_dict({"model": {"beads": N, "field": 1000.0},
                         "hydrodynamics": {"method": "dense" if solver == "direct" else "numba"},
                         "run": {"time": 1e4, "report_interval": 1e4}})
-sim = SedimentationSimulation(build_model(cfg), integrator=RosenbrockW(0.01, 1e-4, linear_solver=solver))
+integ = BDF(0.01, 1e-4, linear_solver=solver) if method == "bdf" else RosenbrockW(0.01, 1e-4, linear_solver=solver)
+sim = SedimentationSimulation(build_model(cfg), integrator=integ)
 sim.positions = sim.positions + 1e-3 * np.random.default_rng(1).standard_normal(sim.positions.shape)
 F = sim.dynamics.forces(sim.positions)
 mobility_apply(sim.positions, F, "rpy", "numba")
@@ -99,6 +102,9 @@ def main():
     ap.add_argument("--steps", type=int, default=12)
     ap.add_argument("--dense-max", type=int, default=1000, help="largest N for the dense direct path")
     ap.add_argument("--sweep-only", action="store_true", help="only the iteration table")
+    ap.add_argument("--method", choices=("ros2", "bdf"), default="ros2",
+                    help="the integrator at tolerance 1e-4 (default: %(default)s); compare methods by t.u./s, "
+                         "not per step (their steps differ)")
     args = ap.parse_args()
     sizes = (250, 1000) if args.quick else (250, 500, 1000, 2000, 3000)
     import numba
@@ -106,16 +112,17 @@ def main():
     import openmm
     print(f"# {platform.node()} {platform.machine()}, {os.cpu_count()} CPUs; python {platform.python_version()}, "
           f"numpy {numpy.__version__}, numba {numba.__version__}, openmm {openmm.__version__}; one thread everywhere")
-    print(f"\none filament, B = 1000, ROS2 tol 1e-4, {args.steps} steps from straight + 1e-3 kick")
+    print(f"\none filament, B = 1000, {args.method} tol 1e-4, {args.steps} steps from straight + 1e-3 kick")
     print(f"{'N':>5s} {'solver':>7s} {'s/step':>8s} {'product ms':>10s} {'step/product':>12s} {'its/solve':>9s} "
-          f"{'products/step':>13s} {'mean h':>7s} {'rej':>4s} {'peak MB':>8s} {'load':>5s}")
+          f"{'products/step':>13s} {'mean h':>7s} {'t.u./s':>7s} {'rej':>4s} {'peak MB':>8s} {'load':>5s}")
     for N in () if args.sweep_only else sizes:
         for solver in ("krylov", "direct"):
             if solver == "direct" and N > args.dense_max:
                 continue
-            r, load = worker(WORKER, N, solver, args.steps)
+            r, load = worker(WORKER, N, solver, args.steps, args.method)
             print(f"{N:5d} {solver:>7s} {r['wall']:8.3f} {r['product'] * 1e3:10.2f} {r['wall'] / r['product']:12.1f} "
-                  f"{r['its']:9.1f} {r['products']:13.1f} {r['h']:7.3f} {r['rejected']:4d} {r['rss_mb']:8.0f} {load:5.1f}")
+                  f"{r['its']:9.1f} {r['products']:13.1f} {r['h']:7.3f} {r['h'] / r['wall']:7.2f} {r['rejected']:4d} "
+                  f"{r['rss_mb']:8.0f} {load:5.1f}")
     N = 1000
     r, load = worker(SWEEP, N)
     print(f"\nGMRES iterations of one solve (I + g H K) x = v to a relative residual 1e-8, N = {N} (load {load:.1f})")
