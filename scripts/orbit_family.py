@@ -13,7 +13,7 @@ Wires library calls only (``experiments.periodic_orbits``):
 
 then ``continue_orbits`` (pseudo-arclength, Floquet multipliers, located changes of stability) inside
 [``--B-min``, ``--B-max``].  Writes into ``--out``: ``log.txt`` (one line per orbit or failed corrector,
-as they come — a slow step is visible), ``orbits.pkl`` (every orbit so far, pickled; for ``--resume``),
+as they come — a slow step is visible), ``orbits.pkl`` (the two first orbits and every orbit so far, pickled; for ``--resume``),
 and at the end ``orbits.csv`` (``ORBIT_COLUMNS``, one ``orbit_row`` per orbit) and ``events.json``.
 
     python scripts/orbit_family.py --start hopf --B-max 6000 --out runs/orbits_hopf
@@ -74,6 +74,7 @@ def main() -> None:
     ap.add_argument("--dB", type=float, default=50.0, help="--start helix: B of the first minus that of the second")
     ap.add_argument("--diagram-B-max", type=float, default=4000.0)
     ap.add_argument("--max-steps", type=int, default=200)
+    ap.add_argument("--name", help="the family's name in log.txt and orbits.csv (default: --start)")
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -94,15 +95,17 @@ def main() -> None:
         pickle.dump(done, open(out / "orbits.pkl", "wb"))
         return o
 
+    first, second = (floquet(o, 4) if o.multipliers is None else o for o in (first, second))
+    done += [first, second]
     P.floquet = recording_floquet
-    first, second = (P.floquet(o) if o.multipliers is None else o for o in (first, second))
     for o in (first, second):
         log(f"start: B = {o.B:.6f} T = {o.period:.6g} phi = {o.rotation:.6g} |mu| = {o.max_multiplier:.6g}")
-    fam = po.continue_orbits(P, first, second, args.B_max, B_min=args.B_min, name=args.start,
+    name = args.name or args.start
+    fam = po.continue_orbits(P, first, second, args.B_max, B_min=args.B_min, name=name,
                              max_steps=args.max_steps, log=log)
     log(f"end: {fam.end}")
     P.floquet = floquet
-    rows = [po.orbit_row(P, o, args.start) for o in fam.orbits]
+    rows = [po.orbit_row(P, o, name) for o in fam.orbits]
     lines = ["# " + " ".join(["python scripts/orbit_family.py"] + sys.argv[1:]), ",".join(po.ORBIT_COLUMNS)]
     lines += [",".join(r[k] if isinstance(r[k], str) else f"{r[k]:.12g}" for k in po.ORBIT_COLUMNS) for r in rows]
     (out / "orbits.csv").write_text("\n".join(lines) + "\n")
