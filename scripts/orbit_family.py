@@ -97,6 +97,7 @@ def main() -> None:
 
     first, second = (floquet(o, 4) if o.multipliers is None else o for o in (first, second))
     done += [first, second]
+    pickle.dump(done, open(out / "orbits.pkl", "wb"))
     P.floquet = recording_floquet
     for o in (first, second):
         log(f"start: B = {o.B:.6f} T = {o.period:.6g} phi = {o.rotation:.6g} |mu| = {o.max_multiplier:.6g}")
