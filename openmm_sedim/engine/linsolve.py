@@ -113,15 +113,12 @@ class DirectSolver:
         out = np.array(rhs, dtype=np.float64, copy=True)
         if self._lu is not None:
             lu, piv = self._lu
+            # the flexible rows: a view of out when every bead is flexible, else a copy written back below
+            b = (out if self._all_flexible else out[self._idx]).reshape(lu.shape[0], lu.shape[1])
             # LAPACK getrs per block, as scipy.linalg.lu_solve calls it, without its per-call batch wrapper
-            if self._all_flexible:
-                b = out.reshape(lu.shape[0], lu.shape[1])
-                for k in range(len(lu)):
-                    b[k] = _getrs(lu[k], piv[k], b[k])[0]
-            else:
-                b = rhs[self._idx].reshape(lu.shape[0], lu.shape[1])
-                for k in range(len(lu)):
-                    b[k] = _getrs(lu[k], piv[k], b[k])[0]
+            for k in range(len(lu)):
+                b[k] = _getrs(lu[k], piv[k], b[k])[0]
+            if not self._all_flexible:
                 out[self._idx] = b.reshape(-1, 3)
         return out
 
