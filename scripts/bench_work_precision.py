@@ -85,7 +85,25 @@ class Frames:
         self.frames.append(np.array(simulation.positions, copy=True))
 
     def chi(self):
-        return np.array([mode_amplitudes(p, N)[0, 2, 2] for p in self.frames])
+        return chi2z(self.frames)
+
+
+def chi2z(frames):
+    """χ₂,z of every frame (positions of shape (N, 3) or flat)."""
+    return np.array([mode_amplitudes(np.reshape(y, (-1, 3)), N)[0, 2, 2] for y in frames])
+
+
+def package_rhs(dyn):
+    """f(t, y) = the package's velocity and jac(t, y) = −H K (what its integrators use), for SciPy."""
+
+    def f(t, y):
+        return dyn.velocity(y.reshape(-1, 3)).ravel()
+
+    def jac(t, y):
+        p = y.reshape(-1, 3)
+        return -dyn.filament_mobility(p, 0) @ dyn.stiffness(p, 0)
+
+    return f, jac
 
 
 def simulation(B, integrator):
@@ -127,24 +145,14 @@ def peer_velocity(dyn):
 def run_scipy(B, method, rtol, T, interval, peer=False):
     sim = simulation(B, None)
     dyn, y0 = sim.dynamics, sim.positions.ravel().copy()
-
-    def f(t, y):
-        return dyn.velocity(y.reshape(-1, 3)).ravel()
-
-    def jac(t, y):
-        p = y.reshape(-1, 3)
-        return -dyn.filament_mobility(p, 0) @ dyn.stiffness(p, 0)
-
-    if peer:
-        f, jac = peer_velocity(dyn), None
+    f, jac = (peer_velocity(dyn), None) if peer else package_rhs(dyn)
     times = np.arange(0.0, T + 1e-9, interval)
     t = time.perf_counter()
     sol = solve_ivp(f, (0.0, T), y0, method=method, rtol=rtol, atol=rtol, jac=jac, t_eval=times)
     wall = time.perf_counter() - t
     if not sol.success:
         return wall, int(sol.nfev), None
-    chi = np.array([mode_amplitudes(y.reshape(-1, 3), N)[0, 2, 2] for y in sol.y.T])
-    return wall, int(sol.t.size and sol.nfev), chi
+    return wall, int(sol.t.size and sol.nfev), chi2z(sol.y.T)
 
 
 def run_odepack(B, integrator, rtol, T, interval):
@@ -161,14 +169,14 @@ def run_odepack(B, integrator, rtol, T, interval):
     dyn, y0 = sim.dynamics, sim.positions.ravel().copy()
     nfev = [0]
     transpose = integrator == "vode" and scipy.__version__.startswith("1.17.")
+    velocity, jacobian = package_rhs(dyn)
 
     def f(t, y):
         nfev[0] += 1
-        return dyn.velocity(y.reshape(-1, 3)).ravel()
+        return velocity(t, y)
 
     def jac(t, y):
-        p = y.reshape(-1, 3)
-        J = -dyn.filament_mobility(p, 0) @ dyn.stiffness(p, 0)
+        J = jacobian(t, y)
         return J.T.copy() if transpose else J
 
     options = {"method": "bdf", "with_jacobian": True, "order": 5} if integrator == "vode" else {}
@@ -182,7 +190,7 @@ def run_odepack(B, integrator, rtol, T, interval):
         if not solver.successful():
             return time.perf_counter() - t, nfev[0], None
     wall = time.perf_counter() - t
-    return wall, nfev[0], np.array([mode_amplitudes(y.reshape(-1, 3), N)[0, 2, 2] for y in frames])
+    return wall, nfev[0], chi2z(frames)
 
 
 def default_label():
