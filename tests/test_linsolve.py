@@ -145,3 +145,74 @@ def test_unknown_linear_solver_is_refused(long_sim):
         RosenbrockW(linear_solver="lu")
     with pytest.raises(ValueError, match="scheme"):
         RosenbrockW(scheme="ros4")
+
+
+def test_kept_preconditioner_gives_the_fresh_solution_and_the_rules_fire(long_sim, monkeypatch):
+    """The preconditioner kept over a Jacobian update and a change of g changes the solution
+    only within the GMRES tolerance (against the dense LU of the new matrix, as above); it is
+    rebuilt when the drift passes PRECONDITIONER_MAX_DRIFT, refactored when g leaves
+    [g_P/ρ, g_P ρ], rebuilt after a solve over PRECONDITIONER_MAX_ITERATIONS; a translation
+    does not count as drift."""
+    import openmm_sedim.engine.linsolve as ls
+
+    monkeypatch.setattr(ls, "PRECONDITIONER_MAX_ITERATIONS", 1000)  # the tight solve below is not "slow"
+    sim = long_sim(80)
+    dyn, p1 = sim.dynamics, sim.positions
+    rng = np.random.default_rng(5)
+    p2 = p1 + 1e-6 * rng.standard_normal(p1.shape) + np.array([0.0, 0.0, 7.0])  # a small change, moved far
+    g = 3.0
+    kry = KrylovSolver()
+    kry.factor(dyn, p1, g)
+    kry.jacobian(dyn, p2)
+    kry.refactor(1.5 * g)
+    assert (kry.n_band, kry.n_lu) == (1, 1)  # kept: drift below the limit, g within the ratio
+    assert kry.drift(1.5 * g) < ls.PRECONDITIONER_MAX_DRIFT
+    rhs = dyn.velocity(p2) + rng.standard_normal(p2.shape)
+    direct = DirectSolver()
+    direct.factor(dyn, p2, 1.5 * g)
+    x_d = direct.solve(rhs)
+    x_k = kry.solve(rhs, 1e-9 * math.sqrt(float(np.mean(rhs**2))))
+    assert math.sqrt(float(np.mean((x_k - x_d) ** 2))) / math.sqrt(float(np.mean(x_d**2))) < 1e-7
+    kry.jacobian(dyn, p1 + 5.0)
+    assert kry.drift(g) < 1e-10  # round-off of the shift only
+    kry.refactor(4.0 * g)  # g/g_P = 4 > ρ = 2: new LU, same band
+    assert (kry.n_band, kry.n_lu) == (1, 2)
+    kry.jacobian(dyn, p1 + 0.05 * rng.standard_normal(p1.shape))
+    assert kry.drift(4.0 * g) > ls.PRECONDITIONER_MAX_DRIFT
+    kry.refactor(4.0 * g)
+    assert (kry.n_band, kry.n_lu) == (2, 3)
+    monkeypatch.setattr(ls, "PRECONDITIONER_MAX_ITERATIONS", 0)
+    kry.solve(rhs, 1e-9)
+    kry.refactor(4.0 * g)  # same positions and g, but the last solve was slow
+    assert (kry.n_band, kry.n_lu) == (3, 4)
+
+
+@pytest.mark.parametrize("method", ["rosenbrock", "bdf"])
+def test_krylov_resume_is_bit_identical(simulation_factory, tmp_path, method):
+    """A run cut by a checkpoint (save_checkpoint/load_checkpoint, a new simulation and a new
+    integrator) continues bit for bit on the Krylov path: the kept preconditioner (positions
+    of H_loc K, g of its LU, the slow flag) is part of the integrator's state."""
+    from openmm_sedim.engine.bdf import BDF
+    from openmm_sedim.io.checkpoint import load_checkpoint, save_checkpoint
+
+    def make():  # straight + a seeded kick (the benchmark's case): the preconditioner is kept over most steps
+        sim = simulation_factory(model=dict(beads=LONG_FILAMENT_BEADS, field=1000.0))
+        sim.integrator = BDF(0.01, 1e-4) if method == "bdf" else RosenbrockW(0.01, 1e-4)
+        sim.positions = sim.positions + 1e-3 * np.random.default_rng(1).standard_normal(sim.positions.shape)
+        return sim
+
+    a = make()
+    a.step(40)
+    b = make()
+    b.step(30)
+    st = b.capture_state()
+    assert st["integrator"]["precond_pos"] is not None and b.integrator.solver.name == "krylov"
+    n_band = b.integrator.solver.n_band
+    b.step(1)
+    assert b.integrator.solver.n_band == n_band  # the next step uses the checkpoint's preconditioner
+    p = str(tmp_path / "c.npz")
+    save_checkpoint(p, st, "x = 1\n")
+    c = make()
+    c.restore_state(load_checkpoint(p))
+    c.step(10)
+    assert np.array_equal(a.positions, c.positions)

@@ -319,9 +319,7 @@ class BDF(_LinearlyImplicit):
             self._start(dyn, solver, pos)
         elif self._rebuild:
             assert self._J_pos is not None
-            solver.jacobian(dyn, self._J_pos.reshape(-1, 3))
-            if self._g is not None:
-                solver.refactor(self._g)
+            solver.restore(dyn, self._J_pos.reshape(-1, 3), self._g)
             self._dyn = dyn
         self._rebuild = False
         D = self._D

@@ -11,6 +11,7 @@ constrained rigid bodies coupled to everything through H.
 
 from __future__ import annotations
 
+import functools
 import math
 import warnings
 from typing import TYPE_CHECKING
@@ -102,6 +103,41 @@ def block_sparse(rows: np.ndarray, cols: np.ndarray, blocks: np.ndarray, n_block
                          shape=(3 * n_blocks, 3 * n_blocks))
 
 
+@functools.lru_cache(maxsize=8)
+def _hessian_layout(m: int, beads: int, bending_form: str, kappa: float):
+    """The fixed CSR pattern of :func:`bonded_hessian_sparse` for m chains of ``beads``:
+    (indptr, indices, where, base) with ``where`` the position in the CSR data of every
+    entry of the per-call block list (bond blocks, then the cosine triplet blocks) and
+    ``base`` the constant harmonic bending part on that pattern (zeros for "cosine")."""
+    N = beads
+    n = 3 * m * N
+    a = np.arange(3)
+    i = (np.arange(m)[:, None] * N + np.arange(N - 1)[None, :]).ravel()
+    rows, cols = [i, i + 1, i, i + 1], [i, i + 1, i + 1, i]
+    if bending_form == "cosine":
+        j = (np.arange(m)[:, None] * N + np.arange(N - 2)[None, :]).ravel()
+        for p in range(3):
+            for q in range(3):
+                rows.append(j + p)
+                cols.append(j + q)
+    br, bc = np.concatenate(rows), np.concatenate(cols)
+    r = (3 * br[:, None, None] + a[None, :, None] + 0 * a[None, None, :]).ravel()
+    c = (3 * bc[:, None, None] + a[None, None, :] + 0 * a[None, :, None]).ravel()
+    keys = r.astype(np.int64) * n + c
+    bend = None
+    if bending_form == "harmonic":
+        bend = harmonic_bending_sparse(m, N, kappa).tocoo()
+        keys = np.concatenate([keys, bend.row.astype(np.int64) * n + bend.col])
+    uniq, inv = np.unique(keys, return_inverse=True)
+    indptr = np.searchsorted(uniq // n, np.arange(n + 1)).astype(np.int32)
+    indices = (uniq % n).astype(np.int32)
+    where = inv[:len(r)]
+    base = np.zeros(len(uniq))
+    if bend is not None:
+        np.add.at(base, inv[len(r):], bend.data)
+    return indptr, indices, where, base
+
+
 def harmonic_bending_sparse(m: int, beads: int, kappa: float):
     """The constant harmonic bending Hessian of m filaments, block-diagonal kron(I_m, K, I₃), CSR."""
     import scipy.sparse as sp
@@ -110,33 +146,27 @@ def harmonic_bending_sparse(m: int, beads: int, kappa: float):
                    sp.identity(3), format="csr")
 
 
-def bonded_hessian_sparse(pos: np.ndarray, beads: int, k_bond: float, kappa: float, bending_form: str = "harmonic",
-                          K_bend=None):
+def bonded_hessian_sparse(pos: np.ndarray, beads: int, k_bond: float, kappa: float, bending_form: str = "harmonic"):
     """Sparse twin of :func:`bonded_hessian`: the block-diagonal Hessian of all filaments in ``pos``
-    (m·N, 3) as one (3mN, 3mN) CSR matrix (block bandwidth 2; memory O(mN)).  ``K_bend`` is
-    the constant harmonic part :func:`harmonic_bending_sparse` (computed if not given)."""
+    (m·N, 3) as one (3mN, 3mN) CSR matrix (block bandwidth 2; memory O(mN)).  The pattern
+    and the constant harmonic bending part are computed once per (m, N, form, κ)
+    (:func:`_hessian_layout`); a call sums the bond (and cosine) blocks into its data."""
+    import scipy.sparse as sp
+
+    if bending_form not in ("harmonic", "cosine"):
+        raise ValueError(f"bending_form must be 'harmonic' or 'cosine', got {bending_form!r}")
     N = beads
     pos = np.asarray(pos, dtype=np.float64)
     m = len(pos) // N
+    indptr, indices, where, base = _hessian_layout(m, N, bending_form, float(kappa))
     blocks = kernels.bond_hessian_blocks(pos, N, k_bond)  # (m(N-1), 3, 3)
-    i = (np.arange(m)[:, None] * N + np.arange(N - 1)[None, :]).ravel()
-    rows = [i, i + 1, i, i + 1]
-    cols = [i, i + 1, i + 1, i]
     parts = [blocks, blocks, -blocks, -blocks]
     if bending_form == "cosine":
         tb = kernels.cosine_bending_hessian_blocks(pos, N, kappa)  # (m(N-2), 3, 3, 3, 3)
-        j = (np.arange(m)[:, None] * N + np.arange(N - 2)[None, :]).ravel()
-        for a in range(3):
-            for c in range(3):
-                rows.append(j + a)
-                cols.append(j + c)
-                parts.append(tb[:, a, :, c, :])
-    elif bending_form != "harmonic":
-        raise ValueError(f"bending_form must be 'harmonic' or 'cosine', got {bending_form!r}")
-    K = block_sparse(np.concatenate(rows), np.concatenate(cols), np.concatenate(parts), m * N)
-    if bending_form == "harmonic":
-        K = K + (harmonic_bending_sparse(m, N, kappa) if K_bend is None else K_bend)
-    return K.tocsr()
+        parts += [tb[:, p, :, q, :] for p in range(3) for q in range(3)]
+    data = base + np.bincount(where, weights=np.concatenate(parts).ravel(), minlength=len(base))
+    n = 3 * m * N
+    return sp.csr_matrix((data, indices.copy(), indptr.copy()), shape=(n, n))
 
 
 def choose_product(method: str, n_beads: int, n_filaments: int, bodies: bool) -> bool:

@@ -59,7 +59,7 @@ if TYPE_CHECKING:
 import numpy as np
 import openmm.unit as u
 
-from openmm_sedim.engine.linsolve import LINEAR_SOLVERS, LinearSolveError, make_linear_solver
+from openmm_sedim.engine.linsolve import LINEAR_SOLVERS, PRECONDITIONER_STATE, LinearSolveError, make_linear_solver
 from openmm_sedim.errors import BlowUpError
 
 GAMMA_ROS2 = 1.0 + 1.0 / math.sqrt(2.0)
@@ -172,13 +172,28 @@ class _LinearlyImplicit(_Base):
         self.linear_solver = linear_solver
         self.solver = None
         self._solver_dyn = None
+        self._solver_state: dict = {}  # from set_state(), handed to the solver made next
 
     def _linear(self, dyn):
         """The solver bound to ``dyn`` (made on first use)."""
         if self.solver is None or self._solver_dyn is not dyn:
             self.solver = make_linear_solver(dyn, self.linear_solver)
             self._solver_dyn = dyn
+            if self._solver_state:
+                self.solver.set_state(self._solver_state)
+            self._solver_state = {}
         return self.solver
+
+    def get_state(self) -> dict:
+        """The base state plus the solver's (the Krylov preconditioner that the next solves use)."""
+        state = super().get_state()
+        state.update(self.solver.get_state() if self.solver is not None else self._solver_state)
+        return state
+
+    def set_state(self, state: dict) -> None:
+        super().set_state(state)
+        self._solver_state = {k: state[k] for k in PRECONDITIONER_STATE if k in state}
+        self.solver = None  # made anew at the next step, from that state
 
 
 class RosenbrockW(_LinearlyImplicit):

@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import scipy.linalg as sla
 
-from openmm_sedim.engine.dynamics import LONG_FILAMENT_BEADS, block_sparse, bonded_hessian_sparse, harmonic_bending_sparse
+from openmm_sedim.engine.dynamics import LONG_FILAMENT_BEADS, block_sparse, bonded_hessian_sparse
 from openmm_sedim.hydro import tensors as mob
 
 if TYPE_CHECKING:
@@ -50,10 +50,21 @@ LINEAR_SOLVERS = ("auto", "direct", "krylov")
 PRECONDITIONER_REACH = 8
 #: GMRES restart length and the total iteration cap of one solve.
 GMRES_RESTART = 40
+#: The preconditioner is kept over Jacobian updates and changes of g (GMRES solves the current
+#: operator with any preconditioner, so the solution changes only within its tolerance):
+#: H_loc K is rebuilt at the current positions when its :meth:`KrylovSolver.drift` exceeds
+#: PRECONDITIONER_MAX_DRIFT, or when a solve since it was built took more than
+#: PRECONDITIONER_MAX_ITERATIONS iterations; its LU is redone when g leaves
+#: [g_P / PRECONDITIONER_G_RATIO, g_P × PRECONDITIONER_G_RATIO] (g_P: the g of the LU).
+PRECONDITIONER_MAX_DRIFT = 0.01
+PRECONDITIONER_MAX_ITERATIONS = 10
+PRECONDITIONER_G_RATIO = 2.0
+#: The keys of :meth:`KrylovSolver.get_state` (the checkpoint holds them with the integrator's state).
+PRECONDITIONER_STATE = ("precond_pos", "precond_g", "precond_slow")
 GMRES_MAX_ITER = 400
 
 
-_getrs = sla.get_lapack_funcs("getrs", dtype=np.float64)
+_getrs, _gbtrf, _gbtrs = sla.get_lapack_funcs(("getrs", "gbtrf", "gbtrs"), dtype=np.float64)
 
 
 class LinearSolveError(RuntimeError):
@@ -107,6 +118,19 @@ class DirectSolver:
         M += np.eye(M.shape[-1])
         self._lu = sla.lu_factor(M, check_finite=False)
 
+    def restore(self, dyn, pos: np.ndarray, g: float | None) -> None:
+        """The state of a checkpoint: :meth:`jacobian` at ``pos``, then :meth:`refactor` at ``g`` (if not None)."""
+        self.jacobian(dyn, pos)
+        if g is not None:
+            self.refactor(g)
+
+    def get_state(self) -> dict:
+        """Nothing beyond the operator: the factors are a function of (pos, g)."""
+        return {}
+
+    def set_state(self, state: dict) -> None:
+        """Nothing to keep (see :meth:`get_state`)."""
+
     def solve(self, rhs: np.ndarray, atol: float | None = None) -> np.ndarray:
         """x with M x = rhs (exact up to round-off; ``atol`` is ignored)."""
         self.n_solve += 1
@@ -138,7 +162,16 @@ class KrylovSolver:
         self.n_solve = 0
         self.n_iterations = 0  # total GMRES iterations (= mobility products) over all solves
         self.last_iterations = 0
-        self._bend: tuple[tuple[int, int, float], Any] | None = None  # (key, sparse harmonic bending Hessian)
+        self.n_band = 0  # builds of the preconditioner's H_loc K
+        self.n_lu = 0  # LU factorizations of the preconditioner
+        self._HK_loc: Any = None  # H_loc K in LAPACK band storage (gbtrf's layout)
+        self._kl = 0  # its half-bandwidth
+        self._P: Any = None  # (lu, piv) of I + g_P H_loc K
+        self._P_pos: Any = None  # flexible positions of H_loc K
+        self._P_g: Any = None  # g of the LU
+        self._P_mu = 0.0  # self mobility at the build (for drift())
+        self._P_slow = False  # a solve since the last build took more than PRECONDITIONER_MAX_ITERATIONS
+        self._pending: Any = None  # preconditioner state from set_state(), built at the next jacobian()
 
     def factor(self, dyn, pos: np.ndarray, g: float) -> None:
         """:meth:`jacobian` at ``pos``, then :meth:`refactor` at ``g``."""
@@ -146,26 +179,70 @@ class KrylovSolver:
         self.refactor(g)
 
     def jacobian(self, dyn, pos: np.ndarray) -> None:
-        """Fix the operator at ``pos``: the sparse K_k, the positions of the mobility
-        product and the banded H_loc K_k of the preconditioner."""
+        """Fix the operator at ``pos`` (the sparse K_k and the positions of the mobility
+        product); rebuild the preconditioner's H_loc K_k at ``pos`` when the rule says so."""
         self.n_jacobian += 1
+        self._operator(dyn, pos)
+        if self._pending is not None:
+            self._restore_preconditioner()
+
+    def refactor(self, g: float) -> None:
+        """Set g of the operator I + g H K; rebuild or refactor the preconditioner by the
+        rule of :data:`PRECONDITIONER_MAX_DRIFT` (the operator itself is matrix-free)."""
+        self.g = float(g)
+        self.n_factor += 1
+        if not self._dyn.flexible:
+            return
+        if self._HK_loc is None or self._P_slow or self.drift(self.g) > PRECONDITIONER_MAX_DRIFT:
+            self._build_band()
+            self._factor_preconditioner(self.g)
+        elif not self._P_g / PRECONDITIONER_G_RATIO <= self.g <= self._P_g * PRECONDITIONER_G_RATIO:
+            self._factor_preconditioner(self.g)
+
+    def drift(self, g: float) -> float:
+        """How far the kept H_loc K is from the operator's positions: the largest change of a
+        bond direction, or of a bond length l times g μ₀ k_b (the error of the stiff bond's
+        transverse term k_b(1 − l₀/l) relative to 1/(g μ₀), μ₀ the self mobility)."""
+        N = self._dyn.model.beads
+        b = np.diff(self._pos[self._idx].reshape(-1, N, 3), axis=1)
+        bp = np.diff(self._P_pos.reshape(-1, N, 3), axis=1)
+        lb, lp = np.linalg.norm(b, axis=2), np.linalg.norm(bp, axis=2)
+        if not lb.size:
+            return 0.0
+        turn = float(np.max(np.linalg.norm(b / lb[..., None] - bp / lp[..., None], axis=2)))
+        return max(turn, g * self._P_mu * self._dyn.k_bond * float(np.max(np.abs(lb - lp))))
+
+    # ------------------------------------------------------------------ preconditioner
+    def _operator(self, dyn, pos: np.ndarray) -> None:
+        if getattr(self, "_dyn", dyn) is not dyn:  # another system: nothing of the old preconditioner applies
+            self._HK_loc = self._P = self._P_pos = self._P_g = None
         self._dyn = dyn
         self._idx = _flexible_index(dyn)
         self._pos = np.array(pos, dtype=np.float64, copy=True)
-        self._HK_loc = None
         if not dyn.flexible:
+            self._HK_loc = self._P = self._P_pos = self._P_g = None
             return
         N = dyn.model.beads
         x = self._pos[self._idx]
+        self._K = bonded_hessian_sparse(x, N, dyn.k_bond, dyn.kappa, dyn.bending_form)
+        sl = dyn.model.filament_slices()
+        self._single = dyn.model.n_filaments == 1
+        self._slices = [sl[k] for k in dyn.flexible]
+        if self._P_pos is not None and self._P_pos.shape != x.shape:
+            self._HK_loc = self._P = self._P_pos = self._P_g = None
+
+    def _build_band(self, x: np.ndarray | None = None) -> None:
+        """H_loc K_k at the flexible positions ``x`` (default: the operator's); the LU is due."""
+        dyn = self._dyn
+        N = dyn.model.beads
+        K = self._K
+        if x is None:
+            x = self._pos[self._idx]
+        else:
+            K = bonded_hessian_sparse(x, N, dyn.k_bond, dyn.kappa, dyn.bending_form)
         m = len(x) // N
-        K_bend = None
-        if dyn.bending_form == "harmonic":  # the constant bending part, assembled once
-            key = (m, N, dyn.kappa)
-            if self._bend is None or self._bend[0] != key:
-                self._bend = (key, harmonic_bending_sparse(m, N, dyn.kappa))
-            K_bend = self._bend[1]
-        self._K = bonded_hessian_sparse(x, N, dyn.k_bond, dyn.kappa, dyn.bending_form, K_bend)
         band = mob.chain_band_blocks(x, N, dyn.mobility, self.reach, dyn.radius)
+        self._P_mu = float(np.max(band[0][..., 0, 0]))
         rows, cols, blocks = [], [], []
         for d, Bd in enumerate(band):
             i = (np.arange(m)[:, None] * N + np.arange(N - d)[None, :]).ravel()
@@ -174,23 +251,65 @@ class KrylovSolver:
             cols += [i + d, i] if d else [i]
             blocks += [Bd, Bd.transpose(0, 2, 1)] if d else [Bd]
         H_loc = block_sparse(np.concatenate(rows), np.concatenate(cols), np.concatenate(blocks), m * N)
-        self._HK_loc = (H_loc @ self._K).tocsc()
-        sl = dyn.model.filament_slices()
-        self._single = dyn.model.n_filaments == 1
-        self._slices = [sl[k] for k in dyn.flexible]
+        HK = (H_loc @ K).tocoo()
+        # LAPACK band storage (gbtrf's layout: kl extra rows on top for the fill of the pivoting)
+        self._kl = int(np.max(np.abs(HK.row - HK.col), initial=0))
+        kl = self._kl
+        self._HK_loc = np.zeros((3 * kl + 1, HK.shape[0]))
+        self._HK_loc[2 * kl + HK.row - HK.col, HK.col] = HK.data
+        self._P_pos = np.array(x, copy=True)
+        self._P_g = None
+        self._P = None
+        self._P_slow = False
+        self.n_band += 1
 
-    def refactor(self, g: float) -> None:
-        """Sparse LU of the preconditioner I + g H_loc K_k of the last :meth:`jacobian`
-        (the operator itself is matrix-free: only g changes)."""
-        import scipy.sparse as sp
-        from scipy.sparse.linalg import splu
+    def _factor_preconditioner(self, g: float) -> None:
+        """Banded LU (LAPACK gbtrf) of I + g H_loc K."""
+        kl = self._kl
+        ab = g * self._HK_loc
+        ab[2 * kl] += 1.0
+        lu, piv, info = _gbtrf(ab, kl, kl, overwrite_ab=1)
+        if info != 0:
+            raise LinearSolveError(f"the preconditioner I + g H_loc K is singular (gbtrf info {info}) at g = {g:g}")
+        self._P = (lu, piv)
+        self._P_g = float(g)
+        self.n_lu += 1
 
-        self.g = float(g)
-        self.n_factor += 1
-        if self._HK_loc is None:
+    def _restore_preconditioner(self) -> None:
+        st, self._pending = self._pending, None
+        if st.get("precond_pos") is None or not self._dyn.flexible:
             return
-        P = sp.identity(self._HK_loc.shape[0], format="csc") + self.g * self._HK_loc
-        self._P = splu(P.tocsc(), permc_spec="NATURAL")
+        self._build_band(np.asarray(st["precond_pos"], dtype=np.float64))
+        if st.get("precond_g") is not None:
+            self._factor_preconditioner(float(st["precond_g"]))
+        self._P_slow = bool(st.get("precond_slow", False))
+
+    def restore(self, dyn, pos: np.ndarray, g: float | None) -> None:
+        """Rebuild the state of a checkpoint: the operator at ``pos`` and ``g``, the
+        preconditioner from :meth:`set_state` (no rebuild rule applied)."""
+        self._operator(dyn, pos)
+        if self._pending is not None:
+            self._restore_preconditioner()
+        if g is not None:
+            self.g = float(g)
+            if dyn.flexible and self._P is None:  # a state without the preconditioner's: build it here
+                self._build_band()
+                self._factor_preconditioner(self.g)
+
+    def get_state(self) -> dict:
+        """What the next solves depend on besides the operator: the positions of H_loc K,
+        g of its LU and the pending-rebuild flag (flat, for the integrator's checkpoint state)."""
+        if self._pending is not None:
+            return dict(self._pending)
+        return {"precond_pos": None if self._P_pos is None else self._P_pos.copy(), "precond_g": self._P_g,
+                "precond_slow": self._P_slow}
+
+    def set_state(self, state: dict) -> None:
+        """Keep ``get_state()`` output; the preconditioner is built from it at the next
+        :meth:`jacobian` or :meth:`restore`."""
+        self._pending = {k: state.get(k) for k in PRECONDITIONER_STATE}
+        self._HK_loc = self._P = self._P_pos = self._P_g = None
+        self._P_slow = False
 
     # ------------------------------------------------------------------ operator
     def _mobility(self, F: np.ndarray) -> np.ndarray:
@@ -215,7 +334,8 @@ class KrylovSolver:
 
     def precondition(self, r: np.ndarray) -> np.ndarray:
         """(I + g H_loc K)⁻¹ r for a flat vector over the flexible beads."""
-        return self._P.solve(r)
+        lu, piv = self._P
+        return _gbtrs(lu, self._kl, self._kl, r, piv)[0]
 
     # ------------------------------------------------------------------ solve
     def solve(self, rhs: np.ndarray, atol: float | None = None) -> np.ndarray:
@@ -233,6 +353,8 @@ class KrylovSolver:
         x, its = gmres(self.apply, self.precondition, b, atol * math.sqrt(n), self.restart, self.max_iter)
         self.last_iterations = its
         self.n_iterations += its
+        if its > PRECONDITIONER_MAX_ITERATIONS:
+            self._P_slow = True
         out[self._idx] = x.reshape(-1, 3)
         return out
 
