@@ -52,6 +52,33 @@ def test_chain_band_blocks_are_the_dense_blocks(kind):
                 np.testing.assert_allclose(B[k, i], H[i, :, i + d, :], rtol=1e-14, atol=1e-15)
 
 
+@pytest.mark.parametrize("form,m,N,reach", [("harmonic", 3, 13, 4), ("cosine", 2, 11, 3), ("harmonic", 1, 6, 8)])
+def test_banded_product_is_the_dense_local_mobility_times_K(form, m, N, reach):
+    """The preconditioner's H_loc K in LAPACK band storage equals the dense product of the
+    mobility with the blocks beyond ``reach`` zeroed and the dense Hessian, per filament;
+    nothing couples the filaments (reach 8 > N - 1: the whole filament)."""
+    from openmm_sedim.engine.linsolve import banded_product
+
+    pos = wavy(N, m)
+    K = bonded_hessian_sparse(pos, N, 100.0, 2.0, form)
+    ab, kl = banded_product(mob.chain_band_blocks(pos, N, "rpy", reach), K)
+    n = 3 * m * N
+    full = np.zeros((n, n))
+    for j in range(n):
+        lo, hi = max(0, j - kl), min(n, j + kl + 1)
+        full[lo:hi, j] = ab[2 * kl + np.arange(lo, hi) - j, j]
+    Kd = bonded_hessian(pos, N, 100.0, 2.0, bending_form=form).reshape(m, 3 * N, 3 * N)
+    ref = np.zeros((n, n))
+    for k in range(m):
+        H = mob.mobility_matrix(pos[k * N:(k + 1) * N], "rpy").reshape(N, 3, N, 3)
+        far = np.abs(np.arange(N)[:, None] - np.arange(N)[None, :]) > reach
+        H[far[:, None, :, None] & np.ones((1, 3, 1, 3), dtype=bool)] = 0.0
+        blk = slice(3 * N * k, 3 * N * (k + 1))
+        ref[blk, blk] = H.reshape(3 * N, 3 * N) @ Kd[k]
+    np.testing.assert_allclose(full, ref, rtol=0, atol=1e-13 * np.abs(ref).max())
+    assert not np.any(ab[:kl])  # the rows gbtrf fills
+
+
 def test_gmres_solves_a_nonsymmetric_system_and_reports_failure(rng):
     n = 60
     A = np.eye(n) + 0.3 * rng.standard_normal((n, n)) / math.sqrt(n)

@@ -92,17 +92,6 @@ def bonded_hessian(pos: np.ndarray, beads: int, k_bond: float, kappa: float, K_b
     return K[0] if pos.ndim == 2 and m == 1 and len(pos) == N else K
 
 
-def block_sparse(rows: np.ndarray, cols: np.ndarray, blocks: np.ndarray, n_blocks: int):
-    """CSR matrix (3·n_blocks)² with the 3×3 ``blocks`` at block positions (rows, cols), summed where repeated."""
-    import scipy.sparse as sp
-
-    a = np.arange(3)
-    r = (3 * np.asarray(rows)[:, None, None] + a[None, :, None]) + 0 * a[None, None, :]
-    c = (3 * np.asarray(cols)[:, None, None] + a[None, None, :]) + 0 * a[None, :, None]
-    return sp.csr_matrix((np.asarray(blocks, dtype=np.float64).ravel(), (r.ravel(), c.ravel())),
-                         shape=(3 * n_blocks, 3 * n_blocks))
-
-
 @functools.lru_cache(maxsize=8)
 def _hessian_layout(m: int, beads: int, bending_form: str, kappa: float):
     """The fixed CSR pattern of :func:`bonded_hessian_sparse` for m chains of ``beads``:
@@ -142,8 +131,10 @@ def harmonic_bending_sparse(m: int, beads: int, kappa: float):
     """The constant harmonic bending Hessian of m filaments, block-diagonal kron(I_m, K, I₃), CSR."""
     import scipy.sparse as sp
 
-    return sp.kron(sp.kron(sp.identity(m, format="csr"), kernels.bending_matrix_sparse(beads, kappa)),
-                   sp.identity(3), format="csr")
+    K = sp.kron(sp.kron(sp.identity(m, format="csr"), kernels.bending_matrix_sparse(beads, kappa)),
+                sp.identity(3), format="csr")
+    K.eliminate_zeros()  # scipy's kron stores a nearly dense factor densely (explicit zeros for few beads)
+    return K
 
 
 def bonded_hessian_sparse(pos: np.ndarray, beads: int, k_bond: float, kappa: float, bending_form: str = "harmonic"):

@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import scipy.linalg as sla
 
-from openmm_sedim.engine.dynamics import LONG_FILAMENT_BEADS, block_sparse, bonded_hessian_sparse
+from openmm_sedim.engine.dynamics import LONG_FILAMENT_BEADS, bonded_hessian_sparse
 from openmm_sedim.hydro import tensors as mob
 
 if TYPE_CHECKING:
@@ -240,23 +240,9 @@ class KrylovSolver:
             x = self._pos[self._idx]
         else:
             K = bonded_hessian_sparse(x, N, dyn.k_bond, dyn.kappa, dyn.bending_form)
-        m = len(x) // N
         band = mob.chain_band_blocks(x, N, dyn.mobility, self.reach, dyn.radius)
         self._P_mu = float(np.max(band[0][..., 0, 0]))
-        rows, cols, blocks = [], [], []
-        for d, Bd in enumerate(band):
-            i = (np.arange(m)[:, None] * N + np.arange(N - d)[None, :]).ravel()
-            Bd = Bd.reshape(-1, 3, 3)
-            rows += [i, i + d] if d else [i]
-            cols += [i + d, i] if d else [i]
-            blocks += [Bd, Bd.transpose(0, 2, 1)] if d else [Bd]
-        H_loc = block_sparse(np.concatenate(rows), np.concatenate(cols), np.concatenate(blocks), m * N)
-        HK = (H_loc @ K).tocoo()
-        # LAPACK band storage (gbtrf's layout: kl extra rows on top for the fill of the pivoting)
-        self._kl = int(np.max(np.abs(HK.row - HK.col), initial=0))
-        kl = self._kl
-        self._HK_loc = np.zeros((3 * kl + 1, HK.shape[0]))
-        self._HK_loc[2 * kl + HK.row - HK.col, HK.col] = HK.data
+        self._HK_loc, self._kl = banded_product(band, K)
         self._P_pos = np.array(x, copy=True)
         self._P_g = None
         self._P = None
@@ -418,6 +404,48 @@ def gmres(apply, precondition, b: np.ndarray, atol: float, restart: int = GMRES_
         r = b - apply(x)  # restart from the true residual
         beta = float(np.linalg.norm(r))
     return x, its
+
+
+def banded_product(band: list[np.ndarray], K) -> tuple[np.ndarray, int]:
+    """H_loc K in LAPACK band storage (gbtrf's layout, kl extra rows on top), and kl.
+
+    ``band`` are the mobility blocks H_{i,i+d}, d = 0 … R, of m chains of N beads
+    (:func:`~openmm_sedim.hydro.tensors.chain_band_blocks`, shape (m, N − d, 3, 3)); K is
+    sparse, block-diagonal over the chains with block bandwidth ≤ 2 (the bonded Hessian).
+    The product has block bandwidth W = R + 2, so kl = 3W + 2.  Each of the 2R + 1 block
+    diagonals of H_loc multiplies the five of K at once (one batched matmul); no sparse
+    product, no sparse H_loc.
+    """
+    R = len(band) - 1
+    m, N = band[0].shape[:2]
+    n = m * N
+    W = R + 2
+    kl = 3 * W + 2
+    H5 = np.zeros((m, N, 2 * R + 1, 3, 3))  # H5[:, i, R + d] = H(i, i + d)
+    H5[:, :, R] = band[0]
+    for d in range(1, R + 1):
+        H5[:, :N - d, R + d] = band[d]
+        H5[:, d:, R - d] = band[d].transpose(0, 1, 3, 2)
+    Hb = H5.reshape(n, 2 * R + 1, 3, 3)
+    coo = K.tocoo()
+    bi, bj = coo.row // 3, coo.col // 3
+    if coo.nnz and int(np.max(np.abs(bj - bi))) > 2:
+        raise ValueError("K must have block bandwidth ≤ 2")
+    Kt = np.zeros((n + 2 * R, 3, 5, 3))  # Kt[R + k, a, 2 + e, b] = K(k, k + e)[a, b], padded by R beads
+    Kt[R + bi, coo.row % 3, 2 + bj - bi, coo.col % 3] = coo.data
+    Kt = Kt.reshape(n + 2 * R, 3, 15)
+    C = np.zeros((n, 3, 2 * W + 1, 3))  # C[j, a, W + c, b] = (H_loc K)(j, j + c)[a, b]
+    for d in range(-R, R + 1):
+        C[:, :, W + d - 2:W + d + 3, :] += np.matmul(Hb[:, R + d], Kt[R + d:R + d + n]).reshape(n, 3, 5, 3)
+    ab = np.zeros((3 * kl + 1, 3 * n))
+    for c in range(-W, W + 1):  # fixed block offset c and (a, b): one band row, columns strided by 3
+        j0, j1 = max(0, -c), min(n, n - c)
+        if j1 <= j0:
+            continue
+        for a in range(3):
+            for b in range(3):
+                ab[2 * kl + a - b - 3 * c, 3 * (j0 + c) + b:3 * (j1 + c):3] = C[j0:j1, a, W + c, b]
+    return ab, kl
 
 
 def make_linear_solver(dyn, kind: str = "auto"):
