@@ -229,17 +229,23 @@ def test_krylov_resume_is_bit_identical(simulation_factory, tmp_path, method):
         return sim
 
     a = make()
-    a.step(40)
+    a.step(45)
     b = make()
-    b.step(30)
-    st = b.capture_state()
-    assert st["integrator"]["precond_pos"] is not None and b.integrator.solver.name == "krylov"
-    n_band = b.integrator.solver.n_band
-    b.step(1)
-    assert b.integrator.solver.n_band == n_band  # the next step uses the checkpoint's preconditioner
+    b.step(2)
+    for k in range(2, 40):  # cut before a step that uses the kept preconditioner (no new band, no new LU)
+        st = b.capture_state()
+        counts = (b.integrator.solver.n_band, b.integrator.solver.n_lu)
+        ist = st["integrator"]
+        # bdf rebuilds its factors at (J_pos, g) on restore: cut where the kept preconditioner is another
+        kept = method != "bdf" or ist["precond_g"] != ist["g"] or not np.array_equal(ist["precond_pos"].reshape(-1), ist["J_pos"])
+        b.step(1)
+        if (b.integrator.solver.n_band, b.integrator.solver.n_lu) == counts and kept:
+            break
+    assert (b.integrator.solver.n_band, b.integrator.solver.n_lu) == counts and kept
+    assert st["integrator"]["precond_pos"] is not None
     p = str(tmp_path / "c.npz")
     save_checkpoint(p, st, "x = 1\n")
     c = make()
     c.restore_state(load_checkpoint(p))
-    c.step(10)
+    c.step(45 - k)
     assert np.array_equal(a.positions, c.positions)

@@ -15,9 +15,15 @@ bond + bending energy); the rows of frozen and rigid filaments are the identity.
   reference.  Memory O(N²) per filament.
 * :class:`KrylovSolver` — matrix-free: restarted GMRES on the product
   x ↦ x + g H_kk (K_k x) with the package's mobility product (numba pair loop,
-  O(N) memory) and the sparse K_k, right-preconditioned by the sparse LU of
-  I + g H_loc K_k, where H_loc keeps only the self and nearest-neighbour blocks of
-  the mobility (block bandwidth 3, so the factor is O(N) in time and memory).
+  O(N) memory) and the sparse K_k, right-preconditioned by the banded LU (LAPACK
+  gbtrf) of I + g H_loc K_k, where H_loc keeps the mobility blocks of the
+  :data:`PRECONDITIONER_REACH` nearest neighbours on each side (block bandwidth of
+  H_loc K: reach + 2, so the factor is O(N reach²) in time, O(N reach) in memory;
+  :func:`banded_product` forms it in band storage).  The operator is formed at every
+  :meth:`~KrylovSolver.jacobian`; the preconditioner is kept over Jacobian updates
+  and changes of g by the rule of :data:`PRECONDITIONER_MAX_DRIFT` (it only speeds
+  GMRES up, the solution is the current operator's to the GMRES tolerance) and is
+  part of the integrator's checkpoint state (:meth:`~KrylovSolver.get_state`).
   Stops when the RMS residual per coordinate is below ``atol`` (the integrator
   passes a fraction of its local error tolerance, divided by the step); one
   iteration costs one mobility product.  No dense 3N×3N matrix is built.
@@ -50,18 +56,22 @@ LINEAR_SOLVERS = ("auto", "direct", "krylov")
 PRECONDITIONER_REACH = 8
 #: GMRES restart length and the total iteration cap of one solve.
 GMRES_RESTART = 40
+GMRES_MAX_ITER = 400
 #: The preconditioner is kept over Jacobian updates and changes of g (GMRES solves the current
 #: operator with any preconditioner, so the solution changes only within its tolerance):
 #: H_loc K is rebuilt at the current positions when its :meth:`KrylovSolver.drift` exceeds
 #: PRECONDITIONER_MAX_DRIFT, or when a solve since it was built took more than
 #: PRECONDITIONER_MAX_ITERATIONS iterations; its LU is redone when g leaves
 #: [g_P / PRECONDITIONER_G_RATIO, g_P × PRECONDITIONER_G_RATIO] (g_P: the g of the LU).
-PRECONDITIONER_MAX_DRIFT = 0.01
+#: One filament, B = 1000, ROS2 tol 1e-4, N = 1000, steady (h ≈ 94;
+#: ``scripts/bench_scaling.py``'s ``implicit_step_cost(1, 1000, 3.0)`` with this constant set):
+#: a step costs 7.6 products with MAX_DRIFT = 1 (4.6 product calls), 9.8 with 0.1, 8.9 with 10,
+#: 13.4 rebuilding at every step (4.5 calls).
+PRECONDITIONER_MAX_DRIFT = 1.0
 PRECONDITIONER_MAX_ITERATIONS = 10
 PRECONDITIONER_G_RATIO = 2.0
 #: The keys of :meth:`KrylovSolver.get_state` (the checkpoint holds them with the integrator's state).
 PRECONDITIONER_STATE = ("precond_pos", "precond_g", "precond_slow")
-GMRES_MAX_ITER = 400
 
 
 _getrs, _gbtrf, _gbtrs = sla.get_lapack_funcs(("getrs", "gbtrf", "gbtrs"), dtype=np.float64)
@@ -200,9 +210,11 @@ class KrylovSolver:
             self._factor_preconditioner(self.g)
 
     def drift(self, g: float) -> float:
-        """How far the kept H_loc K is from the operator's positions: the largest change of a
-        bond direction, or of a bond length l times g μ₀ k_b (the error of the stiff bond's
-        transverse term k_b(1 − l₀/l) relative to 1/(g μ₀), μ₀ the self mobility)."""
+        """How far the kept H_loc K is from the operator's positions: g μ₀ k_b times the largest
+        change of a bond direction or of a bond length (μ₀ the self mobility).  Either change
+        moves the stiff bond blocks of K by ~k_b × it, an error of g μ₀ k_b × it in the
+        preconditioned operator (the stiff modes have eigenvalues ~g μ₀ k_b); translations do
+        not count."""
         N = self._dyn.model.beads
         b = np.diff(self._pos[self._idx].reshape(-1, N, 3), axis=1)
         bp = np.diff(self._P_pos.reshape(-1, N, 3), axis=1)
@@ -210,7 +222,7 @@ class KrylovSolver:
         if not lb.size:
             return 0.0
         turn = float(np.max(np.linalg.norm(b / lb[..., None] - bp / lp[..., None], axis=2)))
-        return max(turn, g * self._P_mu * self._dyn.k_bond * float(np.max(np.abs(lb - lp))))
+        return g * self._P_mu * self._dyn.k_bond * max(turn, float(np.max(np.abs(lb - lp))))
 
     # ------------------------------------------------------------------ preconditioner
     def _operator(self, dyn, pos: np.ndarray) -> None:
