@@ -209,6 +209,124 @@ def test_helix_of_the_screw_motion_matches_the_stroboscopic_centroids():
     assert math.isnan(helix_geometry(0.0, d)["pitch"])
 
 
+# ----------------------------------------------------------------------------- symmetric orbits (toy)
+# Four beads, equivariant under translations, rotations about z and S = the reflection y ↦ −y composed
+# with the bead reversal 0 ↔ 3, 1 ↔ 2.  Body frame: the azimuth θ of s = r₃ − r₀; shape coordinates
+# ρ = |s_⊥|, s_z and p = ξ₁ + ξ₂, q = ξ₂ − ξ₁ (ξ the body-frame positions about the centroid).  S flips
+# s_z, p_x, q_y, q_z and reverses the rotation.  Dynamics: a Hopf oscillator in the odd pair (a, b) = (s_z, p_x)
+# (radius √μ_H, period 2π), y = q_y with ẏ = (B − 2)y − y³, rotation rate θ̇ = κy, the rest relaxing
+# (rate 1) to ρ₀, q_x = q₀, 0.  For B < 2 the orbit has y = 0 and Φ_π(x) = R_φ S x + Δ (the oscillator
+# is at −(a, b) after half a period); its half-map multipliers are known: −e^{(B−2)π} (y, odd), e^{−2μ_Hπ}
+# (the oscillator's radius), ±e^{−π} (the relaxing ones).  At B = 2 that −1 crossing is a pitchfork to
+# orbits with y = ±√(B − 2) that rotate by φ = κ√(B − 2)·2π per period.
+MU_H, Q0, BETA2 = 0.25, 1.0, 0.1
+
+
+def _body(th):
+    return rotation_z(th)
+
+
+def toy4_shape(x):
+    c = x.mean(axis=0)
+    s = x[3] - x[0]
+    th = math.atan2(s[1], s[0])
+    xi = (x - c) @ _body(th)
+    return th, c, math.hypot(s[0], s[1]), s[2], xi[1] + xi[2], xi[2] - xi[1]
+
+
+def toy4_config(th, rho, sz, p, q):
+    sb = np.array([rho, 0.0, sz])
+    xi = np.array([(-p - sb) / 2, (p - q) / 2, (p + q) / 2, (-p + sb) / 2])
+    return xi @ _body(th).T
+
+
+def toy4_velocity(x, B):
+    th, c, rho, sz, p, q = toy4_shape(x)
+    a, b, y = sz, p[0], q[1]
+    r2 = a * a + b * b
+    da, db = MU_H * a - OMEGA * b - a * r2, OMEGA * a + MU_H * b - b * r2
+    dp = np.array([db, -p[1], -p[2]])
+    dq = np.array([-(q[0] - Q0), (B - 2.0) * y - y ** 3, -q[2]])
+    ds = np.array([-(rho - RHO0), 0.0, da])
+    dxi = np.array([(-dp - ds) / 2, (dp - dq) / 2, (dp + dq) / 2, (-dp + ds) / 2])
+    R = _body(th)
+    rel = x - c
+    zx = np.stack([-rel[:, 1], rel[:, 0], np.zeros(4)], axis=1)
+    return R @ np.array([BETA * b, BETA2, -V0]) + KAPPA * y * zx + dxi @ R.T
+
+
+def _toy4_problems():
+    from openmm_sedim.experiments.periodic_orbits import filament_symmetries
+
+    kw = dict(tolerance=1e-12, method="DOP853", fd_step=1e-6)
+    return (RelativePeriodicOrbitProblem(toy4_velocity, 4, symmetry=filament_symmetries(4)["mirror+reversal"], **kw),
+            RelativePeriodicOrbitProblem(toy4_velocity, 4, **kw))
+
+
+def _toy4_symmetric_orbit(Ps, B):
+    from openmm_sedim.experiments.periodic_orbits import RelativePeriodicOrbit, mirror_guess
+
+    x0 = toy4_config(0.4, RHO0 + 0.05, 0.45, np.array([0.05, 0.02, -0.03]), np.array([Q0 - 0.03, 0.02, 0.01]))
+    u, defect = mirror_guess(Ps, RelativePeriodicOrbit(B, x0, 2.04 * math.pi, 0.0, np.array([0.0, 0.0, -2 * math.pi]),
+                                                       math.nan, 0))
+    assert 1e-3 < defect < 0.2  # the guess is off the orbit: not symmetric yet
+    return Ps.solve(u, B, tol=1e-10)
+
+
+def test_toy4_is_equivariant_under_the_reflection_with_reversal():
+    from openmm_sedim.experiments.periodic_orbits import filament_symmetries
+
+    M, perm = filament_symmetries(4)["mirror+reversal"]
+    x = np.random.default_rng(1).standard_normal((4, 3))
+    assert toy4_velocity(x[perm] @ M.T, 1.7) == pytest.approx(toy4_velocity(x, 1.7)[perm] @ M.T, abs=1e-14)
+    R = rotation_z(0.3)
+    assert toy4_velocity(x @ R.T, 1.7) == pytest.approx(toy4_velocity(x, 1.7) @ R.T, abs=1e-14)
+
+
+def test_symmetric_shooting_gives_a_non_rotating_orbit_and_the_half_map_multipliers():
+    """B = 1.6: half period π, the whole orbit solves the plain shooting with φ = 0, the half-map multipliers
+    are the known ones (the odd one negative), and their squares are the plain shooting's multipliers."""
+    Ps, P = _toy4_problems()
+    B = 1.6
+    h = Ps.floquet(_toy4_symmetric_orbit(Ps, B), k=4)
+    assert h.period == pytest.approx(math.pi, rel=1e-9) and h.residual <= 1e-10
+    lam = h.multipliers
+    assert lam[0].real == pytest.approx(-math.exp((B - 2) * math.pi), rel=1e-6) and abs(lam[0].imag) < 1e-8
+    assert lam[1].real == pytest.approx(math.exp(-2 * MU_H * math.pi), rel=1e-5)
+    assert np.abs(lam[2:]) == pytest.approx(math.exp(-math.pi), rel=1e-4)
+    f = Ps.full_orbit(h)
+    assert f.period == pytest.approx(2 * math.pi, rel=1e-9) and f.rotation == 0.0
+    u = P.pack(f.positions, f.period, 0.0, f.drift)
+    assert np.max(np.abs(P.residual(u, B, u))) <= 1e-9  # the plain period map closes with no rotation
+    plain = P.floquet(P.solve(u, B, tol=1e-10), k=2)
+    assert abs(plain.rotation) < 1e-9
+    assert plain.multipliers.real == pytest.approx(f.multipliers[:2].real, rel=1e-4)
+
+
+def test_orbit_pitchfork_is_located_where_the_odd_multiplier_crosses_minus_one():
+    """locate_orbit_pitchfork from one orbit at B = 1.6 finds B = 2 within its tolerance 1e-6 (relative); just
+    above, the plain shooting gives the rotating orbit y = √(B − 2): φ = κ√(B − 2)·2π."""
+    from openmm_sedim.experiments.periodic_orbits import critical_reflected_multiplier, guess_from_state, locate_orbit_pitchfork
+
+    Ps, P = _toy4_problems()
+    pf = locate_orbit_pitchfork(Ps, [_toy4_symmetric_orbit(Ps, 1.6)], guess=1.6, step=1.2, rtol=1e-6, tol=1e-10,
+                                fd_step=Ps.fd_step)  # 1e-6: the toy's integration error is 1e-12
+    assert abs(pf.B - 2.0) <= 1e-6 * 2.0
+    assert pf.root.bracket[0] <= 2.0 <= pf.root.bracket[1] or abs(pf.B - 2.0) <= 1e-6
+    assert critical_reflected_multiplier(pf.orbit) == pytest.approx(-1.0, abs=1e-5)
+    B = 2.2
+    x0 = toy4_config(0.4, RHO0, 0.45, np.zeros(3), np.array([Q0, 0.4, 0.0]))
+    o = P.solve(guess_from_state(P, x0, B, 2.04 * math.pi), B, tol=1e-10)
+    assert o.rotation == pytest.approx(KAPPA * math.sqrt(B - 2) * 2 * math.pi, rel=1e-8)
+
+
+def test_symmetry_argument_is_checked():
+    with pytest.raises(ValueError, match="orthogonal"):
+        RelativePeriodicOrbitProblem(toy4_velocity, 4, symmetry=(np.diag([1.0, 2.0, 1.0]), None))
+    with pytest.raises(ValueError, match="permutation"):
+        RelativePeriodicOrbitProblem(toy4_velocity, 4, symmetry=(np.diag([1.0, -1.0, 1.0]), [0, 0, 1, 2]))
+
+
 # ----------------------------------------------------------------------------- N = 31 (validate)
 HOPF_B, HOPF_FREQUENCY = 3917.335072, 1.7324e-3  # the drifting branch's Hopf point (README, Bifurcation analysis)
 

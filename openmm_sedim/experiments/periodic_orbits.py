@@ -49,6 +49,21 @@ multipliers are the eigenvalues of L on the quotient: Qᵀ L Q with Q an orthono
 basis of the orthogonal complement of those five directions (Arnoldi for the
 leading ones, each product one integration).  The orbit is stable when all of them lie inside the unit circle.
 
+**Symmetric orbits.**  The dynamics is also equivariant under reflections through vertical planes
+(and, for a filament, the bead reversal i ↔ N − 1 − i).  An orbit that does not rotate may have a
+spatio-temporal symmetry: half a period later the shape is its mirror image, Φ_{T/2}(x) = R_φ S x + Δ
+with S x = (M x_{perm[i]})_i, M = diag(1, −1, 1) (and perm the reversal or the identity), R_φ S the
+reflection through the vertical plane at the angle φ/2.  With ``symmetry = (M, perm)`` the shooting
+solves exactly that — the same unknowns and phase conditions, T the half period and φ the mirror
+plane — so the orbit is non-rotating by construction ((R_φ S)² = I) and costs half a period per
+integration (:meth:`RelativePeriodicOrbitProblem.full_orbit` gives the whole orbit).  Its Floquet
+multipliers λ are those of the half map A = (R_φ S)⁻¹ ∂Φ_{T/2}, the full ones μ = λ².  A perturbation
+that is odd under S has λ < 0: a real λ crossing −1 is where the symmetric family loses stability to
+a pair of orbits that break S — a symmetry-breaking pitchfork of orbits, the onset of rotation when
+S reverses the sense of rotation (a reflection does) — cleanly apart from the trivial multipliers
+(quotiented out as above; on A they are ±1).  :func:`mirror_guess` builds the symmetric unknowns
+from a whole orbit and says how far it is from symmetric.
+
 **Helix.**  The centroid after k periods is g^k(0) for the screw motion
 g(x) = R_φ x + Δ.  A screw motion about z is a rotation about a vertical axis
 through p = (I − R_φ)⁻¹ Δ_⊥ (2-D) plus the shift Δ_z: the points lie on a helix of
@@ -77,7 +92,9 @@ from openmm_sedim.experiments.relative_equilibria import RelativeEquilibriumProb
 
 __all__ = ["RelativePeriodicOrbit", "RelativePeriodicOrbitProblem", "helix_geometry", "rotation_z",
            "screw_axis", "filament_orbit_problem", "guess_from_state", "orbit_from_run", "ORBIT_COLUMNS", "orbit_row",
-           "OrbitBranch", "hopf_orbit", "continue_orbits"]
+           "OrbitBranch", "hopf_orbit", "continue_orbits", "MIRROR_Y", "filament_symmetries", "mirror_guess",
+           "critical_reflected_multiplier", "OrbitPitchfork", "locate_orbit_pitchfork",
+           "PITCHFORK_FD_STEP"]
 
 #: Default Newton tolerance: max-norm of the shooting residual [b].  The period map itself
 #: is accurate to ~10⁻⁹ b at the default integration tolerance (measured, N = 31).
@@ -85,6 +102,18 @@ TOLERANCE = 1e-8
 
 #: |φ| [rad] below which an orbit does not rotate (the shooting resolves φ to ~10⁻¹⁰).
 ROTATION_TOL = 1e-8
+
+
+#: Convergence of the Arnoldi multipliers (absolute, |μ| units; :meth:`RelativePeriodicOrbitProblem.floquet`):
+#: also about their noise, that of the difference quotients of the flow.
+FLOQUET_RTOL = 1e-6
+
+#: Difference step [b] of the Floquet multipliers that locate an orbit pitchfork (:func:`locate_orbit_pitchfork`,
+#: central differences).  N = 31, B = 7962.8, T/2 = 407, integration tolerance 10⁻¹¹: forward differences have
+#: an error of first order in the step (−6·10⁻⁵ at 10⁻⁴ b, −7·10⁻⁴ at 10⁻³ b: 0.02 and 0.25 in B) and a noise
+#: ~ the integration error / step (~2·10⁻⁵ at 10⁻⁵ b); central ones at 10⁻³ b are within ~10⁻⁶ of the limit
+#: (−0.9999666, −0.9999757, −0.9999835 at 10⁻⁴, 10⁻³, 3·10⁻³ b: the noise at 10⁻⁴ b, the h² error at 3·10⁻³ b).
+PITCHFORK_FD_STEP = 1e-3
 
 
 def rotation_z(phi: float) -> np.ndarray:
@@ -172,11 +201,29 @@ class RelativePeriodicOrbitProblem:
     method : str  :func:`scipy.integrate.solve_ivp` method (``"BDF"`` or ``"Radau"``)
     fd_step : float  length of the perturbation in the difference quotients of the flow [b]
     krylov_rtol : float  GMRES stops at ‖J δu − b‖ ≤ krylov_rtol ‖b‖
+    symmetry : (M (3, 3), perm (N,) or None) or None
+        A spatio-temporal symmetry S x = (M x_{perm[i]})_i (M orthogonal, keeping z: a reflection through
+        a vertical plane; perm a bead relabelling, e.g. the reversal i ↔ N − 1 − i) of the orbits sought:
+        the equations become Φ_T(x) = R_φ S x + Δ — T is then the *half* period, and R_φ S (a reflection
+        through the vertical plane at the angle φ/2 when det M = −1) replaces the rotation, so φ picks the
+        mirror plane and the whole orbit (:meth:`full_orbit`) does not rotate (see "Symmetric orbits" in
+        the module docstring).  None: the plain RPO Φ_T(x) = R_φ x + Δ.
     """
 
     def __init__(self, velocity: Callable, beads: int, stiff_jacobian: Callable | None = None,
-                 tolerance: float = 1e-11, method: str = "BDF", fd_step: float = 1e-5, krylov_rtol: float = 1e-7):
+                 tolerance: float = 1e-11, method: str = "BDF", fd_step: float = 1e-5, krylov_rtol: float = 1e-7,
+                 symmetry: tuple | None = None):
         self._velocity = velocity
+        self.symmetry = None
+        if symmetry is not None:
+            M, perm = symmetry
+            M = np.asarray(M, dtype=np.float64)
+            perm = np.arange(beads) if perm is None else np.asarray(perm, dtype=np.intp)
+            if M.shape != (3, 3) or not np.allclose(M @ M.T, np.eye(3), atol=1e-12) or abs(M[2, 2] - 1.0) > 1e-12:
+                raise ValueError("symmetry: M must be an orthogonal 3 x 3 matrix that keeps z (M[2, 2] = 1)")
+            if sorted(perm.tolist()) != list(range(beads)):
+                raise ValueError(f"symmetry: perm must be a permutation of range({beads})")
+            self.symmetry = (M, perm)
         self._jac = stiff_jacobian
         self.beads = int(beads)
         self.size = 3 * self.beads + 5
@@ -197,6 +244,54 @@ class RelativePeriodicOrbitProblem:
         """(positions (N, 3), T, φ, Δ (3,)) of u (views)."""
         n = 3 * self.beads
         return u[:n].reshape(self.beads, 3), float(u[n]), float(u[n + 1]), u[n + 2:n + 5]
+
+    def image(self, x: np.ndarray, phi: float) -> np.ndarray:
+        """R_φ S x (N, 3) of positions x (N, 3) (S the identity without ``symmetry``)."""
+        x = np.asarray(x, dtype=np.float64).reshape(self.beads, 3)
+        if self.symmetry is not None:
+            M, perm = self.symmetry
+            x = x[perm] @ M.T
+        return x @ rotation_z(phi).T
+
+    def image_inverse(self, y: np.ndarray, phi: float) -> np.ndarray:
+        """(R_φ S)⁻¹ y (N, 3)."""
+        y = np.asarray(y, dtype=np.float64).reshape(self.beads, 3) @ rotation_z(phi)
+        if self.symmetry is None:
+            return y
+        M, perm = self.symmetry
+        out = np.empty_like(y)
+        out[perm] = y @ M
+        return out
+
+    def _image_matrix(self, phi: float) -> np.ndarray:
+        """The 3N × 3N matrix of x ↦ R_φ S x."""
+        R = rotation_z(phi)
+        if self.symmetry is None:
+            return np.kron(np.eye(self.beads), R)
+        M, perm = self.symmetry
+        A = np.zeros((3 * self.beads, 3 * self.beads))
+        for i, j in enumerate(perm):
+            A[3 * i:3 * i + 3, 3 * j:3 * j + 3] = R @ M
+        return A
+
+    def full_orbit(self, orbit: RelativePeriodicOrbit) -> RelativePeriodicOrbit:
+        """The whole orbit of a symmetric half orbit (``symmetry`` given): period 2T, no rotation (φ = 0
+        exactly), drift Δ + R_φ M Δ (Φ_{2T}(x) = (R_φ S)² x + R_φ M Δ + Δ, and (R_φ S)² = I for a
+        reflection), multipliers λ² (by decreasing |μ|).  Without ``symmetry``: the orbit itself."""
+        if self.symmetry is None:
+            return orbit
+        M = self.symmetry[0]
+        if not np.allclose(M @ M, np.eye(3), atol=1e-12):
+            raise ValueError("full_orbit: the symmetry is not an involution (M² ≠ I)")
+        g = rotation_z(orbit.rotation) @ M
+        if not np.allclose(g @ g, np.eye(3), atol=1e-9):  # R_φ M a reflection: (R_φ M)² = I
+            raise ValueError("full_orbit: R_φ M is not an involution (M must be a reflection)")
+        mu = None
+        if orbit.multipliers is not None:
+            mu = np.asarray(orbit.multipliers) ** 2
+            mu = mu[np.argsort(-np.abs(mu), kind="stable")]
+        return RelativePeriodicOrbit(orbit.B, orbit.positions, 2.0 * orbit.period, 0.0, orbit.drift + g @ orbit.drift,
+                                     orbit.residual, orbit.iterations, mu)
 
     def orbit(self, u: np.ndarray, B: float, residual: float = math.nan, iterations: int = 0) -> RelativePeriodicOrbit:
         x, T, phi, d = self.unpack(u)
@@ -262,13 +357,13 @@ class RelativePeriodicOrbitProblem:
 
     def residual(self, u: np.ndarray, B: float, ref: np.ndarray, end: np.ndarray | None = None,
                  ref_B: float | None = None) -> np.ndarray:
-        """Φ_T(x) − R_φ x − Δ (3N), then the five phase conditions ([b]).  ``end``: Φ_T(x) if known;
+        """Φ_T(x) − R_φ S x − Δ (3N), then the five phase conditions ([b]).  ``end``: Φ_T(x) if known;
         ``ref_B``: the field of the reference's phase conditions (default B)."""
         x, T, phi, d = self.unpack(u)
         xr, rot, tdir, c = self._reference(ref, B if ref_B is None else ref_B)
         if end is None:
             end = self.flow(x, T, B, c)
-        F = end - x @ rotation_z(phi).T - d
+        F = end - self.image(x, phi) - d
         return np.concatenate([F.reshape(-1), self._phase(x, xr, rot, tdir)])
 
     def linearization(self, u: np.ndarray, B: float, ref: np.ndarray, end: np.ndarray, with_B: bool = False,
@@ -279,11 +374,10 @@ class RelativePeriodicOrbitProblem:
         N, n = self.beads, 3 * self.beads
         x, T, phi, d = self.unpack(u)
         xr, rot, tdir, c = self._reference(ref, B if ref_B is None else ref_B)
-        R = rotation_z(phi)
         vT = self.velocity(end, B).reshape(-1)
-        dphi = -_cross_z(x @ R.T).reshape(-1)
+        dphi = -_cross_z(self.image(x, phi)).reshape(-1)
         P = np.zeros((self.size, self.size))
-        P[:n, :n] = -np.kron(np.eye(N), R)
+        P[:n, :n] = -self._image_matrix(phi)
         P[:n, n] = vT
         P[:n, n + 1] = dphi
         P[:n, n + 2:] = -np.tile(np.eye(3), (N, 1))
@@ -402,8 +496,9 @@ class RelativePeriodicOrbitProblem:
 
     # ------------------------------------------------------------------ stability
     def floquet(self, orbit: RelativePeriodicOrbit, k: int = 6, max_krylov: int = 24,
-                rtol: float = 1e-6) -> RelativePeriodicOrbit:
-        """The orbit with its ``k`` leading non-trivial Floquet multipliers (by decreasing |μ|).
+                rtol: float = FLOQUET_RTOL, fd_step: float | None = None, central: bool = False) -> RelativePeriodicOrbit:
+        """The orbit with its ``k`` leading non-trivial Floquet multipliers (by decreasing |μ|); with
+        ``symmetry`` those of the half map (R_φ S)⁻¹ ∂Φ_T (λ in the module docstring).
 
         Arnoldi on the quotient map Qᵀ L Q (one integration per step): Ritz values of the
         Hessenberg matrix after m = k + 2, k + 4, … ≤ ``max_krylov`` steps until the leading
@@ -411,21 +506,29 @@ class RelativePeriodicOrbitProblem:
         spectrum of a dissipative orbit decays so fast (at B = 3950: 0.0137, then ~10⁻⁶,
         the noise of the difference quotients) that this takes ~k + 4 integrations; ARPACK
         (``eigs``) spent ~50 restarting on the cluster of tiny multipliers.  Small quotients
-        (≤ 2k + 2 dimensions) are built densely.
+        (≤ 2k + 2 dimensions) are built densely.  ``fd_step``: the length of the difference
+        quotients' perturbation [b] (default the problem's); ``central``: central differences (two
+        integrations per product, no error of first order in the step).  Forward differences err by
+        O(fd_step) and scatter by ~ the integration error / fd_step: near B = 7962.8 of N = 31 by ~6·10⁻⁵
+        at the default 10⁻⁵ b … 10⁻⁴ b (:data:`PITCHFORK_FD_STEP`).
         """
         N, n = self.beads, 3 * self.beads
         x, T, B = orbit.positions, orbit.period, orbit.B
         c = orbit.drift / T
+        step = self.fd_step if fd_step is None else float(fd_step)
         end = self.flow(x, T, B, c)
-        Rinv = rotation_z(-orbit.rotation)
         G = np.concatenate([self._group_basis(x), self.velocity(x, B).reshape(-1, 1)], axis=1)
         Q = np.linalg.qr(G, mode="complete")[0][:, 5:]
 
         def apply(y):
             dx = Q @ y
-            h = self.fd_step / max(float(np.linalg.norm(dx)), 1e-300)
+            h = step / max(float(np.linalg.norm(dx)), 1e-300)
             moved = self.flow(x + h * dx.reshape(N, 3), T, B, c)
-            return Q.T @ (((moved - end) / h) @ Rinv.T).reshape(-1)
+            if central:  # (Φ(x + h dx) − Φ(x − h dx))/2h: no error of first order in h
+                diff = (moved - self.flow(x - h * dx.reshape(N, 3), T, B, c)) / (2.0 * h)
+            else:
+                diff = (moved - end) / h
+            return Q.T @ self.image_inverse(diff, orbit.rotation).reshape(-1)
 
         m = n - 5
         if m <= 2 * k + 2:  # small: the dense quotient map
@@ -484,6 +587,109 @@ def _yaw(x: np.ndarray, x0: np.ndarray) -> float:
     """Best-fit rotation angle about z of the centred shape x relative to the centred x0 [rad]."""
     a, b = x0 - x0.mean(axis=0), x - x.mean(axis=0)
     return math.atan2(float(np.sum(a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0])), float(np.sum(a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1])))
+
+
+#: The reflection y ↦ −y through the x–z plane (rotated to any vertical plane by R_φ): the M of ``symmetry``.
+MIRROR_Y = np.diag([1.0, -1.0, 1.0])
+
+
+def filament_symmetries(beads: int) -> dict:
+    """The candidate ``symmetry`` arguments of a filament: ``"mirror"`` (the reflection alone) and
+    ``"mirror+reversal"`` (composed with the bead reversal i ↔ N − 1 − i)."""
+    return {"mirror": (MIRROR_Y, None), "mirror+reversal": (MIRROR_Y, np.arange(beads)[::-1].copy())}
+
+
+def mirror_guess(problem: RelativePeriodicOrbitProblem, orbit: RelativePeriodicOrbit) -> tuple[np.ndarray, float]:
+    """(u, defect): unknowns of the symmetric ``problem`` from a whole orbit (or a state and a period guess
+    in ``orbit``) — x centred, the half period T/2, φ the best-fit rotation about z of S x onto
+    Φ_{T/2}(x), Δ the centroid of Φ_{T/2}(x) — and the defect max |Φ_{T/2}(x) − R_φ S x − Δ| [b]: ~ the
+    shooting residual if the orbit has the symmetry, O(b) if not (one integration over T/2)."""
+    if problem.symmetry is None:
+        raise ValueError("mirror_guess: the problem has no symmetry")
+    x = orbit.positions - orbit.positions.mean(axis=0)
+    half = 0.5 * orbit.period
+    end = problem.flow(x, half, orbit.B, np.asarray(orbit.drift) / orbit.period)
+    sx = problem.image(x, 0.0)
+    phi = _yaw(end, sx)
+    d = end.mean(axis=0)
+    defect = float(np.max(np.abs(end - problem.image(x, phi) - d)))
+    return problem.pack(x, half, phi, d), defect
+
+
+def critical_reflected_multiplier(orbit: RelativePeriodicOrbit) -> float:
+    """The real λ < 0 of largest |λ| among the multipliers of a symmetric half orbit (the mode that is odd
+    under S; NaN if none is real and negative).  It crosses −1 at a symmetry-breaking pitchfork of orbits."""
+    mu = np.asarray(orbit.multipliers)
+    real = mu[(np.abs(mu.imag) <= 1e-8 * np.maximum(1.0, np.abs(mu))) & (mu.real < 0)].real
+    return float(real[np.argmax(np.abs(real))]) if len(real) else math.nan
+
+
+@dataclass
+class OrbitPitchfork:
+    """A symmetry-breaking pitchfork of orbits located on a symmetric family (:func:`locate_orbit_pitchfork`).
+
+    B : float  the root of −λ(B) − 1 (λ = :func:`critical_reflected_multiplier`)
+    root : openmm_sedim.experiments.roots.Root  bracket, tolerance and every evaluation (B, −λ − 1)
+    orbit : RelativePeriodicOrbit  the symmetric half orbit solved at B, with its multipliers
+    orbits : list  every half orbit solved on the way (by B)
+    """
+
+    B: float
+    root: Any
+    orbit: RelativePeriodicOrbit
+    orbits: list = field(default_factory=list)
+
+
+def locate_orbit_pitchfork(problem: RelativePeriodicOrbitProblem, start: list, bracket: tuple | None = None,
+                           guess: float | None = None, step: float = 1.002, rtol: float = 1e-6, k: int = 4,
+                           tol: float = TOLERANCE, fd_step: float = PITCHFORK_FD_STEP, central: bool = True,
+                           log=None) -> OrbitPitchfork:
+    """Where the symmetric family through the half orbits ``start`` (of the symmetric ``problem``)
+    loses stability to a pair of orbits that break S: the root of f(B) = −λ(B) − 1, λ the critical
+    negative multiplier of the half map (:func:`critical_reflected_multiplier`; f < 0 while the family is
+    stable against the odd mode, f = −1 when no real λ < 0 is among the ``k`` leading).
+
+    :func:`openmm_sedim.experiments.roots.find_threshold` (a bracket search by factors ``step`` from
+    ``guess``, or the given ``bracket``, then Brent to ±``rtol`` relative); each f(B) is a fixed-B
+    symmetric shooting (Newton from the known orbits nearest in B, the secant of the two nearest as the
+    guess) and :meth:`RelativePeriodicOrbitProblem.floquet` with the difference step ``fd_step`` and
+    ``central`` differences (forward ones bias the root: :data:`PITCHFORK_FD_STEP`).  The located B is
+    then solved once more.
+    """
+    from openmm_sedim.experiments.roots import find_threshold
+
+    if problem.symmetry is None:
+        raise ValueError("locate_orbit_pitchfork: the problem has no symmetry")
+    known = sorted((problem.floquet(o, k, fd_step=fd_step, central=central) for o in start), key=lambda o: o.B)
+    if not known:
+        raise ValueError("locate_orbit_pitchfork: needs at least one start orbit")
+
+    def pack(o):
+        return problem.pack(o.positions, o.period, o.rotation, o.drift)
+
+    def at(B):
+        for o in known:
+            if o.B == B:
+                return o
+        near = sorted(known, key=lambda o: abs(o.B - B))[:2]
+        u0 = pack(near[0])
+        if len(near) == 2 and near[1].B != near[0].B:
+            u1 = pack(near[1])
+            u0 = u0 + (B - near[0].B) / (near[1].B - near[0].B) * (u1 - u0)
+        o = problem.floquet(problem.solve(u0, B, ref=pack(near[0]), tol=tol), k, fd_step=fd_step, central=central)
+        known.append(o)
+        known.sort(key=lambda q: q.B)
+        if log is not None:
+            log(f"symmetric orbit B = {B:.10g}: T/2 = {o.period:.8g}, multipliers "
+                f"{', '.join(f'{m:.6g}' for m in o.multipliers)} ({problem.n_flows} integrations)")
+        return o
+
+    def f(B):
+        lam = critical_reflected_multiplier(at(B))
+        return -1.0 if not math.isfinite(lam) else -lam - 1.0
+
+    root = find_threshold(f, known[0].B if guess is None else guess, rtol=rtol, step=step, bracket=bracket, log=log)
+    return OrbitPitchfork(root.value, root, at(root.value), list(known))
 
 
 def guess_from_state(problem: RelativePeriodicOrbitProblem, positions: np.ndarray, B: float, period: float,
@@ -570,7 +776,8 @@ class OrbitBranch:
     """A continued family of relative periodic orbits.
 
     orbits : list of RelativePeriodicOrbit (with multipliers), in continuation order
-    events : list of dict  {"B", "kind" (fold | branch_point | period_doubling | torus), "multiplier", "period"}
+    events : list of dict  {"B", "kind" (fold | branch_point | period_doubling | torus | symmetry_breaking),
+        "multiplier", "period"}
     end : str  why the continuation stopped
     """
 
@@ -631,14 +838,15 @@ CORRECTOR_ITERATIONS = 8
 NOISE_FLOOR = 10 * TOLERANCE
 
 
-def _crossing_kind(mu: complex, turned: bool) -> str:
+def _crossing_kind(mu: complex, turned: bool, symmetric: bool = False) -> str:
     """fold (μ = +1 and B turns), branch_point (μ = +1, B goes on: a symmetry-breaking pitchfork of
-    orbits), period_doubling (μ = −1) or torus (complex pair)."""
+    orbits), period_doubling (μ = −1) or torus (complex pair); on a symmetric family (half-map
+    multipliers) −1 is symmetry_breaking (the pitchfork to orbits without the symmetry S)."""
     a = abs(math.atan2(mu.imag, mu.real))
     if a < 1e-2:
         return "fold" if turned else "branch_point"
     if abs(a - math.pi) < 1e-2:
-        return "period_doubling"
+        return "symmetry_breaking" if symmetric else "period_doubling"
     return "torus"
 
 
@@ -667,7 +875,8 @@ def continue_orbits(problem: RelativePeriodicOrbitProblem, first: RelativePeriod
     between the two orbits (relative tolerance ``b_tol`` in B; the multipliers themselves
     are accurate to ~10⁻⁶, which bounds the location), kind from the crossing multiplier:
     +1 a fold if B turns between the two orbits, else a branch point (a symmetry-breaking
-    pitchfork of orbits; the new family is not followed), −1 a period doubling, complex a
+    pitchfork of orbits; the new family is not followed), −1 a period doubling (on a symmetric
+    problem, ``symmetry``: a symmetry-breaking pitchfork, the half-map multiplier of an S-odd mode), complex a
     torus (Neimark–Sacker) bifurcation.
     """
     from scipy.optimize import brentq
@@ -727,7 +936,7 @@ def continue_orbits(problem: RelativePeriodicOrbitProblem, first: RelativePeriod
             # B turns between the two orbits (a fold) if it turns at b or at the located point: the
             # corrector may land past a fold on the far side of it, with a.B, b.B, orbit.B still monotone
             turned = (orbit.B - b.B) * (b.B - a.B) < 0 or (o.B - b.B) * (orbit.B - o.B) < 0
-            ev = {"B": o.B, "kind": _crossing_kind(complex(mu), turned), "multiplier": [float(mu.real), float(mu.imag)],
+            ev = {"B": o.B, "kind": _crossing_kind(complex(mu), turned, problem.symmetry is not None), "multiplier": [float(mu.real), float(mu.imag)],
                   "period": o.period, "branch": name}
             br.events.append(ev)
             log(f"{name}: {ev['kind']} at B = {o.B:.10g} (multiplier {complex(mu):.6g})")
