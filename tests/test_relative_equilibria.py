@@ -216,11 +216,13 @@ def test_cli_bifurcation_writes_the_three_outputs(tmp_path):
     doc = json.load(open(out / "bifurcations.json"))
     assert {"B1_star", "rotation_onset", "folds", "hopf"} <= set(doc)
     assert doc["B1_star"] is None and doc["folds"] == [] and doc["hopf"] == []
+    assert doc["rotation_onset"] is None and "--rotation-onset" in doc["rotation_onset_note"]  # not asked for
     assert (out / "diagram.png").stat().st_size > 10000
 
 
 @pytest.mark.parametrize("args, key", [(["--beads", "3"], "--beads"), (["--B-max", "5"], "--B-max"),
-                                       (["--radius", "-1"], "hydrodynamics.radius")])
+                                       (["--radius", "-1"], "hydrodynamics.radius"),
+                                       (["--rotation-onset", "5"], "--rotation-onset")])
 def test_cli_bifurcation_refuses_bad_input_and_writes_nothing(tmp_path, capsys, args, key):
     from openmm_sedim.app.cli import main
 

@@ -65,6 +65,14 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--orbits", nargs="?", type=float, const=-1.0, default=None, metavar="B_MAX",
                    help="also continue the relative periodic orbits born at the Hopf points, up to B_MAX (default: "
                         "--B-max) (DIR/orbits.csv; slow: see README, Bifurcation analysis)")
+    b.add_argument("--rotation-onset", nargs="?", type=float, const=-1.0, default=None, metavar="B_HINT",
+                   dest="rotation_onset",
+                   help="also locate the onset of rotation as a symmetry-breaking pitchfork of relative periodic "
+                        "orbits below B_HINT (default 8000, where the runs rotate): a time-stepping run at B_HINT, "
+                        "its rotating orbit, the symmetric non-rotating family down to where it loses stability "
+                        "(±1e-6 relative, stated in the JSON); fills rotation_onset of bifurcations.json "
+                        "(without it rotation_onset is null when no relative equilibrium rotates, the reason "
+                        "beside it); adds ~6 min of CPU for N = 31")
     rp = sub.add_parser("reproduce", help="run every experiment of the paper and write DIR/REPORT.md and DIR/report.json")
     rp.add_argument("--out", required=True, help="report directory (REPORT.md, report.json, report/ with the figures)")
     rp.add_argument("--quick", action="store_true", help="coarse grids and short runs (minutes), the same code paths")
@@ -173,14 +181,20 @@ def cmd_bifurcation(args) -> int:
     orbits_B_max = None if args.orbits is None else (args.B_max if args.orbits == -1.0 else args.orbits)
     if orbits_B_max is not None and not 10.0 < orbits_B_max <= args.B_max:
         raise ConfigError("--orbits", f"B_MAX must be in (10, --B-max = {args.B_max:g}], got {orbits_B_max:g}")
+    hint = None if args.rotation_onset is None else (bifurcation.ROTATION_HINT if args.rotation_onset == -1.0
+                                                     else args.rotation_onset)
+    if hint is not None and not 10.0 < hint <= 1e8:
+        raise ConfigError("--rotation-onset", f"B_HINT must be in (10, 1e8], got {hint:g}")
     if os.path.exists(args.out) and not os.path.isdir(args.out):
         raise ConfigError("--out", f"{args.out} exists and is not a directory")
     diagram = bifurcation.compute_diagram(args.beads, args.mobility, args.B_max, radius=args.radius,
-                                          log=lambda s: print(s, file=sys.stderr, flush=True), orbits_B_max=orbits_B_max)
+                                          log=lambda s: print(s, file=sys.stderr, flush=True), orbits_B_max=orbits_B_max,
+                                          rotation_hint=hint)
     sweep = bifurcation.default_sweep_csv(args.beads, args.mobility) if args.radius in (None, 0.5) else None
     command = (f"openmm-sedim bifurcation --out {args.out} --beads {args.beads} --mobility {args.mobility} "
                f"--B-max {args.B_max:g}" + ("" if args.radius is None else f" --radius {args.radius:g}")
-               + ("" if orbits_B_max is None else f" --orbits {orbits_B_max:g}"))
+               + ("" if orbits_B_max is None else f" --orbits {orbits_B_max:g}")
+               + ("" if hint is None else f" --rotation-onset {hint:g}"))
     paths = bifurcation.write_outputs(diagram, args.out, sweep, command)
     orbits = (f", {len(diagram.orbit_rows)} periodic orbits in {len(diagram.orbits)} families "
               f"({diagram.orbits_wall_s:.1f} s of it)") if orbits_B_max is not None else ""

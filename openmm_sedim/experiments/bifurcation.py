@@ -45,7 +45,8 @@ from openmm_sedim.experiments.relative_equilibria import OBSERVABLES, RelativeEq
 from openmm_sedim.model.modes import mode_amplitudes
 
 __all__ = ["symmetry_indicators", "Diagram", "planar_branch", "compute_diagram", "branch_rows",
-           "CSV_COLUMNS", "default_sweep_csv", "write_outputs"]
+           "CSV_COLUMNS", "default_sweep_csv", "write_outputs",
+           "ROTATION_HINT", "ROTATION_ONSET_NOTE", "rotation_onset_from_orbits"]
 
 #: Columns of ``branches.csv``.
 CSV_COLUMNS = ("B", "branch") + OBSERVABLES + ("max_re_lambda", "stable")
@@ -96,7 +97,8 @@ class Diagram:
     B1_star : float  first branch point of the planar branch (planar → drifting), as located by the
         continuation; the package's B₁* is :func:`openmm_sedim.experiments.readings.b1_star`
         (the root of σ(B)), which it equals to ~10⁻⁹ relative (N = 31: 2185.868624 both)
-    rotation_onset : dict or None  the first pitchfork whose new branch rotates (ω ≠ 0)
+    rotation_onset : dict or None  the first pitchfork whose new branch rotates (ω ≠ 0), or with
+        ``rotation_hint`` the pitchfork of orbits of :func:`rotation_onset_from_orbits` if lower
     settings : dict
     wall_s : float
     orbits : list of OrbitBranch  the relative periodic orbit families (empty unless asked for)
@@ -152,10 +154,13 @@ def _join(minus: Branch, plus: Branch, name: str) -> Branch:
 
 def compute_diagram(beads: int = 31, mobility: Mobility = "rpy", B_max: float = 1e4, B_start: float = 10.0,
                     radius: float | None = None, max_branches: int = 8, max_steps: int = 300,
-                    log: Callable[[str], None] | None = None, orbits_B_max: float | None = None) -> Diagram:
+                    log: Callable[[str], None] | None = None, orbits_B_max: float | None = None,
+                    rotation_hint: float | None = None) -> Diagram:
     """Continue every branch reachable from the planar one (see the module docstring); with
     ``orbits_B_max`` also the relative periodic orbits born at the Hopf points, up to that B
-    (:func:`orbit_families`)."""
+    (:func:`orbit_families`); with ``rotation_hint`` the onset of rotation as a pitchfork of orbits
+    below that B (:func:`rotation_onset_from_orbits`; it replaces a rotating pitchfork of relative
+    equilibria in ``rotation_onset`` only if it lies lower)."""
     log = log or (lambda s: None)
     wall0 = time.perf_counter()
     P = RelativeEquilibriumProblem(beads, mobility, radius=radius)
@@ -228,6 +233,11 @@ def compute_diagram(beads: int = 31, mobility: Mobility = "rpy", B_max: float = 
     settings: dict = {"beads": beads, "mobility": mobility, "radius": P.model.config.hydrodynamics.radius,
                       "B_max": B_max, "B_start": B_start,
                       "bond_stiffness": P.model.config.model.bond_stiffness, "newton_tol": C.tol, "fd_eps": P.eps}
+    if rotation_hint is not None:
+        onset = rotation_onset_from_orbits(beads, mobility, radius, rotation_hint, log=log)
+        settings["rotation_onset"] = {"B_hint": rotation_hint, "rtol": onset["rtol"], "wall_s": onset["wall_s"]}
+        if rotation_onset is None or onset["B"] < rotation_onset["B"]:
+            rotation_onset = onset
     if orbits_B_max is None:
         return Diagram(branches, events, float(B1), rotation_onset, settings, time.perf_counter() - wall0)
     wall1 = time.perf_counter()
@@ -269,6 +279,104 @@ def orbit_families(re_problem: RelativeEquilibriumProblem, branches: list, B_max
             families.append(fam)
             rows += [po.orbit_row(P, o, name) for o in fam.orbits]
     return families, rows
+
+
+#: B near which the runs of N = 31 rotate (the ``helix`` preset's field): the default hint of
+#: :func:`rotation_onset_from_orbits` (``openmm-sedim bifurcation --rotation-onset``).
+ROTATION_HINT = 8000.0
+
+#: ``rotation_onset`` of ``bifurcations.json`` when no rotating relative equilibrium was found and the
+#: orbit route was not asked for.
+ROTATION_ONSET_NOTE = ("no pitchfork of relative equilibria up to B_max gives a rotating branch; the onset of "
+                       "rotation by relative periodic orbits (a symmetry-breaking pitchfork of orbits) is "
+                       "computed with --rotation-onset [B_HINT] (minutes; see README, Bifurcation analysis)")
+
+
+def rotation_onset_from_orbits(beads: int = 31, mobility: Mobility = "rpy", radius: float | None = None,
+                               B_hint: float = ROTATION_HINT, rtol: float = 5e-7, record: float = 8000.0,
+                               log: Callable[[str], None] | None = None) -> dict:
+    """The onset of rotation as a symmetry-breaking pitchfork of relative periodic orbits, near and below
+    ``B_hint`` (where the runs rotate): the ``rotation_onset`` entry of ``bifurcations.json``.
+
+    1. a time-stepping run of the ``helix`` preset (its noise, its time) with ``beads``, ``mobility``,
+       ``radius`` and the field ``B_hint``; from its last state
+       :func:`~openmm_sedim.experiments.periodic_orbits.orbit_from_run` (the deterministic flow for
+       ``record``) gives the stable rotating orbit there (RuntimeError if it does not rotate);
+    2. the non-rotating partner with the spatio-temporal symmetry Φ_{T/2}(x) = R_φ S x + Δ: the candidate
+       S (:func:`~openmm_sedim.experiments.periodic_orbits.filament_symmetries`) that the rotating orbit
+       breaks least (:func:`~openmm_sedim.experiments.periodic_orbits.mirror_guess`), then symmetric
+       shooting at ``B_hint`` from that guess;
+    3. :func:`~openmm_sedim.experiments.periodic_orbits.locate_orbit_pitchfork`: down in B by factors
+       1.002 until the odd multiplier λ of the half map is above −1, then Brent on −λ − 1 to ± ``rtol``
+       relative.
+
+    Returns {"B", "kind": "orbit pitchfork (rotation)", "branches", "period" (the whole orbit's, at B),
+    "multiplier" (λ there), "tolerance" [B] and "rtol" (= tolerance/B), "B_brent" (Brent's root, to
+    ± ``brent_rtol``·B/2), "bracket" (evaluated points around it), "slope" (d(−λ − 1)/dB, a line through the
+    evaluations within 10⁻⁴·B), "noise_B" (the largest deviation from that line, at least
+    :data:`~openmm_sedim.experiments.periodic_orbits.FLOQUET_RTOL`, over the slope), "fd_step",
+    "fd_bias_B" (the shift of the root by the truncation error of the central difference quotients,
+    quadratic in the step, from λ at 3× the step), "symmetry", "rotating_orbit" (B, period, rotation per period,
+    |μ|max), "evaluations", "integrations", "wall_s"}.  B = B_brent + fd_bias_B and
+    tolerance = brent_rtol·B_brent/2 + noise_B + |fd_bias_B|/2.
+    """
+    from openmm_sedim.config import params
+    from openmm_sedim.engine.simulation import SedimentationSimulation
+    from openmm_sedim.experiments import periodic_orbits as po
+    from openmm_sedim.model.build import build_model
+
+    log = log or (lambda s: None)
+    wall0 = time.perf_counter()
+    hydro: dict = {"mobility": mobility}
+    if radius is not None:
+        hydro["radius"] = radius
+    cfg = params.load_config(params.preset_path("helix"), {"model": {"beads": beads, "field": float(B_hint)},
+                                                           "hydrodynamics": hydro})
+    sim = SedimentationSimulation(build_model(cfg))
+    sim.run_until(cfg.run.time)
+    log(f"rotation onset: helix preset at B = {B_hint:g} run to t = {sim.time:g}")
+    P, _ = po.filament_orbit_problem(beads, mobility, cfg.model.bond_stiffness, radius=cfg.hydrodynamics.radius)
+    rot = P.floquet(po.orbit_from_run(P, sim.positions, float(B_hint), record), k=4)
+    log(f"rotation onset: orbit of the run at B = {B_hint:g}: T = {rot.period:.8g}, phi = {rot.rotation:.6g}, "
+        f"|mu|max = {rot.max_multiplier:.4g}")
+    if abs(rot.rotation) < po.ROTATION_TOL:
+        raise RuntimeError(f"the run's orbit at B = {B_hint:g} does not rotate (phi = {rot.rotation:.3g}): "
+                           "give a B_HINT where the runs rotate")
+    best = None
+    for name, sym in po.filament_symmetries(beads).items():
+        Ps, _ = po.filament_orbit_problem(beads, mobility, cfg.model.bond_stiffness, radius=cfg.hydrodynamics.radius,
+                                          symmetry=sym)
+        u, defect = po.mirror_guess(Ps, rot)
+        log(f"rotation onset: symmetry {name}: defect of the rotating orbit {defect:.4g} b")
+        if best is None or defect < best[0]:
+            best = (defect, name, Ps, u)
+    _, name, Ps, u = best
+    start = Ps.solve(u, float(B_hint))
+    pf = po.locate_orbit_pitchfork(Ps, [start], guess=float(B_hint), step=1.002, rtol=rtol, log=log)
+    lam = po.critical_reflected_multiplier(pf.orbit)
+    lo, hi = pf.root.bracket
+    # slope and scatter of f = −λ − 1 from a line through the evaluations near the root
+    ev = sorted(pf.root.evaluations, key=lambda e: abs(e[0] - pf.B))
+    near = [e for e in ev if abs(e[0] - pf.B) <= 1e-4 * pf.B]
+    near = near if len(near) >= 3 else ev[:3]
+    Bs, fs = np.array([e[0] for e in near]) - pf.B, np.array([e[1] for e in near])
+    slope, icpt = np.polyfit(Bs, fs, 1)
+    scatter = max(float(np.max(np.abs(fs - (icpt + slope * Bs)))), po.FLOQUET_RTOL)
+    # the bias of the central differences (quadratic in the step h): λ at 3h; f = −λ − 1 and the h → 0
+    # value λ₀ = λ(h) + (λ(h) − λ(3h))/8, so the h → 0 root lies (λ(h) − λ(3h))/8/slope higher
+    coarse = po.critical_reflected_multiplier(Ps.floquet(pf.orbit, 4, fd_step=3 * po.PITCHFORK_FD_STEP, central=True))
+    bias_B = float((lam - coarse) / 8.0 / slope)
+    noise_B = float(scatter / abs(slope))
+    B = pf.B + bias_B
+    tolerance = 0.5 * rtol * pf.B + noise_B + 0.5 * abs(bias_B)
+    return {"B": B, "kind": "orbit pitchfork (rotation)", "branches": ["orbits-symmetric", "orbits-rotating"],
+            "period": 2.0 * pf.orbit.period, "multiplier": lam, "tolerance": tolerance, "rtol": tolerance / B,
+            "B_brent": pf.B, "brent_rtol": rtol, "bracket": [lo, hi], "slope": float(slope),
+            "noise_B": noise_B, "fd_step": po.PITCHFORK_FD_STEP, "fd_bias_B": bias_B, "symmetry": name,
+            "rotating_orbit": {"B": rot.B, "period": rot.period, "rotation": rot.rotation,
+                               "max_multiplier": rot.max_multiplier},
+            "evaluations": len(pf.root.evaluations), "integrations": P.n_flows + Ps.n_flows,
+            "wall_s": time.perf_counter() - wall0}
 
 
 def branch_rows(problem_beads: int, diagram: Diagram) -> list:
@@ -326,6 +434,7 @@ def write_outputs(diagram: Diagram, out_dir, sweep_csv=None, command: str = "") 
     doc = {
         "B1_star": diagram.B1_star if math.isfinite(diagram.B1_star) else None,
         "rotation_onset": diagram.rotation_onset,
+        **({"rotation_onset_note": ROTATION_ONSET_NOTE} if diagram.rotation_onset is None else {}),
         "folds": [e for e in diagram.events if e["kind"] == "fold"],
         "hopf": [e for e in diagram.events if e["kind"] == "hopf"],
         "pitchforks": [e for e in diagram.events if e["kind"] == "pitchfork"],
