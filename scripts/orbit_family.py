@@ -9,7 +9,11 @@ Wires library calls only (``experiments.periodic_orbits``):
 * ``--start helix``: the orbit the ``helix`` preset's late state lies on (B = 8000, as
   ``scripts/rpo_from_run.py``), and a second one at B − ``--dB`` (Newton from the first), so the
   family is followed towards smaller B;
-* ``--resume PKL``: from the last two orbits of an earlier run's ``orbits.pkl``.
+* ``--resume PKL``: from the last two orbits of an earlier run's ``orbits.pkl``;
+* ``--symmetry mirror+reversal`` (with ``--resume``): the orbits are symmetric half orbits
+  (``RelativePeriodicOrbitProblem(symmetry=...)``, ``filament_symmetries``): the family is followed with the
+  symmetric shooting (half a period per integration, exactly non-rotating; a −1 crossing of the half-map
+  multipliers is reported as ``symmetry_breaking``); ``orbits.csv`` has the whole orbits (``full_orbit``);
 
 then ``continue_orbits`` (pseudo-arclength, Floquet multipliers, located changes of stability) inside
 [``--B-min``, ``--B-max``].  Writes into ``--out``: ``log.txt`` (one line per orbit or failed corrector,
@@ -18,6 +22,7 @@ and at the end ``orbits.csv`` (``ORBIT_COLUMNS``, one ``orbit_row`` per orbit) a
 
     python scripts/orbit_family.py --start hopf --B-max 6000 --out runs/orbits_hopf
     python scripts/orbit_family.py --start helix --B-min 3900 --out runs/orbits_helix
+    python scripts/orbit_family.py --resume half.pkl --symmetry mirror+reversal --B-min 4000 --out runs/orbits_sym
 """
 
 from __future__ import annotations
@@ -75,7 +80,11 @@ def main() -> None:
     ap.add_argument("--diagram-B-max", type=float, default=4000.0)
     ap.add_argument("--max-steps", type=int, default=200)
     ap.add_argument("--name", help="the family's name in log.txt and orbits.csv (default: --start)")
+    ap.add_argument("--symmetry", choices=tuple(po.filament_symmetries(31)),
+                    help="with --resume: the pickled orbits are symmetric half orbits of this symmetry")
     args = ap.parse_args()
+    if args.symmetry and not args.resume:
+        ap.error("--symmetry needs --resume (symmetric half orbits to start from)")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     logf = open(out / "log.txt", "a", buffering=1)
@@ -84,7 +93,7 @@ def main() -> None:
     def log(s):
         logf.write(f"[{time.perf_counter() - t0:8.1f} s, {time.process_time() - cpu0:8.1f} s CPU] {s}\n")
 
-    P, _ = po.filament_orbit_problem(31)
+    P, _ = po.filament_orbit_problem(31, symmetry=po.filament_symmetries(31)[args.symmetry] if args.symmetry else None)
     first, second = _first_orbits(args, P, log)
     done: list = []
     floquet = P.floquet
@@ -106,7 +115,7 @@ def main() -> None:
                              max_steps=args.max_steps, log=log)
     log(f"end: {fam.end}")
     P.floquet = floquet
-    rows = [po.orbit_row(P, o, name) for o in fam.orbits]
+    rows = [po.orbit_row(P, P.full_orbit(o), name) for o in fam.orbits]
     lines = ["# " + " ".join(["python scripts/orbit_family.py"] + sys.argv[1:]), ",".join(po.ORBIT_COLUMNS)]
     lines += [",".join(r[k] if isinstance(r[k], str) else f"{r[k]:.12g}" for k in po.ORBIT_COLUMNS) for r in rows]
     (out / "orbits.csv").write_text("\n".join(lines) + "\n")
