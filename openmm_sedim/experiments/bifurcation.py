@@ -342,15 +342,14 @@ def rotation_onset_from_orbits(beads: int = 31, mobility: Mobility = "rpy", radi
     if abs(rot.rotation) < po.ROTATION_TOL:
         raise RuntimeError(f"the run's orbit at B = {B_hint:g} does not rotate (phi = {rot.rotation:.3g}): "
                            "give a B_HINT where the runs rotate")
-    best = None
+    candidates = []
     for name, sym in po.filament_symmetries(beads).items():
         Ps, _ = po.filament_orbit_problem(beads, mobility, cfg.model.bond_stiffness, radius=cfg.hydrodynamics.radius,
                                           symmetry=sym)
         u, defect = po.mirror_guess(Ps, rot)
         log(f"rotation onset: symmetry {name}: defect of the rotating orbit {defect:.4g} b")
-        if best is None or defect < best[0]:
-            best = (defect, name, Ps, u)
-    _, name, Ps, u = best
+        candidates.append((defect, name, Ps, u))
+    _, name, Ps, u = min(candidates, key=lambda c: c[0])
     start = Ps.solve(u, float(B_hint))
     pf = po.locate_orbit_pitchfork(Ps, [start], guess=float(B_hint), step=1.002, rtol=rtol, log=log)
     lam = po.critical_reflected_multiplier(pf.orbit)
