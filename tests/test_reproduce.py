@@ -113,3 +113,51 @@ def test_render_helpers_order_B_as_numbers_and_cut_at_words():
     assert rp._short("a short text", 80) == "a short text"
     cut = rp._short("bond_strain: bond 22–23 strained by 0.5 > run.max_bond_strain = 0.5 (the mobility)", 70)
     assert cut.endswith(" …") and len(cut) <= 72 and "(th" not in cut
+
+
+def test_rotation_hint_out_of_range_is_refused_before_anything_is_written(tmp_path):
+    for bad in (5.0, 2e4):
+        with pytest.raises(Exception, match="rotation_hint"):
+            rp.reproduce(tmp_path / "r", grid=dataclasses.replace(CI_GRID, rotation_hint=bad))
+    assert not (tmp_path / "r").exists()
+    assert rp.FULL.rotation_hint == 8000.0 and rp.QUICK.rotation_hint is None
+
+
+ORBIT_ONSET = {"B": 7962.81212, "kind": "orbit pitchfork (rotation)", "branches": ["orbits-symmetric", "orbits-rotating"],
+               "period": 813.7049, "tolerance": 0.00448, "rtol": 5.6e-7,
+               "rotating_orbit": {"B": 8000.0, "period": 807.68051, "rotation": -0.180105, "max_multiplier": 0.6131}}
+
+
+def test_the_orbit_pitchfork_onset_is_rendered_with_its_tolerance_and_as_a_B2_candidate(report):
+    import copy
+
+    _, rep = report
+    r = copy.deepcopy(json.loads(json.dumps(rep)))
+    r["bifurcation"]["rotation_onset"] = ORBIT_ONSET
+    md = rp.render_markdown(r)
+    assert "pitchfork of relative periodic orbits at **B = 7962.81212 ± 0.0045**" in md
+    assert "--rotation-onset (`rotation_onset`)" in md and "turns by -0.1801 rad per period 807.681" in md
+    assert "the onset of rotation (a pitchfork of relative periodic orbits), B = 7962.81" in md
+    r["bifurcation"]["rotation_onset"] = None
+    r["bifurcation"]["rotation_onset_error"] = "failed: RuntimeError: the run's orbit at B = 8000 does not rotate"
+    md = rp.render_markdown(r)
+    assert "the orbit route failed: failed: RuntimeError: the run's orbit" in md and "7962" not in md
+    r["bifurcation"].pop("rotation_onset_error")  # a report.json of an older version: rendered as not computed
+    assert "the orbit pitchfork was not computed in this grid" in rp.render_markdown(r)
+
+
+def test_a_failing_orbit_route_keeps_the_diagram_and_says_why(monkeypatch):
+    from openmm_sedim.experiments import bifurcation as bf
+
+    calls = []
+
+    def fake(beads, B_max, rotation_hint=None):
+        calls.append(rotation_hint)
+        if rotation_hint is not None:
+            raise RuntimeError("the run's orbit does not rotate")
+        return bf.Diagram([], [], 2185.0, None, {"B_max": B_max}, 1.0)
+
+    monkeypatch.setattr(bf, "compute_diagram", fake)
+    r = rp._bifurcation_point({"beads": 11, "B_max": 1e4, "rotation_hint": 8000.0})
+    assert calls == [8000.0, None] and r["B1_star"] == 2185.0 and r["rotation_onset"] is None
+    assert r["rotation_onset_error"] == "failed: RuntimeError: the run's orbit does not rotate" and "error" not in r

@@ -73,6 +73,7 @@ class Grid:
     readings: tuple = ()          # names from readings.hypothesis_readings() for B₁*
     b2_readings: tuple = ()       # names for B₂* as well
     bifurcation_B_max: float = 1e4  # the relative-equilibrium diagram (issue 13) of the baseline up to this B
+    rotation_hint: float | None = None  # also the onset of rotation, a pitchfork of orbits below this B (None: not computed)
     # noisy single-filament runs (Fig. 2) and helices
     noise: float = 1e-6
     amp_B: tuple = (195.0, 1000.0, 2500.0, 4000.0, 8000.0)
@@ -127,7 +128,7 @@ FULL = Grid(name="full", readings=_all_readings(),
             b2_readings=("baseline", "a = 0.3 b", "a = 0.4 b", "a = 0.75 b", "a = b", "Oseen, a = 0.4 b",
                          "Oseen, a = 0.45 b", "Oseen, a = b/2 (eq. 6)", "k_b = 1", "k_b = 10", "cosine bending", "N = 21"),
             amp_B=(50.0, 195.0, 500.0, 1000.0, 1500.0, 2000.0, 2500.0, 3000.0, 4000.0, 6000.0, 8000.0),
-            helix_B=(7000.0, 8000.0, 9000.0, 10000.0, 12000.0), helix_seeds=3,
+            helix_B=(7000.0, 8000.0, 9000.0, 10000.0, 12000.0), helix_seeds=3, rotation_hint=8000.0,
             rot_theta0=(10.0, 18.0, 30.0), rot_d0=(20.0, 30.0, 45.0), rot_B=(195.0, 500.0), rot_eps=(0.2, 1.0),
             rot_noise=(0.0, 1e-6), rot_noise_where={"B": (195.0,), "eps": (0.2,)}, rot_t_end=30000.0, rot_interval=100.0,
             tri_B=(30.0, 60.0, 108.0, 195.0, 300.0), tri_spacing=(8.0, 15.0), tri_eps=(0.2, 1.0), tri_noise=(0.0, 1e-6),
@@ -162,6 +163,9 @@ def check_grid(grid: Grid) -> None:
     bad = [n for n in tuple(grid.readings) + tuple(grid.b2_readings) if n not in names]
     if bad:
         raise ConfigError("readings", f"unknown readings {bad}; allowed: {', '.join(sorted(names))}")
+    if grid.rotation_hint is not None and not 10.0 < grid.rotation_hint <= grid.bifurcation_B_max:
+        raise ConfigError("rotation_hint", f"must be None or in (10, bifurcation_B_max = {grid.bifurcation_B_max:g}], "
+                                           f"got {grid.rotation_hint:g}")
     bad = [n for n in grid.tri_layouts if n not in LAYOUTS]
     if bad:
         raise ConfigError("tri_layouts", f"unknown layouts {bad}; allowed: {', '.join(LAYOUTS)}")
@@ -213,15 +217,25 @@ def _threshold_point(task: dict) -> dict:
 
 def _bifurcation_point(task: dict) -> dict:
     """The relative-equilibrium diagram of the baseline (:func:`experiments.bifurcation.compute_diagram`):
-    B₁*, the Hopf points, folds, pitchforks and the branch rows of ``diagram.png``."""
+    B₁*, the Hopf points, folds, pitchforks and the branch rows of ``diagram.png``; with ``task["rotation_hint"]``
+    also the onset of rotation as a pitchfork of relative periodic orbits (if that route fails, the diagram
+    without it and the reason as ``rotation_onset_error``)."""
     from openmm_sedim.experiments import bifurcation as bf
 
+    hint, onset_error = task.get("rotation_hint"), None
     try:
-        d = bf.compute_diagram(beads=task["beads"], B_max=task["B_max"])
+        try:
+            d = bf.compute_diagram(beads=task["beads"], B_max=task["B_max"], rotation_hint=hint)
+        except Exception as exc:  # noqa: BLE001 — the report says the orbit route failed and why
+            if hint is None:
+                raise
+            onset_error = _cause(exc)
+            d = bf.compute_diagram(beads=task["beads"], B_max=task["B_max"])
     except Exception as exc:  # noqa: BLE001 — the report says the diagram failed and why
         return {"B1_star": math.nan, "events": [], "rotation_onset": None, "settings": {"B_max": task["B_max"]},
                 "wall_s": math.nan, "rows": [], "branches": [], "error": _cause(exc)}
     return {"B1_star": d.B1_star, "events": d.events, "rotation_onset": d.rotation_onset, "settings": d.settings,
+            "rotation_onset_error": onset_error,
             "wall_s": d.wall_s, "rows": bf.branch_rows(task["beads"], d),
             "branches": [{"name": b.name, "B_range": [min(p.B for p in b.points), max(p.B for p in b.points)],
                           "end": b.end} for b in d.branches]}
@@ -341,7 +355,7 @@ def _single_filament(grid: Grid, mapper, log) -> dict:
                 "beads": N} for B in grid.helix_B for k in range(1, grid.helix_seeds)]
     for t in tasks:
         t["kind"] = "threshold"
-    btask = {"kind": "bifurcation", "beads": N, "B_max": grid.bifurcation_B_max}
+    btask = {"kind": "bifurcation", "beads": N, "B_max": grid.bifurcation_B_max, "rotation_hint": grid.rotation_hint}
     log(f"single filament: thresholds of {len(tasks)} readings, the bifurcation diagram, {len(ntasks)} noisy runs")
     # one map, the long tasks first (the diagram, the B₂* roots, the noisy runs at large B): no idle worker
     # between the parts of the section
@@ -517,7 +531,7 @@ def _bifurcation_summary(bif: dict) -> dict:
             "rotation_onset": bif["rotation_onset"], "hopf": hopf, "folds": folds,
             "pitchforks": [e for e in ev if e["kind"] == "pitchfork"], "branches": bif["branches"],
             "B_max": bif["settings"]["B_max"], "settings": bif["settings"], "wall_s": bif["wall_s"],
-            "error": bif.get("error")}
+            "error": bif.get("error"), "rotation_onset_error": bif.get("rotation_onset_error")}
 
 
 def reproduce(out, quick: bool = False, grid: Grid | None = None, mapper=None, log=None, command: str = "",
@@ -752,17 +766,16 @@ def render_markdown(rep: dict) -> str:
       + (f"born in a saddle-node at **B = {_fmt(wfold['B'], 8)}** (branch {wfold['branches'][0]})" if wfold else
          f"no second planar branch up to {bif['B_max']:g}")
       + f" | — | {bcmd} (`folds`) |")
-    w("| onset of rotation (rotating relative equilibrium) | (B₂*) | "
-      + (f"pitchfork at B = {_fmt(onset['B'], 8)}" if onset else
-         f"**none**: no rotating relative equilibrium on any branch connected to the planar one up to B = {bif['B_max']:g}")
-      + f" | — | {bcmd} (`rotation_onset`) |")
+    w("| onset of rotation | (B₂*) | " + _onset_cell(bif) + f" | — | {bcmd}"
+      + (" --rotation-onset" if _orbit_onset(onset) else "") + " (`rotation_onset`) |")
     b2txt = (f"{_fmt(B2, 5)} (root of the W indicator to ±{rep['B2_star_rtol']:g} relative, bracket {_fmt(rep['B2_star_bracket'][0], 6)}–"
              f"{_fmt(rep['B2_star_bracket'][1], 6)})" if _finite(B2) else "not computed in this grid")
     w(f"| B₂*: W shapes on the way to the U (transient W indicator) | ≈ {paper['B2_star']:g} | {b2txt} | "
       f"{_yes(_finite(B2) and abs(B2 / paper['B2_star'] - 1) <= crit['threshold_rtol'])} | "
       "`python -c \"from openmm_sedim.experiments.readings import b2_star; print(b2_star().value)\"` |")
     ratios = [f"{_fmt(x / B1, 3)} ({name})" for name, x in (("W indicator", B2), ("Hopf", hopf["B"] if hopf else None),
-                                                             ("planar saddle-node", wfold["B"] if wfold else None))
+                                                             ("planar saddle-node", wfold["B"] if wfold else None),
+                                                             ("rotation onset", onset["B"] if onset else None))
               if _finite(x) and _finite(B1)]
     w(f"| B₂*/B₁* | 1.5 | {'; '.join(ratios) or '—'} | {_yes(_finite(ratio) and abs(ratio / 1.5 - 1) <= crit['ratio_rtol'])} "
       "| (the rows above) |")
@@ -938,7 +951,10 @@ def _grid_paragraph(g: dict, n_rot: int, n_tri: int) -> str:
     return (f"**Grid `{g['name']}`** (N = {g['beads']} beads): B₁* of {len(g['readings'])} readings, B₂* of "
             f"{len(g['b2_readings'])} ({'; '.join(g['b2_readings']) or 'none'}), to ±{g['threshold_rtol']:g} and "
             f"±{g['b2_rtol']:g} "
-            f"relative; the bifurcation diagram up to B = {g['bifurcation_B_max']:g}; noisy runs (D = {g['noise']:g}, "
+            f"relative; the bifurcation diagram up to B = {g['bifurcation_B_max']:g}"
+            + (f" with the onset of rotation as a pitchfork of orbits below B = {g['rotation_hint']:g}"
+               if g.get("rotation_hint") else "")
+            + f"; noisy runs (D = {g['noise']:g}, "
             f"t = {g['noisy_t_min']:g}–{g['noisy_t_max']:g}) at B = {j(g['amp_B'])}, helices at B = {j(g['helix_B'])} "
             f"with {g['helix_seeds']} seeds; fixed shapes at χ₂,z = {j(g['fixed_chi2z'])}, d/L = {j(g['fixed_d_over_L'])}, "
             f"δ at N = {j(g['delta_beads'])}; co-planar pairs at B = {j(g['pair_B'])}, d/L = {j(g['pair_d_over_L'])}; "
@@ -992,6 +1008,10 @@ def _b2_paragraph(rep) -> str:
         cands.append(("the Hopf point where the drifting deck chair loses stability", hopf["B"]))
     if wfold:
         cands.append(("the saddle-node where the planar W state is born", wfold["B"]))
+    onset = bif["rotation_onset"]
+    if onset:
+        cands.append(("the onset of rotation" + (" (a pitchfork of relative periodic orbits)" if _orbit_onset(onset) else ""),
+                      onset["B"]))
     cands = [(n, x) for n, x in cands if _finite(x)]
     txt = ("**B₂*.**  The paper's B₂* ≈ 1800 (1.5 B₁*) is where W shapes appear on the way to the U and, above it, the "
            "filament rotates on a helix.  ")
@@ -999,7 +1019,6 @@ def _b2_paragraph(rep) -> str:
         txt += (f"Its candidates here, with their ratio to B₁* = {B1:.6g}: "
                 + "; ".join(f"{n}, B = {_fmt(x, 6)} ({_fmt(x / B1, 3)} B₁*, {_fmt(x / 1800.0, 3)}× the paper's B₂*)"
                             for n, x in cands) + ".  ")
-    onset = bif["rotation_onset"]
     if onset is None:
         txt += (f"No branch connected to the planar one rotates up to B = {bif['B_max']:g}: the onset of rotation is not "
                 "a bifurcation of relative equilibria, so it has no exact value to quote; the rotating states of the noisy "
@@ -1017,6 +1036,29 @@ def _b2_paragraph(rep) -> str:
             if _finite(B2) and all(x / 1800.0 >= 1.75 for _, x in cands) else
             "See the table for which candidate is closest to the paper.")
     return txt
+
+
+def _orbit_onset(onset) -> bool:
+    """Whether ``rotation_onset`` is the pitchfork of relative periodic orbits (``--rotation-onset``)."""
+    return bool(onset) and str(onset.get("kind", "")).startswith("orbit pitchfork")
+
+
+def _onset_cell(bif: dict) -> str:
+    """The report's cell for the onset of rotation (``bifurcation.rotation_onset``)."""
+    onset = bif["rotation_onset"]
+    if _orbit_onset(onset):
+        ro = onset.get("rotating_orbit") or {}
+        return (f"symmetry-breaking pitchfork of relative periodic orbits at **B = {_fmt(onset['B'], 9)} ± "
+                f"{_fmt(onset['tolerance'], 2)}** ({_fmt(onset['rtol'], 2)} relative): the non-rotating orbit (period "
+                f"{_fmt(onset['period'], 6)}) loses stability and the rotating orbits are born"
+                + (f"; the rotating orbit at B = {ro['B']:g} turns by {_fmt(ro['rotation'], 4)} rad per period "
+                   f"{_fmt(ro['period'], 6)}" if ro else ""))
+    if onset:
+        return f"pitchfork of relative equilibria at B = {_fmt(onset['B'], 8)}"
+    why = bif.get("rotation_onset_error")
+    return (f"**none** as a relative equilibrium: no rotating relative equilibrium on any branch connected to the planar one "
+            f"up to B = {bif['B_max']:g}" + (f"; the orbit route failed: {_short(why, 160)}" if why else
+                                              "; the orbit pitchfork was not computed in this grid (`rotation_hint`)"))
 
 
 def _noisy_table(rep) -> str:
