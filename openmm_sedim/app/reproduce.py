@@ -1223,7 +1223,10 @@ def readme_summary(rep: dict, path: str = "docs/REPORT.md") -> str:
          f"{_fmt(min((r['B1_star'] for r in rep['readings'] if _finite(r.get('B1_star'))), default=math.nan), 4)}) |",
          f"| B₂* (W shapes, rotation) | ≈ 1800 | W indicator {_fmt(B2, 5)}; Hopf of the drifting branch "
          f"{_fmt(hopf['B'] if hopf else None, 6)}; planar W born at {_fmt(wfold['B'] if wfold else None, 6)}; "
-         + (f"rotation onset {_fmt(bif['rotation_onset']['B'], 6)}" if bif["rotation_onset"] else
+         + (f"rotation onset {_fmt(bif['rotation_onset']['B'], 9)}"
+            + (f" ± {_fmt(bif['rotation_onset']['tolerance'], 2)} (pitchfork of relative periodic orbits; no rotating "
+               f"relative equilibrium up to {bif['B_max']:g})" if _orbit_onset(bif["rotation_onset"]) else "")
+            if bif["rotation_onset"] else
             f"no rotating relative equilibrium up to {bif['B_max']:g}") + " |",
          f"| B₂*/B₁* | 1.5 | {_fmt(B2 / B1, 3) if _finite(B1) and _finite(B2) else '—'} |",
          "| helix angle α | 4π/9 = 80° | " + ("; ".join(f"B = {B}: {_fmt(v['alpha_2piR'], 3)}° (pitch/2πR), "
