@@ -136,7 +136,7 @@ def test_the_orbit_pitchfork_onset_is_rendered_with_its_tolerance_and_as_a_B2_ca
     r["bifurcation"]["rotation_onset"] = ORBIT_ONSET
     md = rp.render_markdown(r)
     assert "pitchfork of relative periodic orbits at **B = 7962.81212 ± 0.0045**" in md
-    assert "--rotation-onset (`rotation_onset`)" in md and "turns by -0.1801 rad per period 807.681" in md
+    assert "--B-max 10000 --rotation-onset` (`rotation_onset`)" in md and "turns by -0.1801 rad per period 807.681" in md
     assert "the onset of rotation (a pitchfork of relative periodic orbits), B = 7962.81" in md
     assert "rotation onset 7962.81212 ± 0.0045 (pitchfork of relative periodic orbits" in rp.readme_summary(r)
     r["bifurcation"]["rotation_onset"] = None

@@ -766,8 +766,8 @@ def render_markdown(rep: dict) -> str:
       + (f"born in a saddle-node at **B = {_fmt(wfold['B'], 8)}** (branch {wfold['branches'][0]})" if wfold else
          f"no second planar branch up to {bif['B_max']:g}")
       + f" | — | {bcmd} (`folds`) |")
-    w("| onset of rotation | (B₂*) | " + _onset_cell(bif) + f" | — | {bcmd}"
-      + (" --rotation-onset" if _orbit_onset(onset) else "") + " (`rotation_onset`) |")
+    ocmd = bcmd[:-1] + " --rotation-onset`" if _orbit_onset(onset) else bcmd
+    w("| onset of rotation | (B₂*) | " + _onset_cell(bif) + f" | — | {ocmd} (`rotation_onset`) |")
     b2txt = (f"{_fmt(B2, 5)} (root of the W indicator to ±{rep['B2_star_rtol']:g} relative, bracket {_fmt(rep['B2_star_bracket'][0], 6)}–"
              f"{_fmt(rep['B2_star_bracket'][1], 6)})" if _finite(B2) else "not computed in this grid")
     w(f"| B₂*: W shapes on the way to the U (transient W indicator) | ≈ {paper['B2_star']:g} | {b2txt} | "
