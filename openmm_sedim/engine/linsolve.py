@@ -225,14 +225,18 @@ class KrylovSolver:
         return g * self._P_mu * self._dyn.k_bond * max(turn, float(np.max(np.abs(lb - lp))))
 
     # ------------------------------------------------------------------ preconditioner
+    def _drop_preconditioner(self) -> None:
+        """Forget the kept H_loc K and its LU (the next :meth:`refactor` builds them anew)."""
+        self._HK_loc = self._P = self._P_pos = self._P_g = None
+
     def _operator(self, dyn, pos: np.ndarray) -> None:
         if getattr(self, "_dyn", dyn) is not dyn:  # another system: nothing of the old preconditioner applies
-            self._HK_loc = self._P = self._P_pos = self._P_g = None
+            self._drop_preconditioner()
         self._dyn = dyn
         self._idx = _flexible_index(dyn)
         self._pos = np.array(pos, dtype=np.float64, copy=True)
         if not dyn.flexible:
-            self._HK_loc = self._P = self._P_pos = self._P_g = None
+            self._drop_preconditioner()
             return
         N = dyn.model.beads
         x = self._pos[self._idx]
@@ -241,7 +245,7 @@ class KrylovSolver:
         self._single = dyn.model.n_filaments == 1
         self._slices = [sl[k] for k in dyn.flexible]
         if self._P_pos is not None and self._P_pos.shape != x.shape:
-            self._HK_loc = self._P = self._P_pos = self._P_g = None
+            self._drop_preconditioner()
 
     def _build_band(self, x: np.ndarray | None = None) -> None:
         """H_loc K_k at the flexible positions ``x`` (default: the operator's); the LU is due."""
@@ -306,7 +310,7 @@ class KrylovSolver:
         """Keep ``get_state()`` output; the preconditioner is built from it at the next
         :meth:`jacobian` or :meth:`restore`."""
         self._pending = {k: state.get(k) for k in PRECONDITIONER_STATE}
-        self._HK_loc = self._P = self._P_pos = self._P_g = None
+        self._drop_preconditioner()
         self._P_slow = False
 
     # ------------------------------------------------------------------ operator
