@@ -56,7 +56,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from openmm_sedim.engine.integrators import _LinearlyImplicit
+from openmm_sedim.engine.integrators import _Adaptive
 from openmm_sedim.engine.linsolve import LinearSolveError
 from openmm_sedim.errors import BlowUpError
 
@@ -98,7 +98,7 @@ def change_D(D: np.ndarray, order: int, factor: float) -> None:
     D[:order + 1] = RU.T @ D[:order + 1]
 
 
-class BDF(_LinearlyImplicit):
+class BDF(_Adaptive):
     """Adaptive variable-order (1–5) BDF/NDF with modified Newton (see the module docstring).
 
     Parameters
@@ -118,14 +118,10 @@ class BDF(_LinearlyImplicit):
     """
 
     name = "bdf"
-    adaptive = True
 
     def __init__(self, dt: float = 0.01, tolerance: float = 1e-4, dt_min: float = 1e-7, dt_max: float = 100.0,
                  linear_solver: str = "auto"):
-        super().__init__(min(dt, dt_max), linear_solver)
-        self.tolerance = float(tolerance)
-        self.dt_min = float(dt_min)
-        self.dt_max = float(dt_max)
+        super().__init__(dt, tolerance, dt_min, dt_max, linear_solver)
         self.newton_tol = max(10.0 * _EPS / self.tolerance, min(0.03, self.tolerance ** 0.5))
         self._krylov_atol = KRYLOV_NEWTON * self.newton_tol * self.tolerance
         self.n_rhs = self.n_jacobian = self.n_lu = self.n_restarts = 0

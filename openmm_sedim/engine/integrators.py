@@ -197,7 +197,22 @@ class _LinearlyImplicit(_Base):
         self.solver = None  # made anew at the next step, from that state
 
 
-class RosenbrockW(_LinearlyImplicit):
+class _Adaptive(_LinearlyImplicit):
+    """A linearly implicit method with step-size control: the tolerance and the step bounds.
+
+    The first trial step is ``dt`` clipped to ``dt_max``.
+    """
+
+    adaptive = True
+
+    def __init__(self, dt: float, tolerance: float, dt_min: float, dt_max: float, linear_solver: str = "auto"):
+        super().__init__(min(dt, dt_max), linear_solver)
+        self.tolerance = float(tolerance)
+        self.dt_min = float(dt_min)
+        self.dt_max = float(dt_max)
+
+
+class RosenbrockW(_Adaptive):
     """Adaptive Rosenbrock-W (ROS2 by default, or ROS34PW2) with an embedded error estimate.
 
     Parameters
@@ -215,17 +230,13 @@ class RosenbrockW(_LinearlyImplicit):
     """
 
     name = "rosenbrock"
-    adaptive = True
 
     def __init__(self, dt: float = 0.01, tolerance: float = 1e-4, dt_min: float = 1e-7, dt_max: float = 100.0,
                  scheme: str = "ros2", linear_solver: str = "auto"):
-        super().__init__(min(dt, dt_max), linear_solver)
         if scheme not in SCHEMES:
             raise ValueError(f"scheme must be one of {tuple(SCHEMES)}, got {scheme!r}")
+        super().__init__(dt, tolerance, dt_min, dt_max, linear_solver)
         self.tableau = SCHEMES[scheme]
-        self.tolerance = float(tolerance)
-        self.dt_min = float(dt_min)
-        self.dt_max = float(dt_max)
         self.last_error = 0.0
         self._last_step: tuple[np.ndarray, np.ndarray, np.ndarray, float] | None = None  # (r₀, v(r₀), r₁, h) of the last accepted step, for interpolate()
         self._v_cache: tuple[np.ndarray, np.ndarray, Any, float] | None = None  # (positions, v, dyn, B): v(r₁) computed for the dense output serves the next step
