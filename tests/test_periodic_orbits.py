@@ -406,7 +406,7 @@ def test_a_run_near_the_drifting_branch_above_the_hopf_point_settles_on_the_cycl
     q = np.real(psi[:, 0] * np.exp(-1j * np.angle(psi[np.argmax(np.abs(psi[:, 0])), 0])))
     q /= np.max(np.abs(q))
     sim, rec = _run(B, 8 * T_h, re.positions + 4.0 * q.reshape(-1, 3), interval=10.0, tolerance=1e-8,
-                    scheme="ros34pw2")
+                    method="rosenbrock", scheme="ros34pw2")
     t, yaw = np.array(rec.t), np.unwrap(rec.yaw)
     periods = _upcrossing_periods(t, yaw)
     amp = [np.ptp(yaw[(t > k * T_h) & (t <= (k + 1) * T_h)]) for k in (6, 7)]
@@ -434,7 +434,8 @@ def test_a_converged_orbit_returns_to_itself_under_time_stepping(drifting_branch
     lam, psi = P.spectrum(p.u, 3950.0)
     q = np.real(psi[:, 0])
     q /= np.max(np.abs(q))
-    sim, rec = _run(3950.0, 3 * 3500.0, r + q.reshape(-1, 3), interval=10.0, tolerance=1e-8, scheme="ros34pw2")
+    sim, rec = _run(3950.0, 3 * 3500.0, r + q.reshape(-1, 3), interval=10.0, tolerance=1e-8, method="rosenbrock",
+                    scheme="ros34pw2")
     t, yaw = np.array(rec.t), np.unwrap(rec.yaw)
     T0 = float(np.mean(_upcrossing_periods(t[t > 3500.0], yaw[t > 3500.0])))
     OP, _ = po.filament_orbit_problem(31)
@@ -446,7 +447,7 @@ def test_a_converged_orbit_returns_to_itself_under_time_stepping(drifting_branch
     assert abs(orbit.rotation) < 1e-6 and orbit.stable and orbit.max_multiplier < 0.05
     u1 = po.guess_from_state(OP, x_run, 3950.0, orbit.period)  # the run's state: best-fit φ, Δ over one period
     assert np.max(np.abs(OP.residual(u1, 3950.0, u1)[:93])) <= 1e-3
-    sim2, _ = _run(3950.0, orbit.period, orbit.positions, tolerance=1e-9, scheme="ros34pw2")
+    sim2, _ = _run(3950.0, orbit.period, orbit.positions, tolerance=1e-9, method="rosenbrock", scheme="ros34pw2")
     expected = orbit.positions @ po.rotation_z(orbit.rotation).T + orbit.drift
     got = sim2.positions
     assert np.max(np.abs((got - got.mean(axis=0)) - (expected - expected.mean(axis=0)))) < 1e-6
