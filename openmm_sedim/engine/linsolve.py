@@ -74,7 +74,7 @@ PRECONDITIONER_G_RATIO = 2.0
 PRECONDITIONER_STATE = ("precond_pos", "precond_g", "precond_slow")
 
 
-_getrs, _gbtrf, _gbtrs = sla.get_lapack_funcs(("getrs", "gbtrf", "gbtrs"), dtype=np.float64)
+_getrf, _getrs, _gbtrf, _gbtrs = sla.get_lapack_funcs(("getrf", "getrs", "gbtrf", "gbtrs"), dtype=np.float64)
 
 
 class LinearSolveError(RuntimeError):
@@ -126,7 +126,11 @@ class DirectSolver:
             return
         M = self._HK * self.g
         M += np.eye(M.shape[-1])
-        self._lu = sla.lu_factor(M, check_finite=False)
+        # LAPACK getrf per block, as scipy.linalg.lu_factor calls it, without its per-call batch
+        # wrapper (0.1–0.4 ms per call at one 93 × 93 block, as much as the factorisation itself);
+        # the factors stay in LAPACK's column-major layout for getrs
+        factors = [_getrf(block)[:2] for block in M]
+        self._lu = ([f[0] for f in factors], [f[1] for f in factors])
 
     def restore(self, dyn, pos: np.ndarray, g: float | None) -> None:
         """The state of a checkpoint: :meth:`jacobian` at ``pos``, then :meth:`refactor` at ``g`` (if not None)."""
@@ -148,7 +152,7 @@ class DirectSolver:
         if self._lu is not None:
             lu, piv = self._lu
             # the flexible rows: a view of out when every bead is flexible, else a copy written back below
-            b = (out if self._all_flexible else out[self._idx]).reshape(lu.shape[0], lu.shape[1])
+            b = (out if self._all_flexible else out[self._idx]).reshape(len(lu), lu[0].shape[0])
             # LAPACK getrs per block, as scipy.linalg.lu_solve calls it, without its per-call batch wrapper
             for k in range(len(lu)):
                 b[k] = _getrs(lu[k], piv[k], b[k])[0]
