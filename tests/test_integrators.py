@@ -95,16 +95,19 @@ def test_fixed_rosenbrock_takes_exactly_the_step(bent_relaxation):
 @pytest.mark.parametrize("B", [195.0, 1000.0])
 def test_implicit_and_explicit_agree(simulation_factory, B):
     """One filament (N = 31, RPY) from straight for t = 5: χ₂,z of explicit Euler
-    (dt = 0.002) and adaptive Rosenbrock-W (defaults, tol 1e-4) agree to 0.5 %.
-    Measured: 0.13 % (B = 195), 0.05 % (B = 1000)."""
+    (dt = 0.002), of adaptive Rosenbrock-W (the default, tol 1e-4) and of BDF (tol 1e-4)
+    agree to 0.5 %.  Measured: ROS2 0.15 % (B = 195), 0.05 % (B = 1000); BDF 0.18 %, 0.002 %."""
+    from openmm_sedim.engine.bdf import BDF
+
     chi = []
-    for integ in (ExplicitEuler(0.002), None):
+    for integ in (ExplicitEuler(0.002), None, BDF(0.01, 1e-4)):
         sim = simulation_factory(integrator_obj=integ, model=dict(field=B), run=dict(time=5.0, report_interval=5.0))
         sim.run_until(5.0)
         assert sim.time == 5.0
         chi.append(mode_amplitudes(sim.positions, 31)[..., 2, 2])
     assert abs(chi[0][0]) > 0.02  # the filament has bent measurably
     np.testing.assert_allclose(chi[1], chi[0], rtol=5e-3)
+    np.testing.assert_allclose(chi[2], chi[0], rtol=5e-3)
 
 
 @pytest.mark.parametrize("B", [1000.0, 3000.0])
