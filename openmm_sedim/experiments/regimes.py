@@ -87,12 +87,14 @@ def classify(bundle, min_amplitude: float = 0.05) -> dict:
 
 def three_filament_point(layout: str = "stack crossed", B: float = 60.0, spacing: float = 8.0, eps: float = 1.0,
                          noise: float = 0.0, seed: int = 1, t_end: float = 40000.0, interval: float = 200.0,
-                         beads: int = 31) -> dict:
+                         beads: int = 31, integrator: dict | None = None) -> dict:
     """Run one three-filament layout and :func:`classify` it; a row with the keys :data:`REGIME_COLUMNS`.
 
-    ``eps``: ``model.yukawa_strength`` [κ]; ``noise``: the weak noise D with ``seed``.
+    ``eps``: ``model.yukawa_strength`` [κ]; ``noise``: the weak noise D with ``seed``;
+    ``integrator``: ``[integrator]`` keys (None: the defaults).
     """
     cfg = config_from_dict({
+        "integrator": dict(integrator or {}),
         "model": {"beads": int(beads), "field": float(B), "yukawa_strength": float(eps)},
         "noise": {"amplitude": float(noise), "seed": int(seed)} if noise > 0 else {},  # no seed without noise
         "filament": layout_filaments(layout, spacing),

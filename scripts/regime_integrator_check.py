@@ -1,0 +1,89 @@
+#!/usr/bin/env python
+"""Does a three-filament regime depend on the integrator?  One layout of the reproduction's search,
+run to ``--t-end`` with several integrators and tolerances, each classified by
+``experiments.regimes.three_filament_point`` (the function the report calls).
+
+Two cases, each run with ROS2 (the default) and BDF at 10⁻⁴ and with tighter settings; the tighter
+runs say what the converged trajectory gives.  One process per run (``--workers``).
+
+The default case, ``stack rotated 30``, B = 195, spacing 8 b, ε = 0.2, no noise, t = 10⁵, is the one
+"separation" of the report's 132 runs.  Output (2 workers, the machine otherwise idle, both cases run
+one after the other):
+
+    stack rotated 30, B = 195, spacing 8 b, eps = 0.2, no noise, t = 100000
+    ros2 1e-4 (default)                    separation         bundles 3  amplitude 6.11  d_max_end 32.5 b  (13 s)
+    bdf 1e-4                               stationary bundle  bundles 1  amplitude 3.87  d_max_end 10.4 b  (19 s)
+    ros2 1e-6                              stationary bundle  bundles 1  amplitude 4.07  d_max_end 14.1 b  (167 s)
+    bdf 1e-6                               stationary bundle  bundles 1  amplitude 4.06  d_max_end 10.0 b  (31 s)
+    bdf 1e-8                               stationary bundle  bundles 1  amplitude 4.07  d_max_end 7.0 b  (112 s)
+    ros34pw2 1e-7                          stationary bundle  bundles 1  amplitude 3.91  d_max_end 7.1 b  (109 s)
+
+Only ROS2 at 10⁻⁴ separates (its largest COM distance, 32.5 b, is just above L = 30 b); every tighter
+run and BDF at 10⁻⁴ end in one stationary bundle: the report's separation is an integration error of
+the default tolerance.
+
+``--layout triangle --field 300 --eps 1`` is a stationary bundle whose χ₂,z BDF at 10⁻⁴ sets
+oscillating with a half peak-to-peak amplitude 10³ × the converged one, falling with the tolerance.
+BDF of orders 3–5 is not A-stable, and capping its order removes most of it: 4.5·10⁻³ with the order
+capped at 3 and 6.3·10⁻⁴ at 2 (``python -c "from openmm_sedim.engine import bdf; bdf.MAX_ORDER = 2;
+from openmm_sedim.experiments.regimes import three_filament_point as p; print(p('triangle', B=300.0,
+spacing=8.0, eps=1.0, t_end=1e5, integrator={'method': 'bdf'})['amplitude'])"``, 4 s).  This is why
+the default stays ROS2:
+
+    triangle, B = 300, spacing 8 b, eps = 1, no noise, t = 100000
+    ros2 1e-4 (default)                    stationary bundle  bundles 1  amplitude 0.00045  d_max_end 13.7 b  (5 s)
+    bdf 1e-4                               stationary bundle  bundles 1  amplitude 0.331  d_max_end 13.3 b  (5 s)
+    ros2 1e-6                              stationary bundle  bundles 1  amplitude 0.000352  d_max_end 13.7 b  (25 s)
+    bdf 1e-6                               stationary bundle  bundles 1  amplitude 0.0192  d_max_end 13.6 b  (5 s)
+    bdf 1e-8                               stationary bundle  bundles 1  amplitude 0.00122  d_max_end 13.7 b  (39 s)
+    ros34pw2 1e-7                          stationary bundle  bundles 1  amplitude 0.000333  d_max_end 13.7 b  (20 s)
+
+    python scripts/regime_integrator_check.py                                   # ~8 min CPU, 5 min wall
+    python scripts/regime_integrator_check.py --layout triangle --field 300 --eps 1   # ~1.5 min wall
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+from openmm_sedim.experiments.regimes import three_filament_point
+
+#: (label, [integrator] keys) of the runs.
+RUNS = (
+    ("ros2 1e-4 (default)", {"method": "rosenbrock", "tolerance": 1e-4}),
+    ("bdf 1e-4", {"method": "bdf", "tolerance": 1e-4}),
+    ("ros2 1e-6", {"method": "rosenbrock", "tolerance": 1e-6}),
+    ("bdf 1e-6", {"method": "bdf", "tolerance": 1e-6}),
+    ("bdf 1e-8", {"method": "bdf", "tolerance": 1e-8}),
+    ("ros34pw2 1e-7", {"method": "rosenbrock", "scheme": "ros34pw2", "tolerance": 1e-7}),
+)
+
+
+def one(args):
+    label, integ, point = args
+    t = time.perf_counter()
+    row = three_filament_point(**point, integrator=integ)
+    return label, row, time.perf_counter() - t
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--layout", default="stack rotated 30")
+    ap.add_argument("--field", type=float, default=195.0)
+    ap.add_argument("--spacing", type=float, default=8.0)
+    ap.add_argument("--eps", type=float, default=0.2)
+    ap.add_argument("--t-end", type=float, default=1e5)
+    ap.add_argument("--workers", type=int, default=2)
+    a = ap.parse_args()
+    point = {"layout": a.layout, "B": a.field, "spacing": a.spacing, "eps": a.eps, "t_end": a.t_end}
+    print(f"{a.layout}, B = {a.field:g}, spacing {a.spacing:g} b, eps = {a.eps:g}, no noise, t = {a.t_end:g}")
+    with ProcessPoolExecutor(a.workers) as ex:
+        for label, row, wall in ex.map(one, [(lab, integ, point) for lab, integ in RUNS]):
+            print(f"{label:38s} {row['regime']:18s} bundles {row['n_bundles_end']}  amplitude {row['amplitude']:.3g}  "
+                  f"d_max_end {row['d_max_end']:.1f} b  ({wall:.0f} s)", flush=True)
+
+
+if __name__ == "__main__":
+    main()
