@@ -126,9 +126,8 @@ class DirectSolver:
             return
         M = self._HK * self.g
         M += np.eye(M.shape[-1])
-        # LAPACK getrf per block, as scipy.linalg.lu_factor calls it, without its per-call batch
-        # wrapper (0.1–0.4 ms per call at one 93 × 93 block, as much as the factorisation itself);
-        # the factors stay in LAPACK's column-major layout for getrs
+        # LAPACK getrf per block, as scipy.linalg.lu_factor calls it, without its batch wrapper (the
+        # same factors; 1.2-2.2x less time for 1-100 blocks of 93 x 93); column-major, as getrs reads them
         factors = [_getrf(block)[:2] for block in M]
         self._lu = ([f[0] for f in factors], [f[1] for f in factors])
 
