@@ -240,16 +240,44 @@ def test_dt_min_stops_the_run():
 
 # ---------------------------------------------------------------------- (h) configuration
 def test_config_builds_bdf():
-    cfg = config_from_dict({"integrator": {"method": "bdf", "tolerance": 1e-5, "dt": 0.02, "dt_min": 1e-6, "dt_max": 50.0}})
+    cfg = config_from_dict({"integrator": {"method": "bdf", "tolerance": 1e-5, "dt": 0.02, "dt_min": 1e-6, "dt_max": 50.0,
+                                           "max_order": 3}})
     integ = make_integrator(cfg.integrator)
     assert isinstance(integ, BDF) and integ.name == "bdf"
-    assert (integ.tolerance, integ.dt, integ.dt_min, integ.dt_max) == (1e-5, 0.02, 1e-6, 50.0)
+    assert (integ.tolerance, integ.dt, integ.dt_min, integ.dt_max, integ.max_order) == (1e-5, 0.02, 1e-6, 50.0, 3)
+    assert make_integrator(config_from_dict({"integrator": {"method": "bdf"}}).integrator).max_order == 5
+
+
+@pytest.mark.parametrize("bad", [0, 6, 2.0])
+def test_max_order_out_of_range_is_a_value_error(bad):
+    with pytest.raises(ValueError, match="max_order"):
+        BDF(max_order=bad)
+
+
+def test_max_order_bounds_the_order_and_keeps_the_accuracy(one_filament_reference):
+    """max_order = 2 on the kicked transient (t ≤ 300, tolerance 1e-5): the order never exceeds 2 and
+    the max χ₂,z error is 2.5e-4 (bound 4e-4), against 6.6e-5 uncapped and 2.7e-5 for ROS2 at the same
+    tolerance (test_one_filament_transient_against_reference): the cap costs accuracy per tolerance.
+    Order 5 is reached without the cap."""
+    for cap in (2, 5):
+        integ = BDF(0.01, 1e-5, max_order=cap)
+        sim = _kicked(integ)
+        orders, chi = [], []
+        for t in np.arange(10.0, 301.0, 10.0):
+            sim.run_until(float(t))
+            orders.append(integ.order)
+            chi.append(mode_amplitudes(sim.positions, sim.model.beads)[0, 2, 2])
+        assert max(orders) == cap, orders
+        if cap == 2:
+            err = float(np.max(np.abs(np.array(chi) - one_filament_reference[1:])))
+            assert err < 4e-4, err
 
 
 @pytest.mark.parametrize("settings,keys", [
     (["integrator.scheme=\"ros34pw2\""], ("integrator.scheme", "integrator.method")),
     (["noise.amplitude=1e-4"], ("noise.amplitude", "integrator.method")),
     (["noise.kT=0.01"], ("noise.kT", "integrator.method")),
+    (["integrator.method=\"rosenbrock\"", "integrator.max_order=2"], ("integrator.max_order", "integrator.method")),
 ])
 def test_bdf_refusals_exit_2_naming_both_keys(capsys, tmp_path, settings, keys):
     argv = ["run", "--out", str(tmp_path / "o"), "--set", "integrator.method=\"bdf\"", "--no-progress", "--no-plot"]

@@ -37,6 +37,15 @@ def test_default_integrator_keeps_a_stationary_bundle_stationary():
     assert row["amplitude"] < 1e-3, row
 
 
+def test_bdf_capped_at_order_two_keeps_the_bundle_stationary():
+    """The same bundle with BDF at 10⁻⁴: 0.33 with orders up to 5, 4.5·10⁻³ capped at 3, 6.3·10⁻⁴ capped
+    at 2 (``integrator.max_order``; converged 3.3·10⁻⁴).  ~5 s."""
+    row = regimes.three_filament_point("triangle", B=300.0, spacing=8.0, eps=1.0, t_end=1e5,
+                                       integrator={"method": "bdf", "max_order": 2})
+    assert row["regime"] == "stationary bundle"
+    assert row["amplitude"] < 1e-3, row
+
+
 @pytest.mark.validate
 def test_rotated_stack_at_b195_is_a_stationary_bundle_when_converged():
     """stack rotated 30, B = 195, s = 8 b, ε = 0.2, t = 10⁵: the report's one "separation" (ROS2 at 10⁻⁴,

@@ -95,6 +95,7 @@ class IntegratorParams:
     tolerance: float = _p(1e-4, "rosenbrock, bdf: local error tolerance per bead coordinate (RMS over all coordinates, absolute) [b]", 0.0, 1.0, lo_open=True)
     dt_min: float = _p(1e-7, "rosenbrock, bdf: smallest step before the run is stopped [γ₀b³/κ]", 0.0, 1e6, lo_open=True)
     dt_max: float = _p(100.0, "rosenbrock, bdf: largest step [γ₀b³/κ]", 0.0, 1e6, lo_open=True)
+    max_order: int = _p(5, "bdf: the highest order; orders 3–5 are not A-stable (a stationary three-filament bundle oscillates spuriously at 10⁻⁴, see the README's Time stepping); 2 keeps it A-stable", 1, 5)
     scheme: RosenbrockScheme = _p("ros2", "rosenbrock: the Rosenbrock-W pair: ros2 (2 stages, order 2, embedded order 1) or ros34pw2 (4 stages, order 3 for any W, embedded order 2; Rang & Angermann 2005; fewer steps, but a larger transient error at the same tolerance: see the README's performance table)", choices=get_args(RosenbrockScheme))
 
 
@@ -198,6 +199,8 @@ ADAPTIVE_ONLY = ("tolerance", "dt_min", "dt_max")
 ADAPTIVE_METHODS = ("rosenbrock", "bdf")
 #: ``[integrator]`` keys that only the Rosenbrock-W method reads (refused with every other method).
 ROSENBROCK_ONLY = ("scheme",)
+#: ``[integrator]`` keys that only the BDF method reads (refused with every other method).
+BDF_ONLY = ("max_order",)
 #: Keys that act only between beads of different filaments (refused for a single filament).
 BETWEEN_FILAMENTS = (("model", "yukawa_strength"), ("model", "yukawa_screening"), ("model", "yukawa_cutoff"),
                      ("run", "min_distance"))
@@ -348,6 +351,10 @@ def config_from_dict(d: dict) -> Config:
             raise ConfigError(f"integrator.{key}", f"= {getattr(integ, key)!r} has no effect with integrator.method = "
                               f"\"{integ.method}\" (a fixed-step method: only integrator.dt sets it; the key sets the "
                               "adaptive methods); drop the key or use method = \"rosenbrock\" or \"bdf\"")
+    for key in BDF_ONLY:
+        if integ.method != "bdf" and getattr(integ, key) != getattr(IntegratorParams, key):
+            raise ConfigError(f"integrator.{key}", f"= {getattr(integ, key)!r} has no effect with integrator.method = "
+                              f"\"{integ.method}\" (it bounds the BDF order); drop the key or use method = \"bdf\"")
     for key in ROSENBROCK_ONLY:
         if integ.method != "rosenbrock" and getattr(integ, key) != getattr(IntegratorParams, key):
             raise ConfigError(f"integrator.{key}", f"= {getattr(integ, key)!r} has no effect with integrator.method = "

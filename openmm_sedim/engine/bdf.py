@@ -111,6 +111,10 @@ class BDF(_Adaptive):
         Bounds of the step [γ₀b³/κ]; needing a step below ``dt_min`` stops the run.
     linear_solver : {"auto", "direct", "krylov"}
         See :func:`openmm_sedim.engine.linsolve.make_linear_solver`.
+    max_order : int
+        Highest order, 1 … :data:`MAX_ORDER`.  Orders 3–5 are not A-stable: in a stationary
+        three-filament bundle they set χ₂,z oscillating far above the converged amplitude
+        (README, *Time stepping*); 2 keeps the method A-stable.
 
     Counters: ``n_accepted``, ``n_rejected`` (steps), ``n_rhs`` (velocity
     evaluations), ``n_jacobian`` (Jacobians), ``n_lu`` (factorizations),
@@ -120,8 +124,11 @@ class BDF(_Adaptive):
     name = "bdf"
 
     def __init__(self, dt: float = 0.01, tolerance: float = 1e-4, dt_min: float = 1e-7, dt_max: float = 100.0,
-                 linear_solver: str = "auto"):
+                 linear_solver: str = "auto", max_order: int = MAX_ORDER):
+        if not (isinstance(max_order, int) and 1 <= max_order <= MAX_ORDER):
+            raise ValueError(f"max_order must be an integer in [1, {MAX_ORDER}], got {max_order!r}")
         super().__init__(dt, tolerance, dt_min, dt_max, linear_solver)
+        self.max_order = max_order
         self.newton_tol = max(10.0 * _EPS / self.tolerance, min(0.03, self.tolerance ** 0.5))
         self._krylov_atol = KRYLOV_NEWTON * self.newton_tol * self.tolerance
         self.n_rhs = self.n_jacobian = self.n_lu = self.n_restarts = 0
@@ -297,7 +304,7 @@ class BDF(_Adaptive):
         self._h_next, self._order_next = h, order
         if self.n_equal_steps >= order + 1:  # choose the order and step for the next step
             e_m = self._rms(_ERROR_CONST[order - 1] * D[order]) if order > 1 else math.inf
-            e_p = self._rms(_ERROR_CONST[order + 1] * D[order + 2]) if order < MAX_ORDER else math.inf
+            e_p = self._rms(_ERROR_CONST[order + 1] * D[order + 2]) if order < self.max_order else math.inf
             with np.errstate(divide="ignore"):
                 factors = np.array([e_m, error_norm, e_p]) ** (-1.0 / np.arange(order, order + 3))
             self._order_next = order + int(np.argmax(factors)) - 1

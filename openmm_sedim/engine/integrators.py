@@ -368,5 +368,5 @@ def make_integrator(params: IntegratorParams) -> Integrator:
     if params.method == "bdf":
         from openmm_sedim.engine.bdf import BDF  # bdf.py builds on this module
 
-        return BDF(params.dt, params.tolerance, params.dt_min, params.dt_max)
+        return BDF(params.dt, params.tolerance, params.dt_min, params.dt_max, max_order=params.max_order)
     return RosenbrockW(params.dt, params.tolerance, params.dt_min, params.dt_max, scheme=params.scheme)
