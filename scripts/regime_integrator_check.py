@@ -4,7 +4,8 @@ run to ``--t-end`` with several integrators and tolerances, each classified by
 ``experiments.regimes.three_filament_point`` (the function the report calls).
 
 Two cases, each run with ROS2 (the default) and BDF at 10⁻⁴ and with tighter settings; the tighter
-runs say what the converged trajectory gives.  One process per run (``--workers``).
+runs say what the converged trajectory gives.  Each run is a task on a Dask cluster
+(``openmm_sedim.app.sweep.map_points``: local, ``--workers``, or ``--scheduler ADDRESS``), one thread each.
 
 The default case, ``stack rotated 30``, B = 195, spacing 8 b, ε = 0.2, no noise, t = 10⁵, is the one
 "separation" of the report's 132 runs.  Output (2 workers, the machine otherwise idle, both cases run
@@ -32,11 +33,11 @@ the default stays ROS2:
 
     triangle, B = 300, spacing 8 b, eps = 1, no noise, t = 100000
     ros2 1e-4 (default)                    stationary bundle  bundles 1  amplitude 0.00045  d_max_end 13.7 b  (5 s)
-    bdf 1e-4                               stationary bundle  bundles 1  amplitude 0.331  d_max_end 13.3 b  (5 s)
-    ros2 1e-6                              stationary bundle  bundles 1  amplitude 0.000352  d_max_end 13.7 b  (25 s)
-    bdf 1e-6                               stationary bundle  bundles 1  amplitude 0.0192  d_max_end 13.6 b  (5 s)
-    bdf 1e-8                               stationary bundle  bundles 1  amplitude 0.00122  d_max_end 13.7 b  (39 s)
-    ros34pw2 1e-7                          stationary bundle  bundles 1  amplitude 0.000333  d_max_end 13.7 b  (20 s)
+    bdf 1e-4                               stationary bundle  bundles 1  amplitude 0.331  d_max_end 13.3 b  (4 s)
+    ros2 1e-6                              stationary bundle  bundles 1  amplitude 0.000352  d_max_end 13.7 b  (22 s)
+    bdf 1e-6                               stationary bundle  bundles 1  amplitude 0.0192  d_max_end 13.6 b  (4 s)
+    bdf 1e-8                               stationary bundle  bundles 1  amplitude 0.00122  d_max_end 13.7 b  (32 s)
+    ros34pw2 1e-7                          stationary bundle  bundles 1  amplitude 0.000333  d_max_end 13.7 b  (13 s)
 
     python scripts/regime_integrator_check.py                                   # ~8 min CPU, 5 min wall
     python scripts/regime_integrator_check.py --layout triangle --field 300 --eps 1   # ~1.5 min wall
@@ -44,11 +45,16 @@ the default stays ROS2:
 
 from __future__ import annotations
 
-import argparse
-import time
-from concurrent.futures import ProcessPoolExecutor
+import os
 
-from openmm_sedim.experiments.regimes import three_filament_point
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OPENMM_CPU_THREADS"):
+    os.environ[_v] = "1"
+
+import argparse  # noqa: E402
+import time  # noqa: E402
+
+from openmm_sedim.app.sweep import add_cluster_arguments, map_points  # noqa: E402
+from openmm_sedim.experiments.regimes import three_filament_point  # noqa: E402
 
 #: (label, [integrator] keys) of the runs.
 RUNS = (
@@ -75,14 +81,15 @@ def main():
     ap.add_argument("--spacing", type=float, default=8.0)
     ap.add_argument("--eps", type=float, default=0.2)
     ap.add_argument("--t-end", type=float, default=1e5)
-    ap.add_argument("--workers", type=int, default=2)
+    add_cluster_arguments(ap, threads=False)
     a = ap.parse_args()
     point = {"layout": a.layout, "B": a.field, "spacing": a.spacing, "eps": a.eps, "t_end": a.t_end}
     print(f"{a.layout}, B = {a.field:g}, spacing {a.spacing:g} b, eps = {a.eps:g}, no noise, t = {a.t_end:g}")
-    with ProcessPoolExecutor(a.workers) as ex:
-        for label, row, wall in ex.map(one, [(lab, integ, point) for lab, integ in RUNS]):
-            print(f"{label:38s} {row['regime']:18s} bundles {row['n_bundles_end']}  amplitude {row['amplitude']:.3g}  "
-                  f"d_max_end {row['d_max_end']:.1f} b  ({wall:.0f} s)", flush=True)
+    rows = map_points(one, [(lab, integ, point) for lab, integ in RUNS], workers=a.workers, scheduler=a.scheduler,
+                      progress=True, label="runs")
+    for label, row, wall in rows:
+        print(f"{label:38s} {row['regime']:18s} bundles {row['n_bundles_end']}  amplitude {row['amplitude']:.3g}  "
+              f"d_max_end {row['d_max_end']:.1f} b  ({wall:.0f} s)")
 
 
 if __name__ == "__main__":
