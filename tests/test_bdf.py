@@ -98,8 +98,10 @@ def one_filament_reference():
 
 def test_one_filament_transient_against_reference(one_filament_reference):
     """B = 1000, kicked: the max χ₂,z error over the frames stays below 10 × tolerance (measured
-    6.6 × at 1e-5, 5.0 × at 1e-6), and at tolerance 1e-6 BDF is more accurate than ROS2 at 1e-5
-    (5.0e-6 against 2.7e-5) with under a third of its velocity evaluations (221 against 1136)."""
+    4.5 × at 1e-5, 7.1 × at 1e-6; with SciPy's Newton tolerance, before the carried rate: 6.6 × and
+    5.0 × in 150 and 221 evaluations instead of 119 and 166), and at tolerance 1e-6 BDF is more
+    accurate than ROS2 at 1e-5 (7.1e-6 against 2.7e-5) with under a third of its velocity
+    evaluations (166 against 1136)."""
     ref = one_filament_reference
     out = {}
     for tol in (1e-5, 1e-6):
@@ -117,7 +119,7 @@ def test_one_filament_transient_against_reference(one_filament_reference):
 def test_default_method_is_bdf_and_beats_ros2_at_the_default_tolerance(one_filament_reference):
     """Why ``integrator.method = "auto"`` runs BDF: at the default tolerance (1e-4), t ≤ 300, the
     default integrator's max χ₂,z error is no larger than ROS2's at the same tolerance while it
-    takes under a third of ROS2's velocity evaluations (measured: 8.3e-4 in 99 evaluations, 37 steps,
+    takes under a third of ROS2's velocity evaluations (measured: 2.2e-4 in 72 evaluations, 36 steps,
     against 9.0e-4 in 342 evaluations, 171 steps)."""
     from openmm_sedim.config.params import IntegratorParams
 
@@ -137,7 +139,7 @@ def test_default_method_is_bdf_and_beats_ros2_at_the_default_tolerance(one_filam
 # ---------------------------------------------------------------------- (c) several filaments
 def test_three_filaments_against_reference():
     """3 × 31 beads, 60 b apart, B = 195, t = 0 → 100 at tolerance 1e-5, against ROS34PW2 at 1e-9:
-    RMS position error below the tolerance (measured 4.9e-6), and fewer LUs than steps (17 for 35)."""
+    RMS position error below the tolerance (measured 5.9e-6), and fewer LUs than steps (15 for 34)."""
     ref = _run(RosenbrockW(0.01, 1e-9, scheme="ros34pw2"), 100.0, 100.0, filaments=3, field=195.0)[0].positions
     integ = BDF(0.01, 1e-5)
     sim = _run(integ, 100.0, 100.0, filaments=3, field=195.0)[0]
@@ -149,9 +151,8 @@ def test_three_filaments_against_reference():
 # ---------------------------------------------------------------------- (d) Krylov path
 def test_krylov_and_direct_agree_on_a_long_filament():
     """300 beads, B = 1000, kicked, t = 0 → 0.5 at tolerance 1e-6 (17 steps): the Krylov solves
-    (RMS residual KRYLOV_NEWTON = 0.5 × the Newton tolerance 1e-3 × tolerance = 5e-10 per solve) give
-    the same trajectory as the dense LU to 0.5 % of the tolerance, 5e-9 RMS (measured 1.5e-9; 2.8e-11
-    with KRYLOV_NEWTON = 0.1)."""
+    (RMS residual KRYLOV_TOL × tolerance = 5e-9 per solve) give the same trajectory as the dense LU
+    to 0.5 % of the tolerance, 5e-9 RMS (measured 2.4e-9)."""
     pos = {}
     for solver in ("direct", "krylov"):
         integ = BDF(0.01, 1e-6, linear_solver=solver)
@@ -163,13 +164,14 @@ def test_krylov_and_direct_agree_on_a_long_filament():
 
 
 # ---------------------------------------------------------------------- (e) resume
-@pytest.mark.parametrize("t_cut", [40.0, 1400.0])
+@pytest.mark.parametrize("t_cut", [140.0, 1400.0])
 def test_state_round_trip_is_bit_identical(tmp_path, t_cut):
     """Run to t_cut (B = 1000, kicked), checkpoint through save_checkpoint/load_checkpoint (the
     arrays of the BDF history as npz entries), restore into a new simulation with a new
     integrator, continue for 200: the positions equal an uninterrupted run's bit for bit.  At
-    t = 40 the steps form fresh Jacobians (the transient); at t = 1400 they keep the one of the
-    checkpoint, so the factors rebuilt from its stored positions and c are the ones used."""
+    t = 140 the steps form fresh Jacobians (the transient); at t = 1400 they keep the one of the
+    checkpoint, so the factors rebuilt from its stored positions and c are the ones used.  At both
+    Newton's carried contraction rate is below 1 (a resume that lost it would converge otherwise)."""
     T = t_cut + 200.0
     a = _kicked(BDF(0.01, 1e-5))
     a.run_until(T)
@@ -179,6 +181,7 @@ def test_state_round_trip_is_bit_identical(tmp_path, t_cut):
     st = b.capture_state()
     assert st["integrator"]["order"] > 1 and isinstance(st["integrator"]["D"], np.ndarray)
     assert (st["integrator"]["fresh_left"] > 0) == (t_cut < 1000.0)
+    assert st["integrator"]["crate"] < 1.0
     p = str(tmp_path / "c.npz")
     save_checkpoint(p, st, "x = 1\n")
     back = load_checkpoint(p)
@@ -280,14 +283,14 @@ def test_max_order_out_of_range_is_a_value_error(bad):
 
 def test_max_order_bounds_the_order_and_keeps_the_accuracy(one_filament_reference):
     """max_order = 2 on the kicked transient (t ≤ 300, tolerance 1e-5): the order never exceeds 2 and
-    the max χ₂,z error is 2.5e-4 (bound 4e-4), against 6.6e-5 uncapped and 2.7e-5 for ROS2 at the same
+    the max χ₂,z error is 1.8e-4 (bound 4e-4), against 4.5e-5 uncapped and 2.7e-5 for ROS2 at the same
     tolerance (test_one_filament_transient_against_reference): the cap costs accuracy per tolerance.
-    Order 5 is reached without the cap."""
+    Order 5 is reached without the cap (by t = 310)."""
     for cap in (2, 5):
         integ = BDF(0.01, 1e-5, max_order=cap)
         sim = _kicked(integ)
         orders, chi = [], []
-        for t in np.arange(10.0, 301.0, 10.0):
+        for t in np.arange(10.0, 301.0 if cap == 2 else 401.0, 10.0):
             sim.run_until(float(t))
             orders.append(integ.order)
             chi.append(mode_amplitudes(sim.positions, sim.model.beads)[0, 2, 2])

@@ -69,13 +69,22 @@ MIN_FACTOR = 0.2
 MAX_FACTOR = 10.0
 #: Longest run of steps that form a fresh Jacobian at their start after kept ones failed.
 FRESH_MAX = 8
-#: The Krylov solves of a Newton iteration stop at an RMS residual of
-#: KRYLOV_NEWTON × the Newton tolerance × ``tolerance`` [b].  0.5 × SciPy's Newton tolerance
-#: (0.01 at tolerance 1e-4) is CVODE's Krylov tolerance in error-norm units (0.05 × its Newton
-#: tolerance 0.1).  One filament of 1000 beads, B = 1000, tolerance 1e-4, t = 0 → 300 from straight
-#: + a 1e-3 b kick (23 steps, 50 velocity evaluations either way): GMRES iterations per solve
-#: 3.1 / 2.1 at 0.1 / 0.5, positions 2.8e-8 / 7.2e-8 b RMS from the direct solver's.
-KRYLOV_NEWTON = 0.5
+#: Newton stops when its remaining error, estimated as rate / (1 − rate) × the last correction
+#: (SciPy's ``solve_bdf_system``), is below the Newton tolerance in the error norm:
+#: min(NEWTON_TOL_MAX, NEWTON_TOL_SCALE × √tolerance), floored at 10 ε / tolerance; SciPy's form
+#: min(0.03, √rtol) with 30× its scale (0.3 at the default 1e-4, 0.095 at 1e-5, 0.03 at 1e-6;
+#: SciPy: 0.01, 0.003, 0.001).  The contraction rate is carried over iterations and steps (CVODE's
+#: ``crate``): each iteration after the first sets it to max(CRATE_DOWN × the carried rate, the
+#: measured rate), a fresh Jacobian resets it to 1 (unknown), and with a carried rate below 1 the
+#: first iteration of a step can converge.  SciPy's rule, with no carried rate, costs two velocity
+#: evaluations per step at least.  ``tests/test_bdf.py`` measures both sides: fewer evaluations at
+#: an error within the same bounds.
+NEWTON_TOL_MAX = 0.3
+NEWTON_TOL_SCALE = 30.0
+CRATE_DOWN = 0.3
+#: The Krylov solves of a Newton iteration stop at an RMS residual of KRYLOV_TOL × ``tolerance``
+#: [b]: CVODE's linear-solve tolerance (``eplifac`` 0.05 × ``nlscoef`` 0.1) in the error norm.
+KRYLOV_TOL = 0.005
 _EPS = float(np.finfo(float).eps)
 _KAPPA = np.array([0.0, -0.1850, -1.0 / 9.0, -0.0823, -0.0415, 0.0])  # NDF coefficients (κ₅ = 0: BDF5)
 _GAMMA = np.hstack((0.0, np.cumsum(1.0 / np.arange(1, MAX_ORDER + 1))))
@@ -275,9 +284,9 @@ class BDF(_Adaptive):
         super().__init__(dt, tolerance, dt_min, dt_max, linear_solver)
         self.max_order = max_order
         self.stability_detection = stability_detection
-        self.newton_tol = max(10.0 * _EPS / self.tolerance, min(0.03, self.tolerance ** 0.5))
-        self._krylov_atol = KRYLOV_NEWTON * self.newton_tol * self.tolerance
+        self.newton_tol = max(10.0 * _EPS / self.tolerance, min(NEWTON_TOL_MAX, NEWTON_TOL_SCALE * self.tolerance ** 0.5))
         self.n_rhs = self.n_jacobian = self.n_lu = self.n_restarts = self.n_stald = 0
+        self._crate = 1.0  # Newton's contraction rate carried over steps (1: unknown)
         self._D: np.ndarray | None = None  # differences, (MAX_ORDER + 3, 3n); None: restart at the next advance
         self.order = 1  # order of the polynomial in D
         self._h_D = 0.0  # the spacing D is expressed in
@@ -345,12 +354,16 @@ class BDF(_Adaptive):
         solver.jacobian(dyn, y.reshape(-1, 3))
         self._J_pos = y
         self._g = None
+        self._crate = 1.0
         self.n_jacobian += 1
 
     def _newton(self, dyn, solver, y_predict: np.ndarray, c: float, psi: np.ndarray):
-        """Modified Newton for r − r⁽⁰⁾ = c v(r) − ψ (SciPy's ``solve_bdf_system``).
+        """Modified Newton for r − r⁽⁰⁾ = c v(r) − ψ (SciPy's ``solve_bdf_system`` with a carried
+        rate, :data:`NEWTON_TOL_MAX`).
 
         Returns (converged, iterations, r, d = r − r⁽⁰⁾)."""
+        tol = self.newton_tol
+        krylov_atol = KRYLOV_TOL * self.tolerance
         y = y_predict.copy()
         d = np.zeros_like(y)
         dy_norm_old = None
@@ -365,16 +378,20 @@ class BDF(_Adaptive):
             rhs -= psi
             rhs -= d
             try:
-                dy = solver.solve(rhs.reshape(-1, 3), self._krylov_atol).reshape(-1)
+                dy = solver.solve(rhs.reshape(-1, 3), krylov_atol).reshape(-1)
             except LinearSolveError:
                 break
             dy_norm = self._rms(dy)
-            rate = None if dy_norm_old is None else dy_norm / dy_norm_old
-            if rate is not None and (rate >= 1.0 or rate ** (NEWTON_MAXITER - k) / (1.0 - rate) * dy_norm > self.newton_tol):
-                break
+            if dy_norm_old is None:
+                rate = self._crate if self._crate < 1.0 else None
+            else:
+                rate = dy_norm / dy_norm_old
+                self._crate = max(CRATE_DOWN * self._crate, rate)
+                if rate >= 1.0 or rate ** (NEWTON_MAXITER - k) / (1.0 - rate) * dy_norm > tol:
+                    break
             y += dy
             d += dy
-            if dy_norm == 0.0 or (rate is not None and rate / (1.0 - rate) * dy_norm < self.newton_tol):
+            if dy_norm == 0.0 or (rate is not None and rate / (1.0 - rate) * dy_norm < tol):
                 converged = True
                 break
             dy_norm_old = dy_norm
@@ -531,7 +548,7 @@ class BDF(_Adaptive):
             state.update(D=self._D.copy(), order=self.order, order_next=self._order_next, h_D=self._h_D,
                          h_next=self._h_next, n_equal_steps=self.n_equal_steps, fresh_left=self._fresh_left,
                          fresh_window=self._fresh_window, stald=self._stald.copy(),
-                         n_same_order=self._n_same_order, J_pos=self._J_pos, g=self._g,
+                         n_same_order=self._n_same_order, J_pos=self._J_pos, g=self._g, crate=self._crate,
                          B=self._B, tau=self._tau, seg=list(self._seg))
         return state
 
@@ -555,6 +572,7 @@ class BDF(_Adaptive):
         self._n_same_order = int(state.get("n_same_order", 0))
         self._J_pos = np.array(state["J_pos"], dtype=np.float64).reshape(-1)
         self._g = None if state["g"] is None else float(state["g"])
+        self._crate = float(state.get("crate", 1.0))  # (checkpoints of before the carried rate: unknown)
         self._B = float(state["B"])
         self._tau = float(state["tau"])
         self._seg = (float(state["seg"][0]), float(state["seg"][1]))
