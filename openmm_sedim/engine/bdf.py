@@ -23,7 +23,9 @@ Differences from SciPy:
 
 * the error norm is RMS(error)/``tolerance`` over all coordinates, ``tolerance``
   an absolute length in b (positions are not translation invariant, so no rtol);
-  the Newton tolerance is SciPy's with rtol = ``tolerance``;
+  the Newton tolerance is 30 × SciPy's with rtol = ``tolerance`` (capped at 0.3), and Newton
+  carries its contraction rate over steps as CVODE does, so that one iteration can suffice
+  (:data:`NEWTON_TOL_MAX`);
 * the first step (and the first step after a restart) is ``dt``;
 * a step rejected for its error refactors at the new c (SciPy keeps the stale LU);
 * after a kept Jacobian failed, the next 1 step forms a fresh one at its start
