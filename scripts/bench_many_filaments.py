@@ -7,7 +7,7 @@ Rosenbrock-W schemes and the variable-order BDF (``integrator.method = "bdf"``).
 in its own subprocess (threads pinned through the environment: BLAS 1, OpenMM and
 numba as stated), the baseline from ``git archive`` of the given commit on
 PYTHONPATH, this tree for the others.  Reported: wall time, time units per second
-and the ratio to the baseline, steps, and the RMS bead-position error at t = 300
+and the ratio to the baseline, steps, velocity evaluations, and the RMS bead-position error at t = 300
 against a tight reference (ROS34PW2 at tolerance 1e-8, checked against 1e-7).
 Each timed variant runs ``--repeat`` times interleaved; the minimum wall counts.
 The load average (``os.getloadavg``) is printed beside each number: the machine is shared.
@@ -41,7 +41,8 @@ t = time.perf_counter()
 sim.run_until(cfg.run.time)
 wall = time.perf_counter() - t
 np.save(sys.argv[2], sim.positions)
-print(json.dumps({"wall": wall, "steps": sim.currentStep, "rejected": sim.integrator.n_rejected}))
+evals = getattr(sim.dynamics, "n_force_evals", 0) - 1  # velocity evaluations after the warm-up (-1: not counted)
+print(json.dumps({"wall": wall, "steps": sim.currentStep, "rejected": sim.integrator.n_rejected, "evals": evals}))
 """
 
 
@@ -113,11 +114,11 @@ def main():
                     best[name] = r
         w0 = best[variants[0][0]]["wall"]
         print(f"\n100 x 31 beads, stacked 60 b, B = 195, t = 0 -> {T:g}, tolerance 1e-4 (min of {args.repeat} interleaved runs)")
-        print(f"{'variant':36s} {'wall s':>7s} {'t.u./s':>7s} {'ratio':>6s} {'steps':>6s} {'rej':>4s} {'RMS err [b]':>11s} {'load':>5s}")
+        print(f"{'variant':36s} {'wall s':>7s} {'t.u./s':>7s} {'ratio':>6s} {'steps':>6s} {'rej':>4s} {'evals':>6s} {'RMS err [b]':>11s} {'load':>5s}")
         for name, *_ in variants:
             r = best[name]
             print(f"{name:36s} {r['wall']:7.2f} {T / r['wall']:7.1f} {w0 / r['wall']:6.2f} {r['steps']:6d} "
-                  f"{r['rejected']:4d} {r['err']:11.2e} {r['load']:5.1f}")
+                  f"{r['rejected']:4d} {r['evals'] if r['evals'] >= 0 else '-':>6} {r['err']:11.2e} {r['load']:5.1f}")
 
 
 if __name__ == "__main__":
