@@ -42,7 +42,8 @@ sim.run_until(cfg.run.time)
 wall = time.perf_counter() - t
 np.save(sys.argv[2], sim.positions)
 evals = getattr(sim.dynamics, "n_force_evals", 0) - 1  # velocity evaluations after the warm-up (-1: not counted)
-print(json.dumps({"wall": wall, "steps": sim.currentStep, "rejected": sim.integrator.n_rejected, "evals": evals}))
+import openmm_sedim
+print(json.dumps({"tree": openmm_sedim.__file__, "wall": wall, "steps": sim.currentStep, "rejected": sim.integrator.n_rejected, "evals": evals}))
 """
 
 
@@ -59,8 +60,10 @@ def run(tree, cfg, out, numba_threads):
     env = dict(os.environ, PYTHONPATH=tree, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1", MKL_NUM_THREADS="1",
                OPENMM_CPU_THREADS=str(cfg["run"]["threads"]), NUMBA_NUM_THREADS=str(numba_threads))
     load = os.getloadavg()[0]
+    # cwd: the temporary folder, not the caller's (``python -c`` puts the cwd first on sys.path, so run
+    # from the repository root every variant, the baseline too, would import this tree)
     res = subprocess.run([sys.executable, "-c", WORKER, json.dumps(cfg), out], env=env, capture_output=True,
-                         text=True, check=True)
+                         text=True, check=True, cwd=os.path.dirname(out))
     r = json.loads(res.stdout.strip().splitlines()[-1])
     r["load"] = (load + os.getloadavg()[0]) / 2
     return r
@@ -119,6 +122,9 @@ def main():
             r = best[name]
             print(f"{name:36s} {r['wall']:7.2f} {T / r['wall']:7.1f} {w0 / r['wall']:6.2f} {r['steps']:6d} "
                   f"{r['rejected']:4d} {r['evals'] if r['evals'] >= 0 else '-':>6} {r['err']:11.2e} {r['load']:5.1f}")
+        print(f"the baseline imported {best[variants[0][0]]['tree']}, the others {best[variants[-1][0]]['tree']}")
+        if best[variants[0][0]]["tree"] == best[variants[-1][0]]["tree"]:
+            raise SystemExit("the baseline ran this tree's package: the comparison is void")
 
 
 if __name__ == "__main__":

@@ -8,39 +8,40 @@ runs say what the converged trajectory gives.  Each run is a task on a Dask clus
 (``openmm_sedim.app.sweep.map_points``: local, ``--workers``, or ``--scheduler ADDRESS``), one thread each.
 
 The default case, ``stack rotated 30``, B = 195, spacing 8 b, ε = 0.2, no noise, t = 10⁵, is the one
-"separation" of the 132 runs in the report of 0.2.0 (ROS2; the report of the BDF default has none).  Output (1 worker, load 1.1–1.6 with the lead's profiling on
-the other core, 8.3 min wall):
+"separation" of the 132 runs in the report of 0.2.0 (ROS2; the report of the BDF default has none).
+Output (2 workers, idle machine, 5 min wall):
 
     stack rotated 30, B = 195, spacing 8 b, eps = 0.2, no noise, t = 100000
     ros2 1e-4 (0.2.0 default)              separation         bundles 3  amplitude 6.11  d_max_end 32.5 b  (15 s)
-    bdf 1e-4 (default)                     stationary bundle  bundles 1  amplitude 3.87  d_max_end 10.4 b  (20 s)
-    bdf 1e-4 stald                         stationary bundle  bundles 1  amplitude 3.87  d_max_end 10.4 b  (18 s)
-    ros2 1e-6                              stationary bundle  bundles 1  amplitude 4.07  d_max_end 14.1 b  (181 s)
-    bdf 1e-6                               stationary bundle  bundles 1  amplitude 4.06  d_max_end 10.0 b  (35 s)
-    bdf 1e-8                               stationary bundle  bundles 1  amplitude 4.07  d_max_end 7.0 b  (119 s)
-    ros34pw2 1e-7                          stationary bundle  bundles 1  amplitude 3.91  d_max_end 7.1 b  (110 s)
+    bdf 1e-4 (default)                     stationary bundle  bundles 1  amplitude 4.3  d_max_end 13.7 b  (19 s)
+    bdf 1e-4 stald                         stationary bundle  bundles 1  amplitude 4.3  d_max_end 13.7 b  (18 s)
+    bdf 1e-4 max_order 2                   one left behind    bundles 2  amplitude 5.12  d_max_end 466.5 b  (18 s)
+    ros2 1e-6                              stationary bundle  bundles 1  amplitude 4.07  d_max_end 14.1 b  (260 s)
+    bdf 1e-6                               stationary bundle  bundles 1  amplitude 1.36  d_max_end 7.8 b  (38 s)
+    bdf 1e-8                               stationary bundle  bundles 1  amplitude 4.62  d_max_end 11.5 b  (79 s)
+    ros34pw2 1e-7                          stationary bundle  bundles 1  amplitude 3.91  d_max_end 7.1 b  (151 s)
 
-Only ROS2 at 10⁻⁴ separates (its largest COM distance, 32.5 b, is just above L = 30 b); every tighter
-run and BDF at 10⁻⁴ end in one stationary bundle: the separation in the report of 0.2.0 (ROS2) is an integration error of
-ROS2 at the default tolerance.
+ROS2 at 10⁻⁴ separates (its largest COM distance, 32.5 b, is just above L = 30 b) and BDF capped at
+order 2 leaves one filament behind; every tighter run and BDF at 10⁻⁴ end in one stationary bundle:
+the separation in the report of 0.2.0 (ROS2) is an integration error of ROS2 at the default tolerance.
 
-``--layout triangle --field 300 --eps 1`` is a bundle whose χ₂,z BDF at 10⁻⁴ leaves oscillating with a
-half peak-to-peak amplitude 10³ × the "converged" one, falling with the tolerance.  It is not a
-stability barrier of BDF orders 3–5 (the stability-limit detection, "bdf 1e-4 stald", finds none and
-changes nothing): the two lower filaments, mirror images in the layout, part in an oscillation that
-grows at ~2.2·10⁻⁴ per unit time with every integrator (tests/test_regimes.py), and t = 10⁵ shows it
-only where the integrator seeded the asymmetry early (BDF: ~10³ × ROS2's round-off level; capping the
-order seeds less: 4.5·10⁻³ capped at 3, 6.3·10⁻⁴ at 2, ``integrator.max_order``).  Output (1 worker,
-load 0.8, the lead's profiling on the other core):
+``--layout triangle --field 300 --eps 1`` is a bundle whose χ₂,z BDF leaves oscillating with a half
+peak-to-peak amplitude 10²–10⁴ × the "converged" one at every tolerance.  It is not a stability
+barrier of BDF orders 3–5 (the stability-limit detection, "bdf 1e-4 stald", finds none and changes
+nothing): the two lower filaments, mirror images in the layout, part in an oscillation that grows at
+~2.2·10⁻⁴ per unit time with every integrator (tests/test_regimes.py), and t = 10⁵ shows it only where
+the integrator seeded the asymmetry early (BDF: ~10⁴ × ROS2's round-off level; capping the order at 2
+does not keep it small).  Output (2 workers, idle machine, 1 min wall):
 
     triangle, B = 300, spacing 8 b, eps = 1, no noise, t = 100000
-    ros2 1e-4 (0.2.0 default)              stationary bundle  bundles 1  amplitude 0.00045  d_max_end 13.7 b  (4 s)
-    bdf 1e-4 (default)                     stationary bundle  bundles 1  amplitude 0.331  d_max_end 13.3 b  (3 s)
-    bdf 1e-4 stald                         stationary bundle  bundles 1  amplitude 0.331  d_max_end 13.3 b  (3 s)
-    ros2 1e-6                              stationary bundle  bundles 1  amplitude 0.000352  d_max_end 13.7 b  (23 s)
-    bdf 1e-6                               stationary bundle  bundles 1  amplitude 0.0192  d_max_end 13.6 b  (4 s)
-    bdf 1e-8                               stationary bundle  bundles 1  amplitude 0.00122  d_max_end 13.7 b  (32 s)
-    ros34pw2 1e-7                          stationary bundle  bundles 1  amplitude 0.000333  d_max_end 13.7 b  (13 s)
+    ros2 1e-4 (0.2.0 default)              stationary bundle  bundles 1  amplitude 0.00045  d_max_end 13.7 b  (5 s)
+    bdf 1e-4 (default)                     stationary bundle  bundles 1  amplitude 2.35  d_max_end 30.1 b  (4 s)
+    bdf 1e-4 stald                         stationary bundle  bundles 1  amplitude 2.35  d_max_end 30.1 b  (3 s)
+    bdf 1e-4 max_order 2                   stationary bundle  bundles 1  amplitude 1.51  d_max_end 13.2 b  (3 s)
+    ros2 1e-6                              stationary bundle  bundles 1  amplitude 0.000352  d_max_end 13.7 b  (24 s)
+    bdf 1e-6                               stationary bundle  bundles 1  amplitude 0.0279  d_max_end 13.7 b  (3 s)
+    bdf 1e-8                               stationary bundle  bundles 1  amplitude 0.0501  d_max_end 13.5 b  (6 s)
+    ros34pw2 1e-7                          stationary bundle  bundles 1  amplitude 0.000333  d_max_end 13.7 b  (15 s)
 
     python scripts/regime_integrator_check.py                                   # ~8 min CPU
     python scripts/regime_integrator_check.py --layout triangle --field 300 --eps 1   # ~1.5 min CPU
@@ -64,6 +65,7 @@ RUNS = (
     ("ros2 1e-4 (0.2.0 default)", {"method": "rosenbrock", "tolerance": 1e-4}),
     ("bdf 1e-4 (default)", {"method": "bdf", "tolerance": 1e-4}),
     ("bdf 1e-4 stald", {"method": "bdf", "tolerance": 1e-4, "stability_detection": True}),
+    ("bdf 1e-4 max_order 2", {"method": "bdf", "tolerance": 1e-4, "max_order": 2}),
     ("ros2 1e-6", {"method": "rosenbrock", "tolerance": 1e-6}),
     ("bdf 1e-6", {"method": "bdf", "tolerance": 1e-6}),
     ("bdf 1e-8", {"method": "bdf", "tolerance": 1e-8}),

@@ -466,9 +466,9 @@ def _linear_run(integ, T, dyn=None, pos=None, t=0.0):
 def test_stability_detection_lifts_a_stability_barrier():
     """A smooth solution (the oscillator follows the slow drive once its transient has decayed, after
     t ≈ 20) with a stiff oscillatory mode: without the detection the order stays at 3–5 and the step at
-    ~0.4, where hλ sits on the border of their stability regions (4146 steps to t = 2000, tolerance
-    1e-6); with it the order drops twice and the step grows by two decades (351 steps).  Both end at
-    the exact solution within 10 × tolerance (measured 4.4e-6 and 8.4e-7)."""
+    ~0.4, where hλ sits on the border of their stability regions (4122 steps to t = 2000, tolerance
+    1e-6); with it the order drops twice and the step grows by two decades (326 steps).  Both end at
+    the exact solution within 10 × tolerance (measured 6.0e-6 and 1.1e-6)."""
     exact = sla.expm(_Linear().A * 2000.0) @ np.array([0.0, 0.0, 1.0])
     runs = {}
     for det in (False, True):

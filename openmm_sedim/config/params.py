@@ -96,7 +96,7 @@ class IntegratorParams:
     tolerance: float = _p(1e-4, "rosenbrock, bdf: local error tolerance per bead coordinate (RMS over all coordinates, absolute) [b]", 0.0, 1.0, lo_open=True)
     dt_min: float = _p(1e-7, "rosenbrock, bdf: smallest step before the run is stopped [γ₀b³/κ]", 0.0, 1e6, lo_open=True)
     dt_max: float = _p(100.0, "rosenbrock, bdf: largest step [γ₀b³/κ]", 0.0, 1e6, lo_open=True)
-    max_order: int = _p(5, "bdf: the highest order; orders 3–5 are not A-stable, 2 keeps it A-stable (and seeds the triangle bundle's instability of the README's Time stepping less)", 1, 5)
+    max_order: int = _p(5, "bdf: the highest order; orders 3–5 are not A-stable, 2 keeps it A-stable", 1, 5)
     stability_detection: bool = _p(False, "bdf: stability-limit detection (Hindmarsh's STALD, CVODE's CVodeSetStabLimDet): at orders 3–5, when the norms of the last 5 steps show a dominant root of the error propagation of modulus above 0.99, the next step has one order less; for a step held small by the stability of orders 3–5 (README's Time stepping). It leaves the triangle bundle there unchanged (no barrier)")
     scheme: RosenbrockScheme = _p("ros2", "rosenbrock: the Rosenbrock-W pair: ros2 (2 stages, order 2, embedded order 1) or ros34pw2 (4 stages, order 3 for any W, embedded order 2; Rang & Angermann 2005; fewer steps, but a larger transient error at the same tolerance: see the README's performance table)", choices=get_args(RosenbrockScheme))
 
