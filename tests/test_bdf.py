@@ -12,6 +12,7 @@ import scipy.linalg as sla
 
 from openmm_sedim.app.cli import main
 from openmm_sedim.config.params import config_from_dict
+from openmm_sedim.engine import bdf as bdf_module
 from openmm_sedim.engine.bdf import BDF, STALD_ROWS, stability_root, stald_columns
 from openmm_sedim.engine.integrators import RosenbrockW, make_integrator
 from openmm_sedim.engine.simulation import SedimentationSimulation
@@ -114,6 +115,25 @@ def test_one_filament_transient_against_reference(one_filament_reference):
     ros_err = float(np.max(np.abs(np.array(rec.chi) - ref)))
     assert out[1e-6][0] < ros_err, (out, ros_err)
     assert out[1e-6][1] < 2 * ros.n_accepted / 3, (out, ros.n_accepted)
+
+
+def test_newton_rule_saves_evaluations_at_the_same_accuracy(one_filament_reference, monkeypatch):
+    """Why Newton stops at min(0.3, 30 √tolerance) with a carried rate: on the kicked transient (t ≤ 300,
+    tolerance 1e-5) it takes ≥ 10 % fewer velocity evaluations than SciPy's rule (tolerance
+    min(0.03, √tolerance), no carried rate: two evaluations per step at least), with an error below
+    10 × tolerance (measured 119 against 150 evaluations, χ₂,z errors 4.5e-5 and 6.6e-5)."""
+    out = {}
+    for rule in ("package", "scipy"):
+        if rule == "scipy":
+            monkeypatch.setattr(bdf_module, "NEWTON_TOL_MAX", 0.03)
+            monkeypatch.setattr(bdf_module, "NEWTON_TOL_SCALE", 1.0)
+            monkeypatch.setattr(bdf_module, "CRATE_DOWN", 1.0)  # the carried rate stays 1: never used
+        integ = BDF(0.01, 1e-5)
+        chi = np.array(_run(integ, 300.0, 10.0)[1].chi)
+        out[rule] = (float(np.max(np.abs(chi - one_filament_reference))), integ.n_rhs, integ.newton_tol)
+    assert out["package"][2] == pytest.approx(30.0 * 1e-5 ** 0.5) and out["scipy"][2] == pytest.approx(1e-5 ** 0.5)
+    assert out["package"][1] < 0.9 * out["scipy"][1], out
+    assert out["package"][0] < 10 * 1e-5 and out["scipy"][0] < 10 * 1e-5, out
 
 
 def test_default_method_is_bdf_and_beats_ros2_at_the_default_tolerance(one_filament_reference):
