@@ -10,7 +10,8 @@ import pytest
 
 from openmm_sedim.engine.dynamics import LONG_FILAMENT_BEADS, bonded_hessian, bonded_hessian_sparse
 from openmm_sedim.engine.integrators import RosenbrockW, ThetaMaruyama
-from openmm_sedim.engine.linsolve import DirectSolver, KrylovSolver, LinearSolveError, gmres, make_linear_solver
+from openmm_sedim.engine.linsolve import (THREADED_MIN_BLOCKS, DirectSolver, KrylovSolver, LinearSolveError, gmres,
+                                          make_linear_solver, run_blocks)
 from openmm_sedim.hydro import tensors as mob
 from openmm_sedim.model import kernels
 
@@ -261,3 +262,41 @@ def test_krylov_resume_is_bit_identical(simulation_factory, tmp_path, method):
     c.restore_state(load_checkpoint(p))
     c.step(45 - k)
     assert np.array_equal(a.positions, c.positions)
+
+
+def test_run_blocks_covers_every_block_once_on_the_threads():
+    """Contiguous ranges of near-equal size, the first in the calling thread; serial below
+    THREADED_MIN_BLOCKS blocks or with one thread."""
+    import threading
+
+    def ranges(n, threads):
+        got = []
+        run_blocks(lambda lo, hi: got.append((lo, hi, threading.current_thread() is threading.main_thread())), n, threads)
+        return sorted(got)
+
+    assert ranges(10, 3) == [(0, 3, True), (3, 6, False), (6, 10, False)]
+    assert ranges(10, 1) == [(0, 10, True)]
+    assert ranges(THREADED_MIN_BLOCKS - 1, 4) == [(0, THREADED_MIN_BLOCKS - 1, True)]
+    assert [r[:2] for r in ranges(9, 20)] == [(k, k + 1) for k in range(9)]  # at most one range per block
+
+
+def test_direct_solver_on_threads_gives_the_same_bits(simulation_factory):
+    """10 filaments of 31 beads (10 blocks ≥ THREADED_MIN_BLOCKS): with ``threads`` 2 and 3 the
+    DirectSolver's products, factors and solves split over threads and equal one thread's bit for bit;
+    each block equals a dense solve of I + g H_kk K_k to 1e-12."""
+    sim = simulation_factory(model=dict(filaments=10, field=195.0))
+    dyn = sim.dynamics
+    pos = wavy(31, m=10, seed=3)
+    rhs = np.random.default_rng(5).standard_normal(pos.shape)
+    out = {}
+    for threads in (1, 2, 3):
+        dyn.threads = threads
+        solver = DirectSolver()
+        solver.factor(dyn, pos, 0.7)
+        out[threads] = solver.solve(rhs)
+    assert np.array_equal(out[1], out[2]) and np.array_equal(out[1], out[3])
+    H, K = dyn.flexible_blocks(pos)
+    for k in range(10):
+        M = np.eye(93) + 0.7 * H[k] @ K[k]
+        ref = np.linalg.solve(M, rhs[31 * k:31 * (k + 1)].ravel())
+        np.testing.assert_allclose(out[1][31 * k:31 * (k + 1)].ravel(), ref, rtol=0, atol=1e-12 * np.abs(ref).max())

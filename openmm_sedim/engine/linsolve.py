@@ -35,8 +35,11 @@ product is matrix-free; ``tests/test_linsolve.py`` holds the two equal.
 
 from __future__ import annotations
 
+import functools
 import math
-from typing import TYPE_CHECKING, Any
+import os
+from concurrent.futures import ThreadPoolExecutor
+from typing import TYPE_CHECKING, Any, Callable
 
 import numpy as np
 import scipy.linalg as sla
@@ -76,6 +79,38 @@ PRECONDITIONER_STATE = ("precond_pos", "precond_g", "precond_slow")
 
 _getrf, _getrs, _gbtrf, _gbtrs = sla.get_lapack_funcs(("getrf", "getrs", "gbtrf", "gbtrs"), dtype=np.float64)
 
+#: Blocks from which :class:`DirectSolver` splits the product H_kk K_k and its LAPACK calls (getrf,
+#: getrs; they release the GIL) over the threads of ``run.threads``, in contiguous ranges of blocks,
+#: each block computed as in one thread (the same bits).  Below it a hand-off to a thread costs about
+#: as much as a block (~50 µs for 93 × 93).
+THREADED_MIN_BLOCKS = 8
+
+
+@functools.lru_cache(maxsize=None)
+def _pool(workers: int) -> ThreadPoolExecutor:
+    return ThreadPoolExecutor(max_workers=workers, thread_name_prefix="openmm_sedim-linsolve")
+
+
+def _threads_of(dyn) -> int:
+    """Threads of ``dyn``'s mobility product (``run.threads``; 0: every CPU)."""
+    threads = int(getattr(dyn, "threads", 1))
+    return threads if threads > 0 else (os.cpu_count() or 1)
+
+
+def run_blocks(work: Callable[[int, int], None], n: int, threads: int) -> None:
+    """Call ``work(lo, hi)`` on contiguous ranges covering blocks 0 … n − 1: in this thread alone when
+    threads == 1 or n < :data:`THREADED_MIN_BLOCKS`, else on min(threads, n) ranges of near-equal size,
+    the first in this thread and the others in a thread pool (``work`` must release the GIL to gain)."""
+    if threads <= 1 or n < THREADED_MIN_BLOCKS:
+        work(0, n)
+        return
+    T = min(int(threads), n)
+    edges = [n * t // T for t in range(T + 1)]
+    futures = [_pool(T - 1).submit(work, edges[t], edges[t + 1]) for t in range(1, T)]
+    work(edges[0], edges[1])
+    for f in futures:
+        f.result()
+
 
 class LinearSolveError(RuntimeError):
     """The iterative solve did not reach its tolerance within :data:`GMRES_MAX_ITER` iterations."""
@@ -101,6 +136,7 @@ class DirectSolver:
         self.n_iterations = 0  # no iterations: kept for a uniform report
         self._HK = None
         self._lu = None
+        self._threads = 1  # of the blocks (run_blocks), from the Dynamics of the last jacobian()
 
     def factor(self, dyn, pos: np.ndarray, g: float) -> None:
         """:meth:`jacobian` at ``pos``, then :meth:`refactor` at ``g``."""
@@ -112,10 +148,19 @@ class DirectSolver:
         self.n_jacobian += 1
         self._idx = _flexible_index(dyn)
         self._all_flexible = len(self._idx) == dyn.model.n_beads
+        self._threads = _threads_of(dyn)
         self._HK = None
         if dyn.flexible:
             H, K = dyn.flexible_blocks(pos)
-            self._HK = np.matmul(H, K)
+            H3 = H if H.ndim == 3 else H[None]  # (blocks, n, n); a 2-D factor is shared by all blocks
+            K3 = K if K.ndim == 3 else K[None]
+            HK = np.empty((max(len(H3), len(K3)), H3.shape[1], K3.shape[2]))
+
+            def product(lo: int, hi: int) -> None:
+                np.matmul(H3[lo:hi] if len(H3) > 1 else H3, K3[lo:hi] if len(K3) > 1 else K3, out=HK[lo:hi])
+
+            run_blocks(product, len(HK), self._threads)
+            self._HK = HK
 
     def refactor(self, g: float) -> None:
         """LU-factor I + g H_kk K_k with the blocks of the last :meth:`jacobian`."""
@@ -124,12 +169,22 @@ class DirectSolver:
         self._lu = None
         if self._HK is None:
             return
-        M = self._HK * self.g
-        M += np.eye(M.shape[-1])
-        # LAPACK getrf per block, as scipy.linalg.lu_factor calls it, without its batch wrapper (the
-        # same factors; 1.2-2.2x less time for 1-100 blocks of 93 x 93); column-major, as getrs reads them
-        factors = [_getrf(block)[:2] for block in M]
-        self._lu = ([f[0] for f in factors], [f[1] for f in factors])
+        HK, g = self._HK, self.g
+        eye = np.eye(HK.shape[-1])
+        # M_k = I + g H_kk K_k, LAPACK getrf per block, as scipy.linalg.lu_factor calls it, without its
+        # batch wrapper (the same factors; 1.2-2.2x less time for 1-100 blocks of 93 x 93); column-major,
+        # as getrs reads them
+        lu: list[Any] = [None] * len(HK)
+        piv: list[Any] = [None] * len(HK)
+
+        def factor(lo: int, hi: int) -> None:
+            for k in range(lo, hi):
+                M = HK[k] * g
+                M += eye
+                lu[k], piv[k] = _getrf(M)[:2]
+
+        run_blocks(factor, len(HK), self._threads)
+        self._lu = (lu, piv)
 
     def restore(self, dyn, pos: np.ndarray, g: float | None) -> None:
         """The state of a checkpoint: :meth:`jacobian` at ``pos``, then :meth:`refactor` at ``g`` (if not None)."""
@@ -153,8 +208,12 @@ class DirectSolver:
             # the flexible rows: a view of out when every bead is flexible, else a copy written back below
             b = (out if self._all_flexible else out[self._idx]).reshape(len(lu), lu[0].shape[0])
             # LAPACK getrs per block, as scipy.linalg.lu_solve calls it, without its per-call batch wrapper
-            for k in range(len(lu)):
-                b[k] = _getrs(lu[k], piv[k], b[k])[0]
+
+            def substitute(lo: int, hi: int) -> None:
+                for k in range(lo, hi):
+                    b[k] = _getrs(lu[k], piv[k], b[k])[0]
+
+            run_blocks(substitute, len(lu), self._threads)
             if not self._all_flexible:
                 out[self._idx] = b.reshape(-1, 3)
         return out
