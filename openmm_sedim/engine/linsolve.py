@@ -79,8 +79,8 @@ PRECONDITIONER_STATE = ("precond_pos", "precond_g", "precond_slow")
 
 _getrf, _getrs, _gbtrf, _gbtrs = sla.get_lapack_funcs(("getrf", "getrs", "gbtrf", "gbtrs"), dtype=np.float64)
 
-#: Blocks from which :class:`DirectSolver` splits the product H_kk K_k and its LAPACK calls (getrf,
-#: getrs; they release the GIL) over the threads of ``run.threads``, in contiguous ranges of blocks,
+#: Blocks from which :class:`DirectSolver` splits the product H_kk K_k and the LU factorizations
+#: (getrf; both release the GIL) over the threads of ``run.threads``, in contiguous ranges of blocks,
 #: each block computed as in one thread (the same bits).  Below it a hand-off to a thread costs about
 #: as much as a block (~50 µs for 93 × 93).
 THREADED_MIN_BLOCKS = 8
@@ -208,12 +208,10 @@ class DirectSolver:
             # the flexible rows: a view of out when every bead is flexible, else a copy written back below
             b = (out if self._all_flexible else out[self._idx]).reshape(len(lu), lu[0].shape[0])
             # LAPACK getrs per block, as scipy.linalg.lu_solve calls it, without its per-call batch wrapper
-
-            def substitute(lo: int, hi: int) -> None:
-                for k in range(lo, hi):
-                    b[k] = _getrs(lu[k], piv[k], b[k])[0]
-
-            run_blocks(substitute, len(lu), self._threads)
+            # (one thread: a block's substitution, ~8 µs for 93 × 93, is mostly the wrapper, which holds
+            # the GIL; on 2 threads 100 blocks took longer than on one)
+            for k in range(len(lu)):
+                b[k] = _getrs(lu[k], piv[k], b[k])[0]
             if not self._all_flexible:
                 out[self._idx] = b.reshape(-1, 3)
         return out
