@@ -291,3 +291,15 @@ def test_reference_markdown_lists_every_key():
     for section, key, _ in DEFAULTS:
         assert f"`{key}`" in md
     assert "### `[model]`" in md
+
+
+def test_reference_markdown_rows_have_four_cells():
+    """A | inside a description (|χ₂,⊥|, |l−b|/b) is escaped, so every row renders as key, default,
+    allowed, meaning; two descriptions have one (bending_form, max_bond_strain)."""
+    import re
+
+    rows = [line for line in params.reference_markdown().splitlines() if line.startswith("| `")]
+    assert rows
+    for row in rows:
+        assert len(re.findall(r"(?<!\\)\|", row)) == 5, row
+    assert sum("\\|" in row for row in rows) >= 2

@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import re
 import sys
 from dataclasses import dataclass, field, fields
 from collections.abc import Mapping
@@ -530,6 +531,7 @@ def reference_markdown() -> str:
             allowed = (_range_text(m) if (m["choices"] or m["lo"] is not None or m.get("boolean"))
                        else ("list" if m.get("kind") else "string"))
             default = str(d).lower() if m.get("boolean") else repr(_plain(d))  # as TOML writes a boolean
-            lines.append(f"| `{f.name}` | `{default}` | {allowed} | {m['doc']} |")
+            doc = re.sub(r"(?<!\\)\|", r"\\|", m["doc"])  # a bare | would end the table cell
+            lines.append(f"| `{f.name}` | `{default}` | {allowed} | {doc} |")
         lines.append("")
     return "\n".join(lines)
