@@ -287,6 +287,7 @@ class BDF(_Adaptive):
         self.max_order = max_order
         self.stability_detection = stability_detection
         self.newton_tol = max(10.0 * _EPS / self.tolerance, min(NEWTON_TOL_MAX, NEWTON_TOL_SCALE * self.tolerance ** 0.5))
+        self._krylov_atol = KRYLOV_TOL * self.tolerance
         self.n_rhs = self.n_jacobian = self.n_lu = self.n_restarts = self.n_stald = 0
         self._crate = 1.0  # Newton's contraction rate carried over steps (1: unknown)
         self._D: np.ndarray | None = None  # differences, (MAX_ORDER + 3, 3n); None: restart at the next advance
@@ -365,7 +366,6 @@ class BDF(_Adaptive):
 
         Returns (converged, iterations, r, d = r − r⁽⁰⁾)."""
         tol = self.newton_tol
-        krylov_atol = KRYLOV_TOL * self.tolerance
         y = y_predict.copy()
         d = np.zeros_like(y)
         dy_norm_old = None
@@ -380,7 +380,7 @@ class BDF(_Adaptive):
             rhs -= psi
             rhs -= d
             try:
-                dy = solver.solve(rhs.reshape(-1, 3), krylov_atol).reshape(-1)
+                dy = solver.solve(rhs.reshape(-1, 3), self._krylov_atol).reshape(-1)
             except LinearSolveError:
                 break
             dy_norm = self._rms(dy)

@@ -152,12 +152,12 @@ class DirectSolver:
         self._HK = None
         if dyn.flexible:
             H, K = dyn.flexible_blocks(pos)
-            H3 = H if H.ndim == 3 else H[None]  # (blocks, n, n); a 2-D factor is shared by all blocks
-            K3 = K if K.ndim == 3 else K[None]
-            HK = np.empty((max(len(H3), len(K3)), H3.shape[1], K3.shape[2]))
+            # (blocks, n, n) each; a 2-D factor is shared by all blocks (a stride-0 view)
+            H3, K3 = np.broadcast_arrays(H.reshape((-1,) + H.shape[-2:]), K.reshape((-1,) + K.shape[-2:]))
+            HK = np.empty(H3.shape)
 
             def product(lo: int, hi: int) -> None:
-                np.matmul(H3[lo:hi] if len(H3) > 1 else H3, K3[lo:hi] if len(K3) > 1 else K3, out=HK[lo:hi])
+                np.matmul(H3[lo:hi], K3[lo:hi], out=HK[lo:hi])
 
             run_blocks(product, len(HK), self._threads)
             self._HK = HK
