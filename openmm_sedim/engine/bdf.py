@@ -38,6 +38,9 @@ Differences from SciPy:
   a failed attempt in most steps of a transient; this rule saves ~30 % of the
   evaluations there (one filament, tolerance 3e-5: 343 → 242); where a kept one would
   converge it costs at most one run of fresh Jacobians;
+* the second attempt of a step, with a fresh Jacobian after the kept one failed, starts
+  from the velocity at the same predictor that the first attempt evaluated (SciPy
+  evaluates it again): one velocity evaluation less per such failure, the same bits;
 * the order and step change decided after a step is applied at the start of the
   next one, so that :meth:`BDF.interpolate` and :meth:`BDF.get_state` see the
   polynomial of the step just taken;
@@ -360,11 +363,13 @@ class BDF(_Adaptive):
         self._crate = 1.0
         self.n_jacobian += 1
 
-    def _newton(self, dyn, solver, y_predict: np.ndarray, c: float, psi: np.ndarray):
+    def _newton(self, dyn, solver, y_predict: np.ndarray, c: float, psi: np.ndarray,
+                f_predict: np.ndarray | None = None):
         """Modified Newton for r − r⁽⁰⁾ = c v(r) − ψ (SciPy's ``solve_bdf_system`` with a carried
-        rate, :data:`NEWTON_TOL_MAX`).
+        rate, :data:`NEWTON_TOL_MAX`).  ``f_predict``: v(r⁽⁰⁾) when already known (a second attempt
+        at the same predictor), else None.
 
-        Returns (converged, iterations, r, d = r − r⁽⁰⁾)."""
+        Returns (converged, iterations, r, d = r − r⁽⁰⁾, v(r⁽⁰⁾) or None when not evaluated)."""
         tol = self.newton_tol
         y = y_predict.copy()
         d = np.zeros_like(y)
@@ -374,8 +379,13 @@ class BDF(_Adaptive):
         for k in range(NEWTON_MAXITER):
             if not np.all(np.isfinite(y)):
                 break
-            f = dyn.velocity(y.reshape(-1, 3))
-            self.n_rhs += 1
+            if k == 0 and f_predict is not None:
+                f = f_predict
+            else:
+                f = dyn.velocity(y.reshape(-1, 3))
+                self.n_rhs += 1
+                if k == 0:
+                    f_predict = f
             rhs = c * f.reshape(-1)
             rhs -= psi
             rhs -= d
@@ -397,7 +407,7 @@ class BDF(_Adaptive):
                 converged = True
                 break
             dy_norm_old = dy_norm
-        return converged, k + 1, y, d
+        return converged, k + 1, y, d, f_predict
 
     def _reject(self, D: np.ndarray, h: float, factor: float, t: float, why: str) -> float:
         self.n_rejected += 1
@@ -437,12 +447,13 @@ class BDF(_Adaptive):
             if proactive and not current_jac:  # a kept Jacobian failed lately: form one now
                 self._jacobian(dyn, solver, y_predict)
                 current_jac = True
+            f_predict = None  # v at this predictor, kept for a second attempt with a fresh Jacobian
             while True:
                 if self._g != c:
                     solver.refactor(c)
                     self._g = c
                     self.n_lu += 1
-                converged, n_iter, y_new, d = self._newton(dyn, solver, y_predict, c, psi)
+                converged, n_iter, y_new, d, f_predict = self._newton(dyn, solver, y_predict, c, psi, f_predict)
                 if converged or current_jac:
                     break
                 stale_failed = True
