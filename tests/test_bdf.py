@@ -136,6 +136,36 @@ def test_newton_rule_saves_evaluations_at_the_same_accuracy(one_filament_referen
     assert out["package"][0] < 10 * 1e-5 and out["scipy"][0] < 10 * 1e-5, out
 
 
+def test_no_velocity_is_evaluated_twice_at_the_same_positions(monkeypatch):
+    """A step whose kept Jacobian fails retries from the same predictor with a fresh one and reuses
+    the velocity there: over the kicked transient (t ≤ 300, tolerance 1e-4, where such failures happen)
+    no two velocity evaluations see the same positions, and some steps did retry."""
+    integ = BDF(0.01, 1e-4)
+    sim = _kicked(integ)
+    seen, repeats = set(), []
+    velocity = sim.dynamics.velocity
+
+    def recording(pos):
+        key = np.asarray(pos, dtype=np.float64).tobytes()
+        if key in seen:
+            repeats.append(len(seen))
+        seen.add(key)
+        return velocity(pos)
+
+    monkeypatch.setattr(sim.dynamics, "velocity", recording)
+    retried = []
+    newton = integ._newton
+
+    def counting(dyn, solver, y_predict, c, psi, f_predict=None):
+        retried.append(f_predict is not None)
+        return newton(dyn, solver, y_predict, c, psi, f_predict)
+
+    monkeypatch.setattr(integ, "_newton", counting)
+    sim.run_until(300.0)
+    assert integ.n_rhs == len(seen) > 0 and not repeats, (integ.n_rhs, len(seen), repeats)
+    assert sum(retried) >= 3, retried
+
+
 def test_default_method_is_bdf_and_beats_ros2_at_the_default_tolerance(one_filament_reference):
     """Why ``integrator.method = "auto"`` runs BDF: at the default tolerance (1e-4), t ≤ 300, the
     default integrator's max χ₂,z error is no larger than ROS2's at the same tolerance while it

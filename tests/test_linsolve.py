@@ -283,7 +283,8 @@ def test_run_blocks_covers_every_block_once_on_the_threads():
 def test_direct_solver_on_threads_gives_the_same_bits(simulation_factory):
     """10 filaments of 31 beads (10 blocks ≥ THREADED_MIN_BLOCKS): with ``threads`` 2 and 3 the
     DirectSolver's products, factors and solves split over threads and equal one thread's bit for bit;
-    each block equals a dense solve of I + g H_kk K_k to 1e-12."""
+    each block solves I + g H_kk K_k (formed densely here) to a normwise backward error below 1e-15
+    (‖M x − b‖ / (‖M‖ ‖x‖ + ‖b‖), measured ≤ 7e-17: round-off, whatever the block's condition, up to 2.4e5 here)."""
     sim = simulation_factory(model=dict(filaments=10, field=195.0))
     dyn = sim.dynamics
     pos = wavy(31, m=10, seed=3)
@@ -298,5 +299,6 @@ def test_direct_solver_on_threads_gives_the_same_bits(simulation_factory):
     H, K = dyn.flexible_blocks(pos)
     for k in range(10):
         M = np.eye(93) + 0.7 * H[k] @ K[k]
-        ref = np.linalg.solve(M, rhs[31 * k:31 * (k + 1)].ravel())
-        np.testing.assert_allclose(out[1][31 * k:31 * (k + 1)].ravel(), ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+        b, x = rhs[31 * k:31 * (k + 1)].ravel(), out[1][31 * k:31 * (k + 1)].ravel()
+        backward = np.linalg.norm(M @ x - b) / (np.linalg.norm(M, 2) * np.linalg.norm(x) + np.linalg.norm(b))
+        assert backward < 1e-15, (k, backward)

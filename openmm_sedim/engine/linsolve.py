@@ -46,6 +46,7 @@ import scipy.linalg as sla
 
 from openmm_sedim.engine.dynamics import LONG_FILAMENT_BEADS, bonded_hessian_sparse
 from openmm_sedim.hydro import tensors as mob
+from openmm_sedim.hydro.numba_kernels import njit
 
 if TYPE_CHECKING:
     from openmm_sedim.config.params import MobilityMethod
@@ -112,6 +113,26 @@ def run_blocks(work: Callable[[int, int], None], n: int, threads: int) -> None:
         f.result()
 
 
+@njit(cache=True, nogil=True, fastmath=False)
+def _csr_times_blocks(indptr, indices, data, H, out, lo, hi):  # pragma: no cover - compiled
+    """out[k] = K_k H_k for the blocks k = lo … hi − 1, with K = diag(K_0, K_1, …) in CSR form
+    (n = H.shape[1] rows per block) and H of shape (blocks, n, n): each row of out is the sum of
+    the rows of H that the row of K selects, in the order of K's entries."""
+    n = H.shape[1]
+    for k in range(lo, hi):
+        base = k * n
+        for i in range(n):
+            row = out[k, i]
+            for x in range(n):
+                row[x] = 0.0
+            for p in range(indptr[base + i], indptr[base + i + 1]):
+                h = H[k, indices[p] - base]
+                v = data[p]
+                for x in range(n):
+                    row[x] += v * h[x]
+    return 0
+
+
 class LinearSolveError(RuntimeError):
     """The iterative solve did not reach its tolerance within :data:`GMRES_MAX_ITER` iterations."""
 
@@ -135,6 +156,7 @@ class DirectSolver:
         self.n_solve = 0
         self.n_iterations = 0  # no iterations: kept for a uniform report
         self._HK = None
+        self._KH: np.ndarray | None = None  # the buffer of K_k H_kk, reused by every jacobian() of the same shape
         self._lu = None
         self._threads = 1  # of the blocks (run_blocks), from the Dynamics of the last jacobian()
 
@@ -144,23 +166,31 @@ class DirectSolver:
         self.refactor(g)
 
     def jacobian(self, dyn, pos: np.ndarray) -> None:
-        """Form the blocks H_kk K_k at ``pos`` (kept for later :meth:`refactor` calls)."""
+        """Form the blocks H_kk K_k at ``pos`` (kept for later :meth:`refactor` calls).
+
+        H_kk and K_k are symmetric, so H_kk K_k = (K_k H_kk)ᵀ: the product is formed as K_k H_kk
+        from the sparse K (:func:`~openmm_sedim.engine.dynamics.bonded_hessian_sparse`, ≤ 15 entries
+        per row) into a buffer kept between calls, and held as the transposed view, which is the
+        column-major layout LAPACK factors without a copy."""
         self.n_jacobian += 1
         self._idx = _flexible_index(dyn)
         self._all_flexible = len(self._idx) == dyn.model.n_beads
         self._threads = _threads_of(dyn)
         self._HK = None
         if dyn.flexible:
-            H, K = dyn.flexible_blocks(pos)
-            # (blocks, n, n) each; a 2-D factor is shared by all blocks (a stride-0 view)
-            H3, K3 = np.broadcast_arrays(H.reshape((-1,) + H.shape[-2:]), K.reshape((-1,) + K.shape[-2:]))
-            HK = np.empty(H3.shape)
+            H = np.ascontiguousarray(dyn.flexible_mobility(pos), dtype=np.float64)
+            K = bonded_hessian_sparse(np.asarray(pos, dtype=np.float64)[self._idx], dyn.model.beads, dyn.k_bond,
+                                      dyn.kappa, dyn.bending_form)
+            if self._KH is None or self._KH.shape != H.shape:
+                self._KH = np.empty(H.shape)
+            KH = self._KH
+            indptr, indices, data = K.indptr, K.indices, K.data
 
             def product(lo: int, hi: int) -> None:
-                np.matmul(H3[lo:hi], K3[lo:hi], out=HK[lo:hi])
+                _csr_times_blocks(indptr, indices, data, H, KH, lo, hi)
 
-            run_blocks(product, len(HK), self._threads)
-            self._HK = HK
+            run_blocks(product, len(KH), self._threads)
+            self._HK = KH.transpose(0, 2, 1)
 
     def refactor(self, g: float) -> None:
         """LU-factor I + g H_kk K_k with the blocks of the last :meth:`jacobian`."""
@@ -179,9 +209,9 @@ class DirectSolver:
 
         def factor(lo: int, hi: int) -> None:
             for k in range(lo, hi):
-                M = HK[k] * g
+                M = HK[k] * g  # column-major, as HK[k] is
                 M += eye
-                lu[k], piv[k] = _getrf(M)[:2]
+                lu[k], piv[k] = _getrf(M, overwrite_a=1)[:2]
 
         run_blocks(factor, len(HK), self._threads)
         self._lu = (lu, piv)
