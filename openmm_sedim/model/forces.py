@@ -11,7 +11,7 @@ Energies (reduced units, κ = b = 1 by default):
 
 * bonds   U_b = (k_b/2) Σ (|R_i| − b)²,             R_i = r_{i+1} − r_i
 * bending U   = (κ/2b³) Σ |R_{i+1} − R_i|²           (paper eq. 2, three-body; ``bending_form = "harmonic"``)
-              = (κ/2b³) Σ (2|r₁₂|² + 2|r₂₃|² − |r₁₃|²)
+              = (κ/2b³) Σ (2|r₁₂|² + 2|r₂₃|² − |r₁₃|²)  (built as these pair springs)
        or U   = (κ/b) Σ (1 − cos θ_i)                 (``bending_form = "cosine"``; equal when |R_i| = b)
 * field   U_G = f Σ z_i,  f = Bκ/(N L²)              (force −f ẑ on every bead)
 * Yukawa  U_Y = ε [y(r) − y(r_c) − (r − r_c) y'(r_c)],  y(r) = e^{−r/λ}/r,
@@ -42,7 +42,8 @@ def make_bond_force(n_filaments: int, beads: int, k_bond: float, b: float = 1.0)
 
 #: Energy of one triplet per ``model.bending_form``, and the value of its ``k_bend``.
 BENDING_EXPRESSIONS = {
-    # (κ/2b³)|r₁ − 2r₂ + r₃|² = (κ/2b³)(2|r₁₂|² + 2|r₂₃|² − |r₁₃|²)
+    # (κ/2b³)|r₁ − 2r₂ + r₃|² = (κ/2b³)(2|r₁₂|² + 2|r₂₃|² − |r₁₃|²): built by make_bending_force
+    # as the pair springs of :func:`harmonic_bending_pairs`, which sum to this expression
     "harmonic": "0.5*k_bend*(2*distance(p1,p2)^2 + 2*distance(p2,p3)^2 - distance(p1,p3)^2)",
     # (κ/b)(1 − cos θ), cos θ = R₁·R₂/(|R₁||R₂|) and 2 R₁·R₂ = |r₁₃|² − |r₁₂|² − |r₂₃|²:
     # distances only, smooth at θ = 0 (the straight chain), unlike angle().
@@ -51,21 +52,47 @@ BENDING_EXPRESSIONS = {
 }
 
 
-def make_bending_force(n_filaments: int, beads: int, kappa: float, b: float = 1.0,
-                       form: str = "harmonic") -> openmm.CustomCompoundBondForce:
-    """Three-body bending of every triplet, written with distances only.
+def harmonic_bending_pairs(beads: int) -> list[tuple[int, int, float]]:
+    """The harmonic bending of one chain as zero-rest-length pair springs (i, j, w), energy
+    (k_bend/2) w |r_i − r_j|²: the triplet sum of ``BENDING_EXPRESSIONS["harmonic"]`` collected
+    by pair, w = 4 for a bond inside the chain (r₁₂ of one triplet, r₂₃ of the next), 2 for the
+    two end bonds, −1 for every (i, i + 2).  No pairs below 3 beads."""
+    if beads < 3:
+        return []
+    bonds = [(i, i + 1, 2.0 * ((i <= beads - 3) + (i >= 1))) for i in range(beads - 1)]
+    return bonds + [(i, i + 2, -1.0) for i in range(beads - 2)]
 
-    ``form = "harmonic"``: (κ/2b³)|r₁ − 2r₂ + r₃|² (paper eq. 2), ``k_bend`` = κ/b³;
-    ``form = "cosine"``: (κ/b)(1 − cos θ), ``k_bend`` = κ/b.
+
+def make_bending_force(n_filaments: int, beads: int, kappa: float, b: float = 1.0,
+                       form: str = "harmonic") -> openmm.Force:
+    """Bending of every triplet, written with distances only.
+
+    ``form = "harmonic"``: (κ/2b³)|r₁ − 2r₂ + r₃|² (paper eq. 2), ``k_bend`` = κ/b³, as a
+    ``CustomBondForce`` of the pair springs of :func:`harmonic_bending_pairs` (the same energy as
+    the three-body expression, a quadratic form in the positions; at 100 × 31 beads 4.7× faster than
+    a ``CustomCompoundBondForce`` over the triplets on the CPU platform, 15× on Reference,
+    ``python scripts/bench_forces.py``);
+    ``form = "cosine"``: (κ/b)(1 − cos θ), ``k_bend`` = κ/b, a ``CustomCompoundBondForce``.
     """
     if form not in BENDING_EXPRESSIONS:
         raise ValueError(f"bending form must be one of {', '.join(BENDING_EXPRESSIONS)}, got {form!r}")
-    f = openmm.CustomCompoundBondForce(3, BENDING_EXPRESSIONS[form])
-    f.addGlobalParameter("k_bend", kappa / b**3 if form == "harmonic" else kappa / b)
-    for m in range(n_filaments):
-        o = m * beads
-        for i in range(beads - 2):
-            f.addBond([o + i, o + i + 1, o + i + 2], [])
+    f: openmm.Force
+    if form == "harmonic":
+        f = openmm.CustomBondForce("0.5*k_bend*w*r^2")
+        f.addGlobalParameter("k_bend", kappa / b**3)
+        f.addPerBondParameter("w")
+        pairs = harmonic_bending_pairs(beads)
+        for m in range(n_filaments):
+            o = m * beads
+            for i, j, w in pairs:
+                f.addBond(o + i, o + j, [w])
+    else:
+        f = openmm.CustomCompoundBondForce(3, BENDING_EXPRESSIONS[form])
+        f.addGlobalParameter("k_bend", kappa / b)
+        for m in range(n_filaments):
+            o = m * beads
+            for i in range(beads - 2):
+                f.addBond([o + i, o + i + 1, o + i + 2], [])
     f.setForceGroup(FORCE_GROUPS["bending"])
     return f
 
