@@ -100,9 +100,9 @@ def one_filament_reference():
 def test_one_filament_transient_against_reference(one_filament_reference):
     """B = 1000, kicked: the max χ₂,z error over the frames stays below 10 × tolerance (measured
     4.5 × at 1e-5, 7.1 × at 1e-6; with SciPy's Newton tolerance, before the carried rate: 6.6 × and
-    5.0 × in 150 and 221 evaluations instead of 119 and 166), and at tolerance 1e-6 BDF is more
+    5.0 × in 141 and 210 evaluations instead of 111 and 157), and at tolerance 1e-6 BDF is more
     accurate than ROS2 at 1e-5 (7.1e-6 against 2.7e-5) with under a third of its velocity
-    evaluations (166 against 1136)."""
+    evaluations (157 against 1136)."""
     ref = one_filament_reference
     out = {}
     for tol in (1e-5, 1e-6):
@@ -121,7 +121,7 @@ def test_newton_rule_saves_evaluations_at_the_same_accuracy(one_filament_referen
     """Why Newton stops at min(0.3, 30 √tolerance) with a carried rate: on the kicked transient (t ≤ 300,
     tolerance 1e-5) it takes ≥ 10 % fewer velocity evaluations than SciPy's rule (tolerance
     min(0.03, √tolerance), no carried rate: two evaluations per step at least), with an error below
-    10 × tolerance (measured 119 against 150 evaluations, χ₂,z errors 4.5e-5 and 6.6e-5)."""
+    10 × tolerance (measured 111 against 141 evaluations, χ₂,z errors 4.5e-5 and 6.6e-5)."""
     out = {}
     for rule in ("package", "scipy"):
         if rule == "scipy":
@@ -169,7 +169,7 @@ def test_no_velocity_is_evaluated_twice_at_the_same_positions(monkeypatch):
 def test_default_method_is_bdf_and_beats_ros2_at_the_default_tolerance(one_filament_reference):
     """Why ``integrator.method = "auto"`` runs BDF: at the default tolerance (1e-4), t ≤ 300, the
     default integrator's max χ₂,z error is no larger than ROS2's at the same tolerance while it
-    takes under a third of ROS2's velocity evaluations (measured: 2.2e-4 in 72 evaluations, 36 steps,
+    takes under a third of ROS2's velocity evaluations (measured: 2.2e-4 in 66 evaluations, 36 steps,
     against 9.0e-4 in 342 evaluations, 171 steps)."""
     from openmm_sedim.config.params import IntegratorParams
 

@@ -82,7 +82,7 @@ FRESH_MAX = 8
 #: ``crate``): each iteration after the first sets it to max(CRATE_DOWN × the carried rate, the
 #: measured rate), a fresh Jacobian resets it to 1 (unknown), and with a carried rate below 1 the
 #: first iteration of a step can converge.  SciPy's rule, with no carried rate, costs two velocity
-#: evaluations per step at least (kicked one-filament transient at 1e-5: 119 against 150 evaluations,
+#: evaluations per step at least (kicked one-filament transient at 1e-5: 111 against 141 evaluations,
 #: errors 4.5e-5 and 6.6e-5, ``tests/test_bdf.py::test_newton_rule_saves_evaluations_at_the_same_accuracy``).
 NEWTON_TOL_MAX = 0.3
 NEWTON_TOL_SCALE = 30.0
