@@ -140,11 +140,20 @@ def harmonic_bending_sparse(m: int, beads: int, kappa: float):
 
 def bonded_hessian_sparse(pos: np.ndarray, beads: int, k_bond: float, kappa: float, bending_form: str = "harmonic"):
     """Sparse twin of :func:`bonded_hessian`: the block-diagonal Hessian of all filaments in ``pos``
-    (m·N, 3) as one (3mN, 3mN) CSR matrix (block bandwidth 2; memory O(mN)).  The pattern
-    and the constant harmonic bending part are computed once per (m, N, form, κ)
-    (:func:`_hessian_layout`); a call sums the bond (and cosine) blocks into its data."""
+    (m·N, 3) as one (3mN, 3mN) CSR matrix (block bandwidth 2; memory O(mN)); a
+    ``scipy.sparse.csr_matrix`` of the arrays of :func:`bonded_hessian_csr`."""
     import scipy.sparse as sp
 
+    data, indices, indptr = bonded_hessian_csr(pos, beads, k_bond, kappa, bending_form)
+    n = len(indptr) - 1
+    return sp.csr_matrix((data, indices.copy(), indptr.copy()), shape=(n, n))
+
+
+def bonded_hessian_csr(pos: np.ndarray, beads: int, k_bond: float, kappa: float, bending_form: str = "harmonic"):
+    """The CSR arrays (data, indices, indptr) of :func:`bonded_hessian_sparse`, without the scipy
+    object (~0.1 ms less a call).  The pattern and the constant harmonic bending part are computed
+    once per (m, N, form, κ) (:func:`_hessian_layout`; ``indices`` and ``indptr`` are those cached
+    arrays: read only); a call sums the bond (and cosine) blocks into ``data``."""
     if bending_form not in ("harmonic", "cosine"):
         raise ValueError(f"bending_form must be 'harmonic' or 'cosine', got {bending_form!r}")
     N = beads
@@ -157,8 +166,7 @@ def bonded_hessian_sparse(pos: np.ndarray, beads: int, k_bond: float, kappa: flo
         tb = kernels.cosine_bending_hessian_blocks(pos, N, kappa)  # (m(N-2), 3, 3, 3, 3)
         parts += [tb[:, p, :, q, :] for p in range(3) for q in range(3)]
     data = base + np.bincount(where, weights=np.concatenate(parts).ravel(), minlength=len(base))
-    n = 3 * m * N
-    return sp.csr_matrix((data, indices.copy(), indptr.copy()), shape=(n, n))
+    return data, indices, indptr
 
 
 def choose_product(method: str, n_beads: int, n_filaments: int, bodies: bool) -> bool:
@@ -380,8 +388,8 @@ class Dynamics:
         """Self-mobility blocks H_kk of all flexible filaments, (n_flexible, 3N, 3N), batched."""
         N = self.model.beads
         x = np.asarray(pos, dtype=np.float64).reshape(self.model.n_filaments, N, 3)[self.flexible]
-        if self.model.n_filaments == 1:
-            return self.mobility_matrix(pos)[None]
+        if self.model.n_filaments == 1 and (self._dense or self.mobility != "rpy"):
+            return self.mobility_matrix(pos)[None]  # the dense product's cached matrix
         if self.mobility == "rpy" and self.method != "dense":
             from openmm_sedim.hydro.numba_kernels import rpy_blocks
 

@@ -44,7 +44,7 @@ from typing import TYPE_CHECKING, Any, Callable
 import numpy as np
 import scipy.linalg as sla
 
-from openmm_sedim.engine.dynamics import LONG_FILAMENT_BEADS, bonded_hessian_sparse
+from openmm_sedim.engine.dynamics import LONG_FILAMENT_BEADS, bonded_hessian_csr, bonded_hessian_sparse
 from openmm_sedim.hydro import tensors as mob
 from openmm_sedim.hydro.numba_kernels import njit
 
@@ -113,6 +113,14 @@ def run_blocks(work: Callable[[int, int], None], n: int, threads: int) -> None:
         f.result()
 
 
+@functools.lru_cache(maxsize=8)
+def _eye(n: int) -> np.ndarray:
+    """The identity of order n, made once (read only)."""
+    eye = np.eye(n)
+    eye.setflags(write=False)
+    return eye
+
+
 @njit(cache=True, nogil=True, fastmath=False)
 def _csr_times_blocks(indptr, indices, data, H, out, lo, hi):  # pragma: no cover - compiled
     """out[k] = K_k H_k for the blocks k = lo … hi − 1, with K = diag(K_0, K_1, …) in CSR form
@@ -169,7 +177,7 @@ class DirectSolver:
         """Form the blocks H_kk K_k at ``pos`` (kept for later :meth:`refactor` calls).
 
         H_kk and K_k are symmetric, so H_kk K_k = (K_k H_kk)ᵀ: the product is formed as K_k H_kk
-        from the sparse K (:func:`~openmm_sedim.engine.dynamics.bonded_hessian_sparse`, ≤ 15 entries
+        from the sparse K (:func:`~openmm_sedim.engine.dynamics.bonded_hessian_csr`, ≤ 15 entries
         per row) into a buffer kept between calls, and held as the transposed view, which is the
         column-major layout LAPACK factors without a copy."""
         self.n_jacobian += 1
@@ -179,12 +187,11 @@ class DirectSolver:
         self._HK = None
         if dyn.flexible:
             H = np.ascontiguousarray(dyn.flexible_mobility(pos), dtype=np.float64)
-            K = bonded_hessian_sparse(np.asarray(pos, dtype=np.float64)[self._idx], dyn.model.beads, dyn.k_bond,
-                                      dyn.kappa, dyn.bending_form)
+            data, indices, indptr = bonded_hessian_csr(np.asarray(pos, dtype=np.float64)[self._idx], dyn.model.beads,
+                                                       dyn.k_bond, dyn.kappa, dyn.bending_form)
             if self._KH is None or self._KH.shape != H.shape:
                 self._KH = np.empty(H.shape)
             KH = self._KH
-            indptr, indices, data = K.indptr, K.indices, K.data
 
             def product(lo: int, hi: int) -> None:
                 _csr_times_blocks(indptr, indices, data, H, KH, lo, hi)
@@ -200,7 +207,7 @@ class DirectSolver:
         if self._HK is None:
             return
         HK, g = self._HK, self.g
-        eye = np.eye(HK.shape[-1])
+        eye = _eye(HK.shape[-1])
         # M_k = I + g H_kk K_k, LAPACK getrf per block, as scipy.linalg.lu_factor calls it, without its
         # batch wrapper (the same factors; 1.2-2.2x less time for 1-100 blocks of 93 x 93); column-major,
         # as getrs reads them
