@@ -23,20 +23,9 @@ import time
 import numpy as np
 import openmm
 
-from openmm_sedim.model.forces import BENDING_EXPRESSIONS, FORCE_GROUPS, make_bending_force
+from openmm_sedim.model.forces import BENDING_EXPRESSIONS, FORCE_GROUPS, make_bending_force, triplet_bending_force
 
 CASES = [(1, 31), (100, 31), (1, 3000)]
-
-
-def triplet_force(n_filaments, beads, kappa=1.0):
-    f = openmm.CustomCompoundBondForce(3, BENDING_EXPRESSIONS["harmonic"])
-    f.addGlobalParameter("k_bend", kappa)
-    for m in range(n_filaments):
-        o = m * beads
-        for i in range(beads - 2):
-            f.addBond([o + i, o + i + 1, o + i + 2], [])
-    f.setForceGroup(FORCE_GROUPS["bending"])
-    return f
 
 
 def context(force, n, plat, threads):
@@ -85,7 +74,8 @@ def main(argv=None):
         pos = positions(m, N)
         for plat in args.platforms:
             ctxs = {}
-            for name, f in (("triplets", triplet_force(m, N)), ("pairs", make_bending_force(m, N, 1.0))):
+            triplets = triplet_bending_force(m, N, BENDING_EXPRESSIONS["harmonic"], 1.0)
+            for name, f in (("triplets", triplets), ("pairs", make_bending_force(m, N, 1.0))):
                 ctxs[name] = context(f, m * N, plat, args.threads)
                 ctxs[name].setPositions(pos)
             F_t, F_p = forces(ctxs["triplets"]), forces(ctxs["pairs"])

@@ -87,12 +87,20 @@ def make_bending_force(n_filaments: int, beads: int, kappa: float, b: float = 1.
             for i, j, w in pairs:
                 f.addBond(o + i, o + j, [w])
     else:
-        f = openmm.CustomCompoundBondForce(3, BENDING_EXPRESSIONS[form])
-        f.addGlobalParameter("k_bend", kappa / b)
-        for m in range(n_filaments):
-            o = m * beads
-            for i in range(beads - 2):
-                f.addBond([o + i, o + i + 1, o + i + 2], [])
+        f = triplet_bending_force(n_filaments, beads, BENDING_EXPRESSIONS[form], kappa / b)
+    f.setForceGroup(FORCE_GROUPS["bending"])
+    return f
+
+
+def triplet_bending_force(n_filaments: int, beads: int, expression: str, k_bend: float) -> openmm.CustomCompoundBondForce:
+    """A ``CustomCompoundBondForce`` of ``expression`` (of p1, p2, p3 and the global ``k_bend``) over
+    every triplet of consecutive beads, in the bending force group."""
+    f = openmm.CustomCompoundBondForce(3, expression)
+    f.addGlobalParameter("k_bend", k_bend)
+    for m in range(n_filaments):
+        o = m * beads
+        for i in range(beads - 2):
+            f.addBond([o + i, o + i + 1, o + i + 2], [])
     f.setForceGroup(FORCE_GROUPS["bending"])
     return f
 
