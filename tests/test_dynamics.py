@@ -167,17 +167,26 @@ def test_radius_reaches_every_product_path(model_factory, kind, method, rng):
 
 
 def test_cross_filament_gap_bounds_every_cross_pair(rng):
-    """The bounding-box gap is a lower bound of every cross-filament bead distance, and equals it for
-    two parallel straight rods whose closest beads face each other; inf for one filament."""
+    """The bounding-box gap is a lower bound of every cross-filament bead distance, equals the gap of
+    the boxes computed pair by pair here, and equals the bead distance for two parallel straight rods
+    whose closest beads face each other; inf for one filament."""
     from openmm_sedim.model.kernels import cross_filament_gap
 
     N = 11
+    gaps = []
     for _ in range(20):
         pos = rng.normal(scale=4.0, size=(3 * N, 3)) + np.repeat(rng.normal(scale=15.0, size=(3, 3)), N, axis=0)
         d = np.linalg.norm(pos[:, None] - pos[None], axis=2)
         fi = np.repeat(np.arange(3), N)
         cross = d[fi[:, None] != fi[None]]
-        assert cross_filament_gap(pos, N) <= cross.min() + 1e-12
+        gap = cross_filament_gap(pos, N)
+        assert gap <= cross.min() + 1e-12
+        boxes = [(pos[k * N:(k + 1) * N].min(axis=0), pos[k * N:(k + 1) * N].max(axis=0)) for k in range(3)]
+        ref = min(np.linalg.norm([max(0.0, boxes[k][0][a] - boxes[j][1][a], boxes[j][0][a] - boxes[k][1][a])
+                                  for a in range(3)]) for k in range(3) for j in range(3) if j != k)
+        assert gap == pytest.approx(ref, rel=1e-14, abs=0.0)
+        gaps.append(gap)
+    assert sum(g > 0 for g in gaps) >= 5  # the cases test separated boxes, not only overlapping ones
     rods = np.concatenate([np.stack([np.arange(N, dtype=float), np.zeros(N), np.full(N, -7.5 * k)], 1) for k in range(2)])
     assert cross_filament_gap(rods, N) == 7.5
     assert cross_filament_gap(rods[:N], N) == np.inf
