@@ -213,3 +213,21 @@ def test_skipping_the_idle_yukawa_group_keeps_the_trajectory_bit_identical(layou
     (p1, s1, k1, n1), (p0, s0, k0, n0) = out
     assert np.array_equal(p1, p0) and s1 == s0
     assert k0 == 0 and 0 < k1 < n1, (k1, n1)
+
+
+def test_state_forces_equal_openmm_getforces(simulation_factory, rng):
+    """``state_forces`` reads the array behind ``State.getForces(asNumpy=True)``: the same values,
+    bit for bit, as a new float64 array of shape (n, 3) that later states do not overwrite."""
+    from openmm_sedim.engine.dynamics import state_forces
+
+    sim = simulation_factory(model=dict(filaments=3, field=195.0))
+    ctx = sim.dynamics.context
+    pos = sim.positions + 0.1 * rng.standard_normal(sim.positions.shape)
+    ctx.setPositions(pos)
+    state = ctx.getState(getForces=True)
+    F = state_forces(state)
+    ref = np.array(state.getForces(asNumpy=True)._value, dtype=np.float64)
+    assert F.dtype == np.float64 and F.shape == pos.shape and np.array_equal(F, ref) and np.abs(F).max() > 0
+    ctx.setPositions(pos + 0.3)
+    assert np.array_equal(state_forces(ctx.getState(getForces=True)), np.array(
+        ctx.getState(getForces=True).getForces(asNumpy=True)._value)) and np.array_equal(F, ref)

@@ -37,6 +37,18 @@ if TYPE_CHECKING:
 LONG_FILAMENT_BEADS = 200
 
 
+def state_forces(state: openmm.State) -> np.ndarray:
+    """The forces of an OpenMM ``State`` as a new float64 array (n, 3), in the context's units
+    (the package's reduced units): the array that ``state.getForces(asNumpy=True)`` fills, without
+    its ``dir()`` lookup and its unit ``Quantity`` (~20 µs a call; the same values).  Falls back to
+    ``getForces`` where the wrapper lacks ``_getVectorAsNumpy``."""
+    if hasattr(state, "_getVectorAsNumpy"):
+        F = np.empty((state._getNumParticles(), 3), dtype=np.float64)
+        state._getVectorAsNumpy(openmm.State.Forces, F)
+        return F
+    return np.array(state.getForces(asNumpy=True)._value, dtype=np.float64)  # pragma: no cover - older wrappers
+
+
 def make_context(system: openmm.System, platform: str = "Reference", threads: int = 1) -> openmm.Context:
     """An OpenMM Context used only to evaluate forces (its integrator is never stepped).
 
@@ -304,7 +316,7 @@ class Dynamics:
             state = self.context.getState(getForces=True, groups=self._groups_without_yukawa)
         else:
             state = self.context.getState(getForces=True)
-        F = np.array(state.getForces(asNumpy=True)._value, dtype=np.float64)
+        F = state_forces(state)
         if self.frozen:
             N = self.model.beads
             fs = self.model.field_scale
