@@ -314,7 +314,7 @@ class BDF(_Adaptive):
 
     # ------------------------------------------------------------------ helpers
     def _rms(self, x: np.ndarray) -> float:
-        return float(np.linalg.norm(x)) / math.sqrt(x.size) / self.tolerance
+        return math.sqrt(float(np.dot(x, x))) / math.sqrt(x.size) / self.tolerance  # (np.linalg.norm's bits)
 
     def _dense(self, tau: float) -> np.ndarray:
         """The polynomial of the last accepted step at internal time + tau (tau ≤ 0), flat."""

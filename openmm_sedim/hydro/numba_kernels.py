@@ -36,10 +36,11 @@ _warned_no_numba = False
 # --------------------------------------------------------------------------- #
 # input checks
 # --------------------------------------------------------------------------- #
-def _as_array_n3(x, name: str) -> np.ndarray:
-    """A float64, C-contiguous *copy* of ``x`` with shape (n, 3); errors name ``name``."""
+def _as_array_n3(x, name: str, copy: bool = True) -> np.ndarray:
+    """A float64, C-contiguous *copy* of ``x`` with shape (n, 3) (``copy=False``: ``x`` itself when
+    it already is one, for callers that only read it); errors name ``name``."""
     try:
-        arr = np.array(x, dtype=np.float64, order="C", copy=True)
+        arr = np.array(x, dtype=np.float64, order="C", copy=True if copy else None)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name}: must be a real array of shape (n, 3): {exc}") from None
     if arr.ndim != 2 or arr.shape[1] != 3:
@@ -49,9 +50,9 @@ def _as_array_n3(x, name: str) -> np.ndarray:
     return arr
 
 
-def _check_pair(pos, forces) -> tuple[np.ndarray, np.ndarray]:
-    p = _as_array_n3(pos, "pos")
-    f = _as_array_n3(forces, "forces")
+def _check_pair(pos, forces, copy: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    p = _as_array_n3(pos, "pos", copy)
+    f = _as_array_n3(forces, "forces", copy)
     if f.shape != p.shape:
         raise ValueError(f"forces: shape {f.shape} does not match pos shape {p.shape}")
     return p, f
@@ -379,7 +380,7 @@ def rpy_apply(
     numpy.ndarray, shape (n, 3)
         Bead velocities [κ/(γ₀b²)].  Memory O(n), time O(n²).
     """
-    p, f = _check_pair(pos, forces)
+    p, f = _check_pair(pos, forces, copy=False)  # read only: the kernels take transposed copies
     a = _check_positive(a, "a")
     eta = _check_positive(eta, "eta")
     if not HAVE_NUMBA:
@@ -432,7 +433,7 @@ def oseen_apply(
     ValueError
         If two beads coincide (r = 0), where the Oseen tensor diverges.
     """
-    p, f = _check_pair(pos, forces)
+    p, f = _check_pair(pos, forces, copy=False)  # read only: the kernels take transposed copies
     gamma0 = _check_positive(gamma0, "gamma0")
     b = _check_positive(b, "b")
     if not HAVE_NUMBA:
