@@ -36,7 +36,9 @@ Runs, all on one thread (BLAS, OpenMM, numba pinned before import):
 ``--straight`` starts from the straight filament without the kick (issue 14's
 "straight → t = 10⁴" case: ``--straight --t-max 10000 --interval 100 --fields 1000``).
 
-Prints a table (wall, steps or RHS evaluations, error) and, per B, the wall time
+Each method and setting runs ``--repeat`` times (default 3, Euler once) and the fastest wall counts:
+a 30 ms run varies by ±30 % on a shared machine.  Prints a table (wall, steps or RHS evaluations,
+error) and, per B, the wall time
 of each method interpolated in log–log at an error of 1e-4 with the ratios of the
 package's default integrator to the faster of Radau/BDF, to LSODA (and VODE) and to Euler; writes
 ``work_precision.csv`` and ``work_precision.png`` under ``--out``.  The load
@@ -220,7 +222,11 @@ def main():
     ap.add_argument("--vode", action="store_true", help="also VODE's BDF (slow in SciPy 1.17.1: see the docstring)")
     ap.add_argument("--no-euler", action="store_true", help="skip explicit Euler (minutes per run at T = 10^4)")
     ap.add_argument("--out", type=Path, default=Path("runs/bench_work_precision"))
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="runs of each method and setting, the fastest counts (default 3; results are deterministic)")
     args = ap.parse_args()
+    if args.repeat < 1:
+        ap.error("--repeat must be at least 1")
     T, iv = args.t_max, args.interval
     if args.straight:
         KICK[0] = 0.0
@@ -232,7 +238,8 @@ def main():
     import scipy
     print(f"# {platform.node()} {platform.machine()}, {os.cpu_count()} CPUs; python {platform.python_version()}, "
           f"numpy {np.__version__}, scipy {scipy.__version__}, numba {numba.__version__}, openmm {openmm.__version__}; "
-          f"one thread; package default integrator: {default}; start: {'straight' if args.straight else 'kicked'}")
+          f"one thread; package default integrator: {default}; start: {'straight' if args.straight else 'kicked'}; "
+          f"wall: the fastest of {args.repeat} runs (Euler: one)")
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []
     for B in args.fields:
@@ -260,6 +267,10 @@ def main():
         for name, setting, fn in runs:
             load = os.getloadavg()[0]
             wall, steps, chi = fn()
+            for _ in range(args.repeat - 1):  # Euler runs for minutes: once is enough there
+                if name == "euler":
+                    break
+                wall = min(wall, fn()[0])
             r_ = refs.get(name, ref)
             err = None if chi is None or len(chi) != len(r_) else float(np.max(np.abs(chi - r_)))
             t_err = None if err is None else float(np.argmax(np.abs(chi - r_)) * iv)  # where the error peaks
