@@ -4,44 +4,46 @@ run to ``--t-end`` with several integrators and tolerances, each classified by
 ``experiments.regimes.three_filament_point`` (the function the report calls).
 
 Two cases, each run with ROS2 (the default of release 0.2.0) and BDF (the default, ``auto``) at 10⁻⁴ and with tighter settings; the tighter
-runs say what the converged trajectory gives.  Each run is a task on a Dask cluster
+runs say what the converged trajectory gives, where there is one.  Each run is a task on a Dask cluster
 (``openmm_sedim.app.sweep.map_points``: local, ``--workers``, or ``--scheduler ADDRESS``), one thread each.
 
 The default case, ``stack rotated 30``, B = 195, spacing 8 b, ε = 0.2, no noise, t = 10⁵, is the one
 "separation" of the 132 runs in the report of 0.2.0 (ROS2; the report of the BDF default has none).
-Output (2 workers, idle machine, 5 min wall):
+Output (2 workers, idle machine, 3 min wall):
 
     stack rotated 30, B = 195, spacing 8 b, eps = 0.2, no noise, t = 100000
-    ros2 1e-4 (0.2.0 default)              separation         bundles 3  amplitude 6.11  d_max_end 32.5 b  (15 s)
-    bdf 1e-4 (default)                     stationary bundle  bundles 1  amplitude 4.3  d_max_end 13.7 b  (19 s)
-    bdf 1e-4 stald                         stationary bundle  bundles 1  amplitude 4.3  d_max_end 13.7 b  (18 s)
-    bdf 1e-4 max_order 2                   one left behind    bundles 2  amplitude 5.12  d_max_end 466.5 b  (18 s)
-    ros2 1e-6                              stationary bundle  bundles 1  amplitude 4.07  d_max_end 14.1 b  (260 s)
-    bdf 1e-6                               stationary bundle  bundles 1  amplitude 1.36  d_max_end 7.8 b  (38 s)
-    bdf 1e-8                               stationary bundle  bundles 1  amplitude 4.62  d_max_end 11.5 b  (79 s)
-    ros34pw2 1e-7                          stationary bundle  bundles 1  amplitude 3.91  d_max_end 7.1 b  (151 s)
+    ros2 1e-4 (0.2.0 default)              stationary bundle  bundles 1  amplitude 4.33  d_max_end 8.4 b  (17 s)
+    bdf 1e-4 (default)                     stationary bundle  bundles 1  amplitude 1.48  d_max_end 8.1 b  (18 s)
+    bdf 1e-4 stald                         stationary bundle  bundles 1  amplitude 1.48  d_max_end 8.1 b  (18 s)
+    bdf 1e-4 max_order 2                   stationary bundle  bundles 1  amplitude 2.78  d_max_end 7.1 b  (17 s)
+    ros2 1e-6                              one left behind    bundles 2  amplitude 5.37  d_max_end 371.8 b  (122 s)
+    bdf 1e-6                               stationary bundle  bundles 1  amplitude 3.81  d_max_end 7.6 b  (24 s)
+    bdf 1e-8                               stationary bundle  bundles 1  amplitude 2.66  d_max_end 7.7 b  (42 s)
+    ros34pw2 1e-7                          one left behind    bundles 2  amplitude 3.41  d_max_end 465.2 b  (88 s)
 
-ROS2 at 10⁻⁴ separates (its largest COM distance, 32.5 b, is just above L = 30 b) and BDF capped at
-order 2 leaves one filament behind; every tighter run and BDF at 10⁻⁴ end in one stationary bundle:
-the separation in the report of 0.2.0 (ROS2) is an integration error of ROS2 at the default tolerance.
+The runs split between two end states, and not by tolerance: ROS2 at 10⁻⁶ and ROS34PW2 at 10⁻⁷ leave
+one filament behind, ROS2 at 10⁻⁴ and every BDF run end in one stationary bundle.  With the previous
+release's forces (equal to these up to round-off) the split was another one: ROS2 at 10⁻⁴ separated
+(32.5 b), BDF capped at order 2 left one behind, the rest ended in the bundle.  The outcome of this
+point is decided by perturbations far below any tolerance (README, *Reproducing the paper*).
 
 ``--layout triangle --field 300 --eps 1`` is a bundle whose χ₂,z BDF leaves oscillating with a half
 peak-to-peak amplitude 10²–10⁴ × the "converged" one at every tolerance.  It is not a stability
 barrier of BDF orders 3–5 (the stability-limit detection, "bdf 1e-4 stald", finds none and changes
 nothing): the two lower filaments, mirror images in the layout, part in an oscillation that grows at
 ~2.2·10⁻⁴ per unit time with every integrator (tests/test_regimes.py), and t = 10⁵ shows it only where
-the integrator seeded the asymmetry early (BDF: ~10⁴ × ROS2's round-off level; capping the order at 2
-does not keep it small).  Output (2 workers, idle machine, 1 min wall):
+the integrator seeded the asymmetry early (BDF: ~10⁵ × ROS2's round-off level; capping the order at 2
+does not keep it small).  Output (2 workers, idle machine, 27 s wall):
 
     triangle, B = 300, spacing 8 b, eps = 1, no noise, t = 100000
-    ros2 1e-4 (0.2.0 default)              stationary bundle  bundles 1  amplitude 0.00045  d_max_end 13.7 b  (5 s)
-    bdf 1e-4 (default)                     stationary bundle  bundles 1  amplitude 2.35  d_max_end 30.1 b  (4 s)
-    bdf 1e-4 stald                         stationary bundle  bundles 1  amplitude 2.35  d_max_end 30.1 b  (3 s)
-    bdf 1e-4 max_order 2                   stationary bundle  bundles 1  amplitude 1.51  d_max_end 13.2 b  (3 s)
-    ros2 1e-6                              stationary bundle  bundles 1  amplitude 0.000352  d_max_end 13.7 b  (24 s)
-    bdf 1e-6                               stationary bundle  bundles 1  amplitude 0.0279  d_max_end 13.7 b  (3 s)
-    bdf 1e-8                               stationary bundle  bundles 1  amplitude 0.0501  d_max_end 13.5 b  (6 s)
-    ros34pw2 1e-7                          stationary bundle  bundles 1  amplitude 0.000333  d_max_end 13.7 b  (15 s)
+    ros2 1e-4 (0.2.0 default)              stationary bundle  bundles 1  amplitude 0.000309  d_max_end 13.7 b  (5 s)
+    bdf 1e-4 (default)                     stationary bundle  bundles 1  amplitude 3.36  d_max_end 30.9 b  (4 s)
+    bdf 1e-4 stald                         stationary bundle  bundles 1  amplitude 3.36  d_max_end 30.9 b  (3 s)
+    bdf 1e-4 max_order 2                   stationary bundle  bundles 1  amplitude 1.62  d_max_end 12.3 b  (3 s)
+    ros2 1e-6                              stationary bundle  bundles 1  amplitude 0.000333  d_max_end 13.7 b  (20 s)
+    bdf 1e-6                               stationary bundle  bundles 1  amplitude 0.0483  d_max_end 13.6 b  (2 s)
+    bdf 1e-8                               stationary bundle  bundles 1  amplitude 0.0533  d_max_end 13.6 b  (5 s)
+    ros34pw2 1e-7                          stationary bundle  bundles 1  amplitude 0.000306  d_max_end 13.7 b  (12 s)
 
     python scripts/regime_integrator_check.py                                   # ~8 min CPU
     python scripts/regime_integrator_check.py --layout triangle --field 300 --eps 1   # ~1.5 min CPU
