@@ -127,12 +127,20 @@ def test_noisy_stationary_chi2z_at_195_agrees_with_the_relaxed_shape():
     """Issue 9: the sweep called the V at B = 195 stationary from t = 3490 while it still relaxed
     (τ ≈ 2000), χ₂,z = 12.84 ± 0.15 against 13.390 for the relaxed shape.  The shared test
     (filament.shape_stationary_start: 1 % running means, then no drift between the halves) runs on
-    to t = 20000 (measured 13.403 ± 0.009 from t = 12120).  The relaxed value must lie within 3
-    half-widths of the 66 % interval (≈ 3 σ; the noise D = 1e-6 shifts the mean only at O(D)), ~60 s."""
+    to t = 16000–18000.  One run's 66 % half-width (0.006–0.008) understates the scatter between noise
+    realisations: seeds 1, 2, 3 give 13.429, 13.436, 13.351 (standard deviation 0.047; the χ₂,z
+    fluctuations are correlated over ~τ, longer than the samples the interval assumes; with the
+    previous release's forces seed 1 gave 13.39 ± 0.006).  So the relaxed value must lie within 3
+    standard errors of the mean of the three seeds (≈ 3 σ; the noise D = 1e-6 shifts the mean only at
+    O(D)), which a run stopped while still relaxing (12.84) fails by 20 of them.  ~15 s."""
     pos, _ = stability.relax_planar(195.0)
     want = float(mode_amplitudes(pos, 31)[0, 2, 2])
     assert want == pytest.approx(13.390, abs=1e-3)
-    r = sw.noisy_point(195.0)
-    assert r.stationary and not r.out_of_plane
-    m, hw = r.chi2z
-    assert abs(m - want) <= 3 * hw
+    means = []
+    for base_seed in (1, 2, 3):
+        r = sw.noisy_point(195.0, base_seed=base_seed)
+        assert r.stationary and not r.out_of_plane, base_seed
+        means.append(r.chi2z[0])
+    se = float(np.std(means, ddof=1)) / math.sqrt(len(means))
+    assert abs(float(np.mean(means)) - want) <= 3 * se, (means, se)
+    assert se < 0.05, (means, se)  # the seeds agree: each run is stationary, not one still relaxing

@@ -250,7 +250,12 @@ def compute_diagram(beads: int = 31, mobility: Mobility = "rpy", B_max: float = 
 
 
 #: Amplitudes [b] (max-norm of the critical mode) of the two first orbits of a family at its Hopf point.
-HOPF_AMPLITUDES = (0.1, 0.2)
+#: N = 31, the Hopf point at B = 3917.335: with (0.1, 0.2) (orbits at B − B_H = 0.003 and 0.011, radial
+#: multipliers 0.9996 and 0.9987) the secant corrector failed at the next step down to h = 10⁻⁵, its residual
+#: stalling at ~10⁻⁶, and whether it got through after halvings depended on the forces' round-off (it did
+#: with the triplet bending form, not with the pair springs); (0.2, 0.4) needs no halving
+#: (``tests/test_periodic_orbits.py``, validate: 4 orbits to B = 3918).
+HOPF_AMPLITUDES = (0.2, 0.4)
 
 
 def orbit_families(re_problem: RelativeEquilibriumProblem, branches: list, B_max: float, log=None,
