@@ -69,8 +69,8 @@ def make_bending_force(n_filaments: int, beads: int, kappa: float, b: float = 1.
 
     ``form = "harmonic"``: (κ/2b³)|r₁ − 2r₂ + r₃|² (paper eq. 2), ``k_bend`` = κ/b³, as a
     ``CustomBondForce`` of the pair springs of :func:`harmonic_bending_pairs` (the same energy as
-    the three-body expression, a quadratic form in the positions; at 100 × 31 beads 4.4× faster than
-    a ``CustomCompoundBondForce`` over the triplets on the CPU platform (2 threads), 11× on Reference,
+    the three-body expression, a quadratic form in the positions; at 100 × 31 beads 4.75× faster than
+    a ``CustomCompoundBondForce`` over the triplets on the CPU platform (2 threads), 13× on Reference,
     ``OMP_NUM_THREADS=1 python scripts/bench_forces.py``);
     ``form = "cosine"``: (κ/b)(1 − cos θ), ``k_bend`` = κ/b, a ``CustomCompoundBondForce``.
     """
