@@ -23,18 +23,19 @@ import time
 import numpy as np
 import openmm
 
+from openmm_sedim.engine.dynamics import make_context, state_forces
 from openmm_sedim.model.forces import BENDING_EXPRESSIONS, FORCE_GROUPS, make_bending_force, triplet_bending_force
 
 CASES = [(1, 31), (100, 31), (1, 3000)]
 
 
 def context(force, n, plat, threads):
+    """A force-only Context of n particles with ``force`` (the package's ``make_context``)."""
     system = openmm.System()
     for _ in range(n):
         system.addParticle(1.0)
     system.addForce(force)
-    props = {"Threads": str(threads)} if plat == "CPU" else {}
-    return openmm.Context(system, openmm.VerletIntegrator(1.0), openmm.Platform.getPlatformByName(plat), props)
+    return make_context(system, plat, threads)
 
 
 def positions(n_filaments, beads, seed=0):
@@ -47,8 +48,7 @@ def positions(n_filaments, beads, seed=0):
 
 
 def forces(ctx):
-    st = ctx.getState(getForces=True, groups={FORCE_GROUPS["bending"]})
-    return np.array(st.getForces(asNumpy=True)._value, dtype=np.float64)
+    return state_forces(ctx.getState(getForces=True, groups={FORCE_GROUPS["bending"]}))
 
 
 def per_call(ctx, calls):

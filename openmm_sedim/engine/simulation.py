@@ -142,7 +142,8 @@ class SedimentationSimulation:
                 int(k),
             )
         # (no pair of beads can be closer than the gap between their filaments' bounding boxes)
-        if self.model.n_filaments > 1 and run.min_distance > 0 and kernels.cross_filament_gap(pos, self.model.beads) <= run.min_distance:
+        if (self.model.n_filaments > 1 and run.min_distance > 0
+                and kernels.cross_filament_gap(pos, self.model.beads) <= run.min_distance):
             fi = self.model.filament_index
             hit = kernels.closest_cross_pair(pos, fi, run.min_distance)
             if hit is not None:
