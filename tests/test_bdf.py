@@ -388,7 +388,7 @@ def test_kill9_then_resume_is_bit_identical(tmp_path):
     import tomli_w
 
     d = {"model": {"field": 1000.0}, "integrator": {"method": "bdf", "tolerance": 1e-5},
-         "run": {"time": 2000.0, "report_interval": 0.5, "checkpoint_interval": 20}}
+         "run": {"time": 8000.0, "report_interval": 2.0, "checkpoint_interval": 20}}
     cfg = tmp_path / "bdf.toml"
     cfg.write_text(tomli_w.dumps(d))
     env = dict(os.environ, OMP_NUM_THREADS="1", NUMBA_NUM_THREADS="1", PYTHONWARNINGS="ignore")
@@ -402,12 +402,12 @@ def test_kill9_then_resume_is_bit_identical(tmp_path):
     while not os.path.exists(os.path.join(killed, "checkpoint.npz")):
         assert proc.poll() is None and time.monotonic() - t0 < 60, "no checkpoint before the run ended"
         time.sleep(0.01)
-    time.sleep(0.3)
+    time.sleep(0.05)  # (the whole run takes ~1 s after its first checkpoint)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     assert proc.returncode == -signal.SIGKILL, "the run finished before it was killed"
     ck = load_checkpoint(os.path.join(killed, "checkpoint.npz"))
-    assert ck["reason"] == "periodic" and ck["time"] < 2000.0 and "D" in ck["integrator"]
+    assert ck["reason"] == "periodic" and ck["time"] < 8000.0 and "D" in ck["integrator"]
     res = subprocess.run(run("--resume", killed), env=env, capture_output=True, text=True)
     assert res.returncode == 0 and "resuming" in res.stderr, res.stderr
     assert subprocess.run(run(str(cfg), "--out", ref), env=env, capture_output=True).returncode == 0

@@ -40,6 +40,32 @@ def test_sparse_bonded_hessian_equals_dense(form):
     np.testing.assert_allclose(kernels.bending_matrix_sparse(N, kappa).toarray(), kernels.bending_matrix(N, kappa))
 
 
+@pytest.mark.parametrize("m,N", [(1, 31), (3, 13), (2, 3), (5, 40)])
+def test_harmonic_csr_data_has_the_bits_of_the_numpy_path(m, N):
+    """bonded_hessian_csr's numba kernel for the harmonic form gives the bits of the numpy
+    computation it replaced (bond_hessian_blocks summed on the pattern by np.bincount, + the
+    constant bending part), on strained, bent and compressed chains; and it is a Hessian: the dense
+    twin within round-off."""
+    from openmm_sedim.engine.dynamics import _hessian_layout, bonded_hessian_csr
+
+    rng = np.random.default_rng(m * 100 + N)
+    for trial in range(5):
+        pos = np.cumsum(rng.standard_normal((m * N, 3)) * rng.uniform(0.3, 1.5), axis=0)
+        kb, kappa = float(rng.uniform(1.0, 1e3)), float(rng.uniform(0.1, 10.0))
+        data, indices, indptr = bonded_hessian_csr(pos, N, kb, kappa, "harmonic")
+        _, _, where, base = _hessian_layout(m, N, "harmonic", kappa)
+        blocks = kernels.bond_hessian_blocks(pos, N, kb)
+        ref = base + np.bincount(where, weights=np.concatenate([blocks, blocks, -blocks, -blocks]).ravel(),
+                                 minlength=len(base))
+        assert np.array_equal(data, ref)
+    Ks = bonded_hessian_sparse(pos, N, kb, kappa, "harmonic").toarray()
+    Kd = bonded_hessian(pos, N, kb, kappa, bending_form="harmonic")
+    Kd = Kd[None] if Kd.ndim == 2 else Kd
+    for k in range(m):
+        blk = slice(3 * N * k, 3 * N * (k + 1))
+        np.testing.assert_allclose(Ks[blk, blk], Kd[k], rtol=0, atol=1e-12 * np.abs(Kd).max())
+
+
 @pytest.mark.parametrize("kind", ["rpy", "oseen", "free"])
 def test_chain_band_blocks_are_the_dense_blocks(kind):
     N, m, reach = 9, 2, 3

@@ -453,3 +453,31 @@ def test_dispatch_threads_select_the_parallel_kernel(rng, monkeypatch):
     dispatch.mobility_apply(small, small, "rpy", "numba", threads=2)
     dispatch.mobility_apply(large, large, "rpy", "numba", threads=2)
     assert seen == [False, True]
+
+
+@pytest.mark.parametrize("kind,method,n,threads", [("rpy", "auto", 31, 1), ("rpy", "numba", 12, 1), ("oseen", "auto", 31, 1),
+                                                   ("rpy", "auto", 1200, 2), ("oseen", "numba", 1200, 2),
+                                                   ("rpy", "auto", 5, 1), ("rpy", "dense", 31, 1), ("free", "auto", 31, 1)])
+def test_mobility_product_has_the_bits_of_mobility_apply(kind, method, n, threads):
+    """dispatch.mobility_product (the choices made once, no per-call checks on the numba paths) gives
+    mobility_apply's bits on every path, serial and threaded, at radius b/2 and 0.3 b."""
+    rng = np.random.default_rng(n)
+    pos = np.cumsum(rng.standard_normal((n, 3)), axis=0)
+    f = rng.standard_normal((n, 3))
+    for radius in (0.5, 0.3):
+        if kind == "free" and radius != 0.5:
+            continue
+        product = dispatch.mobility_product(n, kind, method, radius=radius, threads=threads)
+        ref = dispatch.mobility_apply(pos, f, kind=kind, method=method, radius=radius, threads=threads)
+        got = product(pos, f)
+        assert got.shape == (n, 3) and np.array_equal(got, ref)
+        assert not np.shares_memory(got, f)
+
+
+def test_mobility_product_refuses_unknown_choices():
+    with pytest.raises(ValueError, match="unknown mobility 'stokes'"):
+        dispatch.mobility_product(31, "stokes")
+    with pytest.raises(ValueError, match="unknown mobility method 'gpu'"):
+        dispatch.mobility_product(31, "rpy", "gpu")
+    with pytest.raises(ValueError, match="radius: must be a positive"):
+        dispatch.mobility_product(31, "rpy", radius=-1.0)

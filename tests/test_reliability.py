@@ -469,3 +469,42 @@ def test_final_artefacts_are_atomic(tmp_path, monkeypatch):
         plot_run_summary(t, pos, 11, png)
     assert open(png, "rb").read() == before
     assert not [f for f in os.listdir(a) if ".tmp" in f]
+
+
+@pytest.mark.parametrize("bad,cause,filament", [(np.nan, "nan", 1), (np.inf, "nan", 1), (-np.inf, "nan", 0),
+                                                (None, "bond_strain", 1)])
+def test_check_state_names_the_cause_and_the_filament(bad, cause, filament):
+    """check_state's fast test (the largest bond strain, NaN or inf for a non-finite bead) passes a
+    good state and sends each bad one to the message of its cause: non-finite positions before strain."""
+    from openmm_sedim import SedimentationSimulation, build_model, config_from_dict
+    from openmm_sedim.errors import BlowUpError
+
+    sim = SedimentationSimulation(build_model(config_from_dict({"model": {"filaments": 2, "beads": 11}})))
+    sim.check_state()
+    pos = sim.positions.copy()
+    bead = 11 * filament + 4
+    if bad is None:
+        pos[bead, 1] += 0.9  # bonds 3-4 and 4-5 strained by ~0.35 and more than the default 0.5
+        pos[bead, 0] += 0.9
+    else:
+        pos[bead, 2] = bad
+    sim.positions = pos
+    with pytest.raises(BlowUpError) as info:
+        sim.check_state()
+    assert info.value.cause == cause and info.value.filament == filament
+
+
+def test_all_finite_is_the_entrywise_test():
+    from openmm_sedim.engine.dynamics import all_finite
+
+    x = np.ones((31, 3))
+    assert all_finite(x)
+    for v in (np.nan, np.inf, -np.inf):
+        y = x.copy()
+        y[7, 2] = v
+        assert not all_finite(y)
+    huge = np.full((4, 3), 1e308)  # the sum overflows: the entrywise test decides
+    with np.errstate(over="ignore"):
+        assert all_finite(huge)
+        huge[0, 0] = np.inf
+        assert not all_finite(huge)

@@ -61,6 +61,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from openmm_sedim.engine.dynamics import all_finite
 from openmm_sedim.engine.integrators import _Adaptive
 from openmm_sedim.engine.linsolve import LinearSolveError
 from openmm_sedim.errors import BlowUpError
@@ -320,8 +321,11 @@ class BDF(_Adaptive):
         """The polynomial of the last accepted step at internal time + tau (tau ≤ 0), flat."""
         D, k, h = self._D, self.order, self._h_D
         assert D is not None
-        j = np.arange(k)
-        p = np.cumprod((tau + h * j) / (h * (j + 1)))
+        p = np.empty(k)
+        prod = 1.0
+        for j in range(k):  # the cumulative product Π_{i≤j} (τ + h i)/(h (i + 1)), as np.cumprod forms it
+            prod *= (tau + h * j) / (h * (j + 1))
+            p[j] = prod
         return D[0] + p @ D[1:k + 1]
 
     def _continues(self, dyn, pos: np.ndarray) -> bool:
@@ -372,12 +376,12 @@ class BDF(_Adaptive):
         Returns (converged, iterations, r, d = r − r⁽⁰⁾, v(r⁽⁰⁾) or None when not evaluated)."""
         tol = self.newton_tol
         y = y_predict.copy()
-        d = np.zeros_like(y)
+        d = np.zeros(y.size)
         dy_norm_old = None
         converged = False
         k = 0
         for k in range(NEWTON_MAXITER):
-            if not np.all(np.isfinite(y)):
+            if not all_finite(y):
                 break
             if k == 0 and f_predict is not None:
                 f = f_predict
@@ -441,7 +445,7 @@ class BDF(_Adaptive):
         stale_failed = False
         proactive = self._fresh_left > 0
         while True:
-            y_predict = D[:order + 1].sum(axis=0)
+            y_predict = np.add.reduce(D[:order + 1], axis=0)  # (D[:order + 1].sum(axis=0) without its wrapper)
             psi = _GAMMA[1:order + 1] @ D[1:order + 1] / _ALPHA[order]
             c = h / _ALPHA[order]
             if proactive and not current_jac:  # a kept Jacobian failed lately: form one now

@@ -114,11 +114,11 @@ def run_blocks(work: Callable[[int, int], None], n: int, threads: int) -> None:
 
 
 @functools.lru_cache(maxsize=8)
-def _eye(n: int) -> np.ndarray:
-    """The identity of order n, made once (read only)."""
-    eye = np.eye(n)
-    eye.setflags(write=False)
-    return eye
+def _diagonal(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """The index arrays of the diagonal of an n × n matrix, made once (read only)."""
+    i = np.arange(n)
+    i.setflags(write=False)
+    return i, i
 
 
 @njit(cache=True, nogil=True, fastmath=False)
@@ -143,13 +143,6 @@ def _csr_times_blocks(indptr, indices, data, H, out, lo, hi):  # pragma: no cove
 
 class LinearSolveError(RuntimeError):
     """The iterative solve did not reach its tolerance within :data:`GMRES_MAX_ITER` iterations."""
-
-
-def _flexible_index(dyn) -> np.ndarray:
-    sl = dyn.model.filament_slices()
-    if not dyn.flexible:
-        return np.zeros(0, dtype=np.int64)
-    return np.concatenate([np.arange(sl[k].start, sl[k].stop) for k in dyn.flexible])
 
 
 class DirectSolver:
@@ -181,13 +174,14 @@ class DirectSolver:
         per row) into a buffer kept between calls, and held as the transposed view, which is the
         column-major layout LAPACK factors without a copy."""
         self.n_jacobian += 1
-        self._idx = _flexible_index(dyn)
+        self._idx = dyn.flexible_index
         self._all_flexible = len(self._idx) == dyn.model.n_beads
         self._threads = _threads_of(dyn)
         self._HK = None
         if dyn.flexible:
             H = np.ascontiguousarray(dyn.flexible_mobility(pos), dtype=np.float64)
-            data, indices, indptr = bonded_hessian_csr(np.asarray(pos, dtype=np.float64)[self._idx], dyn.model.beads,
+            pos = np.asarray(pos, dtype=np.float64)
+            data, indices, indptr = bonded_hessian_csr(pos if self._all_flexible else pos[self._idx], dyn.model.beads,
                                                        dyn.k_bond, dyn.kappa, dyn.bending_form)
             if self._KH is None or self._KH.shape != H.shape:
                 self._KH = np.empty(H.shape)
@@ -207,7 +201,7 @@ class DirectSolver:
         if self._HK is None:
             return
         HK, g = self._HK, self.g
-        eye = _eye(HK.shape[-1])
+        diag = _diagonal(HK.shape[-1])
         # M_k = I + g H_kk K_k, LAPACK getrf per block, as scipy.linalg.lu_factor calls it, without its
         # batch wrapper (the same factors; 1.2-2.2x less time for 1-100 blocks of 93 x 93); column-major,
         # as getrs reads them
@@ -217,7 +211,7 @@ class DirectSolver:
         def factor(lo: int, hi: int) -> None:
             for k in range(lo, hi):
                 M = HK[k] * g  # column-major, as HK[k] is
-                M += eye
+                M[diag] += 1.0  # + I (3x faster than M += eye on a column-major M)
                 lu[k], piv[k] = _getrf(M, overwrite_a=1)[:2]
 
         run_blocks(factor, len(HK), self._threads)
@@ -330,7 +324,7 @@ class KrylovSolver:
         if getattr(self, "_dyn", dyn) is not dyn:  # another system: nothing of the old preconditioner applies
             self._drop_preconditioner()
         self._dyn = dyn
-        self._idx = _flexible_index(dyn)
+        self._idx = dyn.flexible_index
         self._pos = np.array(pos, dtype=np.float64, copy=True)
         if not dyn.flexible:
             self._drop_preconditioner()

@@ -129,12 +129,16 @@ class SedimentationSimulation:
         pos = self.positions
         run = self.config.run
         oseen = " (the paper's Oseen mobility is indefinite; use mobility = \"rpy\")" if self.dynamics.mobility == "oseen" else ""
-        if not np.all(np.isfinite(pos)):
+        strain = kernels.bond_strains(pos, self.model.beads)
+        # (every bead is on a bond, so a NaN or infinite position makes the largest strain NaN or inf:
+        # the fast test passes only for a finite state; the slow path below says what is wrong)
+        if strain.max() <= run.max_bond_strain:
+            pass
+        elif not np.all(np.isfinite(pos)):
             bad = int(self.model.filament_index[np.where(~np.isfinite(pos).all(axis=1))[0][0]])
             raise BlowUpError("nan", "positions are NaN or infinite" + oseen, self.time, bad)
-        strain = kernels.bond_strains(pos, self.model.beads)
-        k, i = np.unravel_index(np.argmax(strain), strain.shape)
-        if strain[k, i] > run.max_bond_strain:
+        else:
+            k, i = np.unravel_index(np.argmax(strain), strain.shape)
             raise BlowUpError(
                 "bond_strain",
                 f"bond {i}–{i + 1} strained by {strain[k, i]:.3g} > run.max_bond_strain = {run.max_bond_strain:g}" + oseen,

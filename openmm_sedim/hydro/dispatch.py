@@ -64,12 +64,13 @@ vector for the same z.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+import functools
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
 from openmm_sedim.hydro import tensors as _dense
-from openmm_sedim.units import BEAD_RADIUS, GAMMA0
+from openmm_sedim.units import BEAD_RADIUS, GAMMA0, VISCOSITY
 from openmm_sedim.hydro.fmm import FMM_EPS, oseen_apply_fmm, rpy_apply_fmm
 from openmm_sedim.hydro import numba_kernels as nk
 
@@ -155,3 +156,36 @@ def mobility_apply(
     if method == "numba":
         return nk.oseen_apply(pos, forces, gamma0=g, b=b, parallel=parallel, threads=threads)
     return oseen_apply_fmm(pos, forces, gamma0=g, b=b, eps=eps)
+
+
+def mobility_product(
+    n: int,
+    kind: Mobility = "rpy",
+    method: MobilityMethod = "auto",
+    eps: float = FMM_EPS,
+    radius: float = BEAD_RADIUS,
+    threads: int = 1,
+) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """:func:`mobility_apply` for a fixed system of ``n`` beads, its choices made once.
+
+    Returns ``product(pos, forces)``.  For the numba paths (the default from
+    :data:`AUTO_NUMBA_MIN_BEADS` beads) it calls the kernels directly, without
+    :func:`mobility_apply`'s per-call checks and choices (the same bits, ~7 µs less a call: a
+    velocity of a 31-bead filament costs ~24 µs in all), so the caller must pass float64 arrays of
+    shape (n, 3) with finite entries, as :class:`~openmm_sedim.engine.dynamics.Dynamics` does; the
+    other paths call :func:`mobility_apply` as it is.  The arguments are checked here, with the
+    errors of :func:`mobility_apply`.
+    """
+    if kind not in _dense.MOBILITIES:
+        raise ValueError(f"hydrodynamics.mobility: unknown mobility {kind!r}; allowed: {', '.join(_dense.MOBILITIES)}")
+    if method not in METHODS:
+        raise ValueError(f"method: unknown mobility method {method!r}; allowed: {', '.join(METHODS)}")
+    numba = method == "numba" or (method == "auto" and n >= AUTO_NUMBA_MIN_BEADS)
+    if kind == "free" or not (numba and nk.HAVE_NUMBA):
+        return functools.partial(mobility_apply, kind=kind, method=method, eps=eps, radius=radius, threads=threads)
+    parallel = threads != 1 and n >= PARALLEL_MIN_BEADS
+    if kind == "rpy":
+        a = nk._check_positive(radius, "radius")
+        return functools.partial(nk.rpy_product, a=a, eta=VISCOSITY, parallel=parallel, threads=threads)
+    g, b = _dense.oseen_parameters(radius)
+    return functools.partial(nk.oseen_product, gamma0=float(g), b=float(b), parallel=parallel, threads=threads)

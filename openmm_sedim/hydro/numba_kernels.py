@@ -386,6 +386,14 @@ def rpy_apply(
     if not HAVE_NUMBA:
         _fallback_warning()
         return (_dense.rpy_tensor(p, a=a, eta=eta) @ f.reshape(-1)).reshape(f.shape)
+    return rpy_product(p, f, a, eta, parallel, threads)
+
+
+def rpy_product(p: np.ndarray, f: np.ndarray, a: float, eta: float, parallel: bool = False,
+                threads: int = 0) -> np.ndarray:
+    """:func:`rpy_apply` without its input checks, for a caller that has made them once: ``p`` and
+    ``f`` float64 arrays of one shape (n, 3), finite, ``a`` and ``eta`` positive floats, numba
+    importable (the same kernels and bits; ~6 µs less a call at 31 beads, a third of the call)."""
     P, Fc = np.ascontiguousarray(p.T), np.ascontiguousarray(f.T)
     if parallel and threads != 1:
         out, _ = _run_parallel(_parallel_kernels()[0], P, Fc, a, eta, threads)
@@ -439,6 +447,13 @@ def oseen_apply(
     if not HAVE_NUMBA:
         _fallback_warning()
         return (_dense.oseen_tensor(p, gamma0=gamma0, b=b) @ f.reshape(-1)).reshape(f.shape)
+    return oseen_product(p, f, gamma0, b, parallel, threads)
+
+
+def oseen_product(p: np.ndarray, f: np.ndarray, gamma0: float, b: float, parallel: bool = False,
+                  threads: int = 0) -> np.ndarray:
+    """:func:`oseen_apply` without its input checks (as :func:`rpy_product`); still raises the
+    ``ValueError`` of coincident beads, which only the kernel can see."""
     P, Fc = np.ascontiguousarray(p.T), np.ascontiguousarray(f.T)
     if parallel and threads != 1:
         out, bad = _run_parallel(_parallel_kernels()[1], P, Fc, gamma0, b, threads)

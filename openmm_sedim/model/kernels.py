@@ -168,7 +168,8 @@ def bond_hessian_blocks(pos: np.ndarray, beads: int, k_bond: float, b: float = 1
 def bond_strains(pos: np.ndarray, beads: int, b: float = 1.0) -> np.ndarray:
     """Bond strains |l − b|/b of every filament, shape (filaments, beads − 1)."""
     x = _as_chains(pos, beads)
-    return np.abs(np.linalg.norm(np.diff(x, axis=1), axis=2) - b) / b
+    d = x[:, 1:] - x[:, :-1]
+    return np.abs(np.sqrt(np.einsum("ijk,ijk->ij", d, d)) - b) / b  # (2x np.linalg.norm's speed: a per-step check)
 
 
 def cross_filament_gap(pos: np.ndarray, beads: int) -> float:
