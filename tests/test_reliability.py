@@ -494,6 +494,23 @@ def test_check_state_names_the_cause_and_the_filament(bad, cause, filament):
     assert info.value.cause == cause and info.value.filament == filament
 
 
+def test_max_bond_strain_is_the_largest_of_bond_strains():
+    """The numba per-step twin equals kernels.bond_strains(...).max() to round-off, and is NaN or inf
+    for a NaN or infinite bead, wherever it sits."""
+    from openmm_sedim.engine.dynamics import max_bond_strain
+    from openmm_sedim.model import kernels
+
+    rng = np.random.default_rng(3)
+    for m, N in ((1, 31), (4, 7), (2, 3)):
+        pos = np.cumsum(rng.standard_normal((m * N, 3)) * 0.6, axis=0)
+        assert max_bond_strain(pos, N) == pytest.approx(kernels.bond_strains(pos, N).max(), rel=1e-15, abs=0)
+        for bead in (0, m * N // 2, m * N - 1):
+            for v, check in ((np.nan, np.isnan), (np.inf, np.isposinf)):
+                bad = pos.copy()
+                bad[bead, 1] = v
+                assert check(max_bond_strain(bad, N)) or (v == np.inf and np.isnan(max_bond_strain(bad, N)))
+
+
 def test_all_finite_is_the_entrywise_test():
     from openmm_sedim.engine.dynamics import all_finite
 

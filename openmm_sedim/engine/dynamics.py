@@ -209,6 +209,26 @@ def _harmonic_csr_data(pos, N, k_bond, where, base, data):  # pragma: no cover -
     return 0
 
 
+@njit(cache=True, nogil=True, fastmath=False)
+def max_bond_strain(pos, beads):  # pragma: no cover - compiled
+    """The largest bond strain |l − b|/b (b = 1) of the chains of ``beads`` beads in ``pos`` (n, 3),
+    NaN when a position is NaN (inf when one is infinite and no NaN arises): the numba twin of
+    ``kernels.bond_strains(pos, beads).max()`` for the per-step state check (0.3 µs against 4 µs for
+    31 beads; equal to round-off, ``tests/test_reliability.py``)."""
+    m = 0.0
+    for f in range(pos.shape[0] // beads):
+        for i in range(f * beads, (f + 1) * beads - 1):
+            dx = pos[i + 1, 0] - pos[i, 0]
+            dy = pos[i + 1, 1] - pos[i, 1]
+            dz = pos[i + 1, 2] - pos[i, 2]
+            s = abs(math.sqrt(dx * dx + dy * dy + dz * dz) - 1.0)
+            if s > m or s != s:
+                m = s
+                if s != s:
+                    return s
+    return m
+
+
 def bonded_hessian_csr(pos: np.ndarray, beads: int, k_bond: float, kappa: float, bending_form: str = "harmonic"):
     """The CSR arrays (data, indices, indptr) of :func:`bonded_hessian_sparse`, without the scipy
     object (~0.1 ms less a call).  The pattern and the constant harmonic bending part are computed

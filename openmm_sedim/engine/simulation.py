@@ -37,7 +37,7 @@ import numpy as np
 
 from openmm_sedim.hydro import tensors as mob
 from openmm_sedim.model import kernels
-from openmm_sedim.engine.dynamics import Dynamics, make_context
+from openmm_sedim.engine.dynamics import Dynamics, make_context, max_bond_strain
 from openmm_sedim.errors import BlowUpError
 from openmm_sedim.engine.integrators import Integrator, make_integrator
 from openmm_sedim.engine.noise import Noise
@@ -129,15 +129,15 @@ class SedimentationSimulation:
         pos = self.positions
         run = self.config.run
         oseen = " (the paper's Oseen mobility is indefinite; use mobility = \"rpy\")" if self.dynamics.mobility == "oseen" else ""
-        strain = kernels.bond_strains(pos, self.model.beads)
         # (every bead is on a bond, so a NaN or infinite position makes the largest strain NaN or inf:
         # the fast test passes only for a finite state; the slow path below says what is wrong)
-        if strain.max() <= run.max_bond_strain:
+        if max_bond_strain(np.asarray(pos, dtype=np.float64), self.model.beads) <= run.max_bond_strain:
             pass
         elif not np.all(np.isfinite(pos)):
             bad = int(self.model.filament_index[np.where(~np.isfinite(pos).all(axis=1))[0][0]])
             raise BlowUpError("nan", "positions are NaN or infinite" + oseen, self.time, bad)
         else:
+            strain = kernels.bond_strains(pos, self.model.beads)
             k, i = np.unravel_index(np.argmax(strain), strain.shape)
             raise BlowUpError(
                 "bond_strain",
