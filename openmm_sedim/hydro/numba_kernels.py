@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import functools
 import math
+import os
 import warnings
 
 import numpy as np
@@ -264,6 +265,16 @@ def _oseen_kernel(P, Fc, gamma0, b, out, scratch):  # pragma: no cover - compile
     return -1
 
 
+#: ``OMP_WAIT_POLICY`` set (unless already in the environment) before numba starts its OpenMP
+#: threads: idle workers then sleep instead of spinning.  Spinning workers take the second core
+#: from everything between two products (the OpenMM force call, the block LUs and solves): 100
+#: filaments × 31 beads on 2 cores ran ~5 % faster with it (``run.threads = 2``, /tmp probe,
+#: 3 × 3 interleaved runs, 0.578 s against 0.607 s).  The products themselves keep their speed
+#: (1.90–1.98× on 2 threads at 3100 beads either way); below
+#: :data:`~openmm_sedim.hydro.dispatch.PARALLEL_MIN_BEADS` the serial kernel runs anyway.
+OMP_WAIT_POLICY = "PASSIVE"
+
+
 @functools.lru_cache(maxsize=None)
 def _parallel_kernels():
     """Threaded twins of the serial kernels, compiled on first request.
@@ -273,7 +284,11 @@ def _parallel_kernels():
     (a zigzag that balances the triangular work), accumulates into its own (3, n)
     buffer with the serial row kernels, and the T buffers are summed in a fixed order.
     The result depends on T only through that order (≤ 1e-15 relative).
+
+    Sets :data:`OMP_WAIT_POLICY` first (only effective before the OpenMP runtime starts, which
+    numba does at its first threaded launch; an ``OMP_WAIT_POLICY`` already set is kept).
     """
+    os.environ.setdefault("OMP_WAIT_POLICY", OMP_WAIT_POLICY)
 
     @njit(cache=True, fastmath=False, parallel=True, error_model="numpy")
     def rpy_rows(P, Fc, a, eta, outs, scratch):  # pragma: no cover - compiled
