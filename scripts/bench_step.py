@@ -11,6 +11,8 @@
   Lanczos square root, same configuration;
 * the Yukawa group left out while every pair of filament bounding boxes is farther apart than its
   cutoff (a pair 60 b apart), with and without the rule;
+* the CLI path against the bare integration: ``run_job`` (frames, checkpoints) against
+  ``run_until`` without reporters, same configuration, the default integrator and ros2;
 * time-to-solution: one filament at B = 1000 from straight to T = 10⁴ with
   ``run_job`` (the code path of ``openmm-sedim run``, outputs included) and the
   default integrator, against explicit Euler at dt = 0.004 timed over a segment
@@ -91,6 +93,30 @@ def chi2z_final(sim):
     return float(mode_amplitudes(sim.positions, sim.model.beads)[0, 2, 2])
 
 
+def cli_vs_bare(T, repeat, **integrator):
+    """(run_job wall) / (bare run_until wall) for one filament, B = 1000, straight -> T, default settings
+    (``integrator``: [integrator] keys to set).
+
+    ``run_job`` is the code path of ``openmm-sedim run``: H5MD + DCD frames at the default report
+    interval, periodic checkpoints and the final one; its ``wall_time`` runs from the first frame to the
+    files closed (not the model build).  The bare run is ``run_until`` of the same configuration with
+    no reporter.  Interleaved, the fastest of ``repeat`` each; returns (ratio, cli wall, bare wall,
+    cli steps, bare steps, frames)."""
+    cfg = config_from_dict({"model": {"field": 1000.0}, "integrator": integrator, "run": {"time": T}})
+    bare, cli = [], []
+    with tempfile.TemporaryDirectory() as d:
+        for k in range(repeat + 1):  # the first pair warms the caches and is not counted
+            sim = SedimentationSimulation(build_model(cfg))
+            t = time.perf_counter()
+            sim.run_until(T)
+            wall = time.perf_counter() - t
+            res = run_job(cfg, os.path.join(d, f"run{k}"), progress=False, plot=False, log=lambda m: None)
+            if k:
+                bare.append(wall)
+                cli.append(res.wall_time)
+    return min(cli) / min(bare), min(cli), min(bare), res.steps, sim.currentStep, res.frames
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument("--quick", action="store_true", help="short smoke run")
@@ -162,6 +188,14 @@ def main():
           f"relative difference {abs(chi_default - chi_ref) / abs(chi_ref):.2e}")
     print(f"explicit Euler dt = 0.004:     {wall_euler:.1f} s wall (extrapolated from t = {seg:g})")
     print(f"speed-up (time-to-solution):   {wall_euler / wall_default:.0f}x")
+
+    reps = 3 if args.quick else 7
+    print(f"\n== CLI path vs bare integration: 1 filament, B = 1000, straight -> T = {T:g}, default settings "
+          f"(the fastest of {reps} interleaved runs each)")
+    for label, integ in ((f"default ({DEFAULT})", {}), ("rosenbrock (ros2)", {"method": "rosenbrock"})):
+        ratio, w_cli, w_bare, s_cli, s_bare, frames = cli_vs_bare(T, reps, **integ)
+        print(f"{label}: run_job (H5MD + DCD, {frames} frames, checkpoints) {w_cli * 1e3:.1f} ms, {s_cli} steps; "
+              f"bare run_until {w_bare * 1e3:.1f} ms, {s_bare} steps; ratio {ratio:.2f} (target <= 1.2)")
 
     t_pair = 2e3 if args.quick else 2e4
     print(f"\n== Yukawa group skipped while the filaments are apart: two filaments 60 b apart, B = 195, t = 0 -> {t_pair:g}")

@@ -111,6 +111,21 @@ def test_h5md_layout(run_dir):
         assert steps[0] == 0 and np.all(np.diff(steps) > 0)
 
 
+def test_h5md_chunks_group_frames_up_to_the_chunk_size(run_dir):
+    """A time series is chunked by many frames for small systems (one chunk write per 88 frames of 31
+    beads, not one per frame) and by one frame from ~2700 beads on."""
+    from openmm_sedim.io.h5md import CHUNK_BYTES, CHUNK_MAX_FRAMES, chunk_frames
+
+    assert chunk_frames((31, 3)) == CHUNK_BYTES // (8 * 93) == 88
+    assert chunk_frames((1, 3)) == CHUNK_MAX_FRAMES and chunk_frames((3100, 3)) == 1
+    out, _, _ = run_dir
+    with h5py.File(os.path.join(out, "trajectory.h5md"), "r") as f:
+        for name, n in (("particles/all/position", N * NF), ("particles/all/velocity", N * NF),
+                        ("observables/com_position", NF), ("observables/com_velocity", NF)):
+            assert f[f"{name}/value"].chunks == (chunk_frames((n, 3)), n, 3)
+        assert chunk_frames((N * NF, 3)) == 151  # 18 beads: 432 B a frame
+
+
 def test_h5md_frame0_velocities_and_com(run_dir):
     """Frame 0 is the initial state; every frame's velocity is H·F at its
     positions (recomputed with the independent reference); COM observables are

@@ -84,6 +84,22 @@ def _create_box(particles: h5py.Group) -> None:
     box.attrs["boundary"] = ["none", "none", "none"]
 
 
+#: Target size of one HDF5 chunk of a time series [bytes]: frames are grouped along time up to it
+#: (HDF5's advice: 10 KiB – 1 MiB).  One chunk per frame, as before, cost a chunk write and an index
+#: update per frame and dataset: the final flush of 334 frames of one 31-bead filament took ~8 ms,
+#: more than the run's 151 integrator steps (``python scripts/bench_step.py``, CLI vs bare).
+CHUNK_BYTES = 64 * 1024
+#: At most this many frames per chunk (a reader of one frame reads its whole chunk).
+CHUNK_MAX_FRAMES = 256
+
+
+def chunk_frames(shape_tail: tuple) -> int:
+    """Frames per chunk of a float64 time series whose frames have the shape ``shape_tail``: as many as
+    fit in :data:`CHUNK_BYTES`, 1 to :data:`CHUNK_MAX_FRAMES` (1 from ~2700 beads on)."""
+    frame = 8 * int(np.prod(shape_tail))
+    return int(min(CHUNK_MAX_FRAMES, max(1, CHUNK_BYTES // max(frame, 1))))
+
+
 def _time_series(group: h5py.Group, name: str, shape_tail: tuple, unit: str, link_from: h5py.Group | None = None):
     g = group.create_group(name)
     if link_from is None:
@@ -94,7 +110,8 @@ def _time_series(group: h5py.Group, name: str, shape_tail: tuple, unit: str, lin
         g["step"] = link_from["step"]
         g["time"] = link_from["time"]
     v = g.create_dataset(
-        "value", shape=(0,) + shape_tail, maxshape=(None,) + shape_tail, dtype=np.float64, chunks=(1,) + shape_tail
+        "value", shape=(0,) + shape_tail, maxshape=(None,) + shape_tail, dtype=np.float64,
+        chunks=(chunk_frames(shape_tail),) + shape_tail,
     )
     set_unit(v, unit)
     return g
