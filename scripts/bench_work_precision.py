@@ -211,6 +211,15 @@ def at_error(points, target):
     return None
 
 
+def wall_floor(points, target):
+    """A lower bound of the wall time at ``target`` error when no run reached it: the wall of the most
+    accurate run (a tighter setting costs more), or None when some run did reach it or none succeeded."""
+    pts = [(e, w) for w, e in points if e is not None and e > 0]
+    if not pts or min(pts)[0] <= target:
+        return None
+    return min(pts)[1]
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[1])
     ap.add_argument("--t-max", type=float, default=2000.0)
@@ -218,6 +227,8 @@ def main():
     ap.add_argument("--fields", type=float, nargs="+", default=[1000.0, 3000.0])
     ap.add_argument("--euler-dt", type=float, nargs="+", default=[0.016, 0.008])
     ap.add_argument("--quick", action="store_true", help="tolerances 1e-2, 1e-4, 1e-6 only; one Euler dt")
+    ap.add_argument("--tols", type=float, nargs="+", default=None,
+                    help="the tolerances (rtol = atol for SciPy) of every method instead of --quick's or the full set")
     ap.add_argument("--straight", action="store_true", help="start straight, without the 1e-4 b kick")
     ap.add_argument("--vode", action="store_true", help="also VODE's BDF (slow in SciPy 1.17.1: see the docstring)")
     ap.add_argument("--no-euler", action="store_true", help="skip explicit Euler (minutes per run at T = 10^4)")
@@ -230,7 +241,9 @@ def main():
     T, iv = args.t_max, args.interval
     if args.straight:
         KICK[0] = 0.0
-    tols = [1e-2, 1e-4, 1e-6] if args.quick else [1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8]
+    tols = args.tols or ([1e-2, 1e-4, 1e-6] if args.quick else [1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8])
+    if any(not (0.0 < t < 1.0) for t in tols):
+        ap.error("--tols must lie in (0, 1)")
     euler = [] if args.no_euler else args.euler_dt[:1] if args.quick else args.euler_dt
     default = default_label()
     import numba
@@ -286,9 +299,16 @@ def main():
                                                       for m, w in at.items()))
         for cand in dict.fromkeys([default, "bdf"]):  # the default, and the package's BDF if it is not the default
             d, who = at[cand], f"{cand} (default)" if cand == default else cand
+            floors = {m: wall_floor([(r["wall_s"], r["max_err"]) for r in rows if r["B"] == B and r["method"] == m], 1e-4)
+                      for m in ("Radau", "BDF")}
             sp = [w for w in (at["Radau"], at["BDF"]) if w]
-            if d and sp:
+            lo = [floors[m] for m in ("Radau", "BDF") if not at[m] and floors[m]]
+            if d and sp and not lo:
                 print(f"{who} vs the faster of Radau/BDF: {min(sp) / d:.1f}x")
+            elif d and (sp or lo):  # one of them only has a lower bound: the ratio is one too
+                names = ", ".join(f"{m} > {floors[m]:.3f} s" for m in ("Radau", "BDF") if not at[m] and floors[m])
+                print(f"{who} vs the faster of Radau/BDF: >= {min(sp + lo) / d:.1f}x "
+                      f"(not reached at the tightest setting: {names}; add tighter --tols for the ratio)")
             for m in ("LSODA", "VODE"):
                 if d and at[m]:
                     print(f"{who} vs {m} (ODEPACK, jac = -H K): {at[m] / d:.1f}x")
