@@ -109,7 +109,7 @@ class RunParams:
     time: float = _p(3000.0, "simulated time [γ₀b³/κ]", 0.0, 1e9, lo_open=True)
     report_interval: float = _p(30.0, "time between output frames [γ₀b³/κ]", 0.0, 1e9, lo_open=True)
     platform: Platform = _p("Reference", "OpenMM platform for the forces (Reference is double precision)", choices=get_args(Platform))
-    threads: int = _p(1, "CPU threads of the OpenMM CPU platform, of the matrix-free mobility product and of the block LUs of many filaments (0 = their defaults: all cores)", 0, 1024)
+    threads: int = _p(1, "CPU threads of the OpenMM CPU platform, of the matrix-free mobility product and of the block LUs of many filaments (0 = their defaults: all cores); a threaded product (from 1000 beads) sets OMP_WAIT_POLICY=PASSIVE unless it is set, so that idle numba workers sleep", 0, 1024)
     checkpoint_interval: int = _p(1000, "steps between checkpoints (0 = none)", 0, 10**9)
     max_bond_strain: float = _p(0.5, "stop the run when a bond strain |l−b|/b exceeds this", 0.0, 1e3, lo_open=True)
     min_distance: float = _p(0.5, "stop the run when beads of different filaments come closer than this [b]", 0.0, 1e3)
