@@ -481,3 +481,34 @@ def test_mobility_product_refuses_unknown_choices():
         dispatch.mobility_product(31, "rpy", "gpu")
     with pytest.raises(ValueError, match="radius: must be a positive"):
         dispatch.mobility_product(31, "rpy", radius=-1.0)
+
+
+def test_threads_zero_means_every_usable_core():
+    """One reading of run.threads = 0 for the numba products, the block solver and the sweep's workers."""
+    from openmm_sedim.app.sweep import cpu_count
+    from openmm_sedim.engine.linsolve import _threads_of
+
+    n = nk.usable_cpus()
+    assert nk.resolve_threads(0) == n == cpu_count() and nk.resolve_threads(3) == 3
+    assert nk._threads(0) == min(n, nk._numba.config.NUMBA_NUM_THREADS) and nk._threads(1) == 1
+    assert _threads_of(type("D", (), {"threads": 0})()) == n and _threads_of(object()) == 1
+
+
+@pytest.mark.parametrize("preset", [None, "ACTIVE"])
+def test_threaded_product_lets_idle_workers_sleep(preset):
+    """A threaded product sets OMP_WAIT_POLICY=PASSIVE before numba starts its OpenMP workers, unless
+    the environment already has one (fresh interpreters: the variable is read once, at start-up)."""
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+    if preset:
+        env["OMP_WAIT_POLICY"] = preset
+    code = ("import os, numpy as np; from openmm_sedim.hydro import numba_kernels as nk; "
+            "p = np.random.default_rng(0).random((1200, 3)) * 40; "
+            "assert os.environ.get('OMP_WAIT_POLICY') == %r; "
+            "nk.rpy_apply(p, np.ones_like(p), parallel=True, threads=2); print(os.environ['OMP_WAIT_POLICY'])" % preset)
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == (preset or nk.OMP_WAIT_POLICY)

@@ -85,11 +85,10 @@ def worker_env(threads: int = 1) -> dict:
 
 
 def cpu_count() -> int:
-    """Cores this process may use (its affinity mask where the OS has one)."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - macOS, Windows
-        return os.cpu_count() or 1
+    """Cores this process may use (:func:`openmm_sedim.hydro.numba_kernels.usable_cpus`)."""
+    from openmm_sedim.hydro.numba_kernels import usable_cpus
+
+    return usable_cpus()
 
 
 @contextlib.contextmanager

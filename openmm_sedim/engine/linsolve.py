@@ -46,7 +46,7 @@ import scipy.linalg as sla
 
 from openmm_sedim.engine.dynamics import LONG_FILAMENT_BEADS, bonded_hessian_csr, bonded_hessian_sparse
 from openmm_sedim.hydro import tensors as mob
-from openmm_sedim.hydro.numba_kernels import njit
+from openmm_sedim.hydro.numba_kernels import njit, resolve_threads
 
 if TYPE_CHECKING:
     from openmm_sedim.config.params import MobilityMethod
@@ -93,9 +93,8 @@ def _pool(workers: int) -> ThreadPoolExecutor:
 
 
 def _threads_of(dyn) -> int:
-    """Threads of ``dyn``'s mobility product (``run.threads``; 0: every CPU)."""
-    threads = int(getattr(dyn, "threads", 1))
-    return threads if threads > 0 else (os.cpu_count() or 1)
+    """Threads of ``dyn``'s block work (``run.threads`` read by :func:`~openmm_sedim.hydro.numba_kernels.resolve_threads`)."""
+    return resolve_threads(getattr(dyn, "threads", 1))
 
 
 def run_blocks(work: Callable[[int, int], None], n: int, threads: int) -> None:

@@ -339,10 +339,26 @@ def _parallel_kernels():
     return rpy_rows, oseen_rows
 
 
+def usable_cpus() -> int:
+    """Cores this process may use (its affinity mask where the OS has one, else ``os.cpu_count()``)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - macOS, Windows
+        return os.cpu_count() or 1
+
+
+def resolve_threads(threads: int) -> int:
+    """The thread count that ``run.threads`` (or a ``threads`` argument) stands for: itself when
+    positive, every usable core (:func:`usable_cpus`) for 0 — the one reading of 0 for the numba
+    products here and the block solver's thread pool (:mod:`openmm_sedim.engine.linsolve`)."""
+    threads = int(threads)
+    return threads if threads > 0 else usable_cpus()
+
+
 def _threads(threads: int) -> int:
-    """Numba threads for a product: ``threads`` (0: numba's default), at most numba's maximum."""
+    """Numba threads for a product: :func:`resolve_threads`, at most numba's maximum (``NUMBA_NUM_THREADS``)."""
     top = _numba.config.NUMBA_NUM_THREADS  # type: ignore[attr-defined]  # set by numba at import
-    return top if threads <= 0 else min(int(threads), top)
+    return min(resolve_threads(threads), top)
 
 
 def _run_parallel(kernel, P, Fc, c1, c2, threads: int):
