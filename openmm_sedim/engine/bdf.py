@@ -335,7 +335,7 @@ class BDF(_Adaptive):
             return False
         ref = self._y_out if self._tau < 0.0 else D[0]
         assert ref is not None
-        return pos.size == ref.size and bool(np.equal(pos.reshape(-1), ref).all())  # (np.array_equal, lean)
+        return pos.size == ref.size and bool(np.equal(pos.reshape(-1), ref).all())  # (np.array_equal's test, unwrapped)
 
     def _start(self, dyn, solver, pos: np.ndarray) -> None:
         """New history at ``pos``: order 1, step ``dt``, Jacobian at ``pos``."""

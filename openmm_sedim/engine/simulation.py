@@ -131,12 +131,10 @@ class SedimentationSimulation:
         oseen = " (the paper's Oseen mobility is indefinite; use mobility = \"rpy\")" if self.dynamics.mobility == "oseen" else ""
         # (every bead is on a bond, so a NaN or infinite position makes the largest strain NaN or inf:
         # the fast test passes only for a finite state; the slow path below says what is wrong)
-        if max_bond_strain(np.asarray(pos, dtype=np.float64), self.model.beads) <= run.max_bond_strain:
-            pass
-        elif not np.all(np.isfinite(pos)):
-            bad = int(self.model.filament_index[np.where(~np.isfinite(pos).all(axis=1))[0][0]])
-            raise BlowUpError("nan", "positions are NaN or infinite" + oseen, self.time, bad)
-        else:
+        if not max_bond_strain(np.asarray(pos, dtype=np.float64), self.model.beads) <= run.max_bond_strain:
+            if not np.all(np.isfinite(pos)):
+                bad = int(self.model.filament_index[np.where(~np.isfinite(pos).all(axis=1))[0][0]])
+                raise BlowUpError("nan", "positions are NaN or infinite" + oseen, self.time, bad)
             strain = kernels.bond_strains(pos, self.model.beads)
             k, i = np.unravel_index(np.argmax(strain), strain.shape)
             raise BlowUpError(

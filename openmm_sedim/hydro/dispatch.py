@@ -100,6 +100,22 @@ PARALLEL_MIN_BEADS = 1000
 # --------------------------------------------------------------------------- #
 # dispatcher
 # --------------------------------------------------------------------------- #
+def _check_choice(kind: str, method: str) -> None:
+    if kind not in _dense.MOBILITIES:
+        raise ValueError(f"hydrodynamics.mobility: unknown mobility {kind!r}; allowed: {', '.join(_dense.MOBILITIES)}")
+    if method not in METHODS:
+        raise ValueError(f"method: unknown mobility method {method!r}; allowed: {', '.join(METHODS)}")
+
+
+def _resolve(n: int, method: str, threads: int) -> tuple[str, bool]:
+    """The method that ``method`` stands for at ``n`` beads ("auto": numba from
+    :data:`AUTO_NUMBA_MIN_BEADS` beads when importable, else dense), and whether the threaded
+    numba kernel runs (``threads`` ≠ 1 from :data:`PARALLEL_MIN_BEADS` beads)."""
+    if method == "auto":
+        method = "numba" if (nk.HAVE_NUMBA and n >= AUTO_NUMBA_MIN_BEADS) else "dense"
+    return method, threads != 1 and n >= PARALLEL_MIN_BEADS
+
+
 def mobility_apply(
     pos: np.ndarray,
     forces: np.ndarray,
@@ -134,26 +150,24 @@ def mobility_apply(
     numpy.ndarray, shape (n, 3)
         Bead velocities [κ/(γ₀b²)].
     """
-    if kind not in _dense.MOBILITIES:
-        raise ValueError(f"hydrodynamics.mobility: unknown mobility {kind!r}; allowed: {', '.join(_dense.MOBILITIES)}")
-    if method not in METHODS:
-        raise ValueError(f"method: unknown mobility method {method!r}; allowed: {', '.join(METHODS)}")
+    _check_choice(kind, method)
     if kind == "free":
         p, f = nk._check_pair(pos, forces)
         return f / GAMMA0
-    if method == "auto":
-        n = len(np.asarray(pos))
-        method = "numba" if (nk.HAVE_NUMBA and n >= AUTO_NUMBA_MIN_BEADS) else "dense"
-    if method == "dense":
+    try:
+        n = len(pos)
+    except TypeError:  # not a sequence: the input checks below say so
+        n = 0
+    path, parallel = _resolve(n, method, threads)
+    if path == "dense":
         p, f = nk._check_pair(pos, forces)
         return _dense.apply_mobility(p, f, kind, radius)
-    parallel = threads != 1 and len(np.asarray(pos)) >= PARALLEL_MIN_BEADS
     if kind == "rpy":
-        if method == "numba":
+        if path == "numba":
             return nk.rpy_apply(pos, forces, a=radius, parallel=parallel, threads=threads)
         return rpy_apply_fmm(pos, forces, a=radius, eps=eps)
     g, b = _dense.oseen_parameters(radius)
-    if method == "numba":
+    if path == "numba":
         return nk.oseen_apply(pos, forces, gamma0=g, b=b, parallel=parallel, threads=threads)
     return oseen_apply_fmm(pos, forces, gamma0=g, b=b, eps=eps)
 
@@ -176,14 +190,10 @@ def mobility_product(
     other paths call :func:`mobility_apply` as it is.  The arguments are checked here, with the
     errors of :func:`mobility_apply`.
     """
-    if kind not in _dense.MOBILITIES:
-        raise ValueError(f"hydrodynamics.mobility: unknown mobility {kind!r}; allowed: {', '.join(_dense.MOBILITIES)}")
-    if method not in METHODS:
-        raise ValueError(f"method: unknown mobility method {method!r}; allowed: {', '.join(METHODS)}")
-    numba = method == "numba" or (method == "auto" and n >= AUTO_NUMBA_MIN_BEADS)
-    if kind == "free" or not (numba and nk.HAVE_NUMBA):
+    _check_choice(kind, method)
+    resolved, parallel = _resolve(n, method, threads)
+    if kind == "free" or resolved != "numba" or not nk.HAVE_NUMBA:
         return functools.partial(mobility_apply, kind=kind, method=method, eps=eps, radius=radius, threads=threads)
-    parallel = threads != 1 and n >= PARALLEL_MIN_BEADS
     if kind == "rpy":
         a = nk._check_positive(radius, "radius")
         return functools.partial(nk.rpy_product, a=a, eta=VISCOSITY, parallel=parallel, threads=threads)
