@@ -280,3 +280,69 @@ def test_reporters_buffer_frames_until_flush_or_checkpoint(simulation_factory, t
     with open_h5md(quick.writer.path) as f:
         assert committed_frames(f) == 1
     quick.close()
+
+
+def test_dcd_records_are_the_bytes_of_openmm_dcdfile(tmp_path):
+    """``io.dcd.dcd_records`` (the frames DCDTimeReporter writes in one batch) gives, byte for byte, the
+    frame records of OpenMM's own ``app.DCDFile.writeModel`` (positions in b = nm, no unit cell)."""
+    import openmm.unit as u
+    from openmm_sedim.io.dcd import dcd_layout, dcd_records
+
+    top = app.Topology()
+    chain = top.addChain()
+    for _ in range(7):
+        top.addAtom("C", app.element.carbon, top.addResidue("BEA", chain))
+    P = np.random.default_rng(3).normal(scale=40.0, size=(4, 7, 3))
+    path = tmp_path / "stock.dcd"
+    with open(path, "w+b") as fh:
+        dcd = app.DCDFile(fh, top, 1.0 * u.picoseconds)
+        for p in P:
+            dcd.writeModel(p * u.nanometers)
+        fh.flush()
+        header = dcd_layout(fh)[0]
+        fh.seek(header)
+        stock = fh.read()
+    assert len(stock) == 4 * 3 * (4 * 7 + 8)
+    assert dcd_records(P) == stock
+    assert dcd_records(P[:1]) == stock[:len(stock) // 4]
+    with pytest.raises(ValueError, match="positions: must have shape"):
+        dcd_records(P[0])
+
+
+class _Frame:
+    """Time-triggered reporter that keeps (time, positions, velocities, com positions, com velocities)."""
+
+    def __init__(self, interval):
+        self.time_interval = interval
+        self.frames = []
+
+    def report(self, simulation, state):
+        self.frames.append((simulation.time, simulation.positions, simulation.velocities(),
+                            simulation.com_positions(), simulation.com_velocities()))
+
+
+def test_reporters_due_together_share_one_interpolated_frame(simulation_factory):
+    """Two reporters every 0.5 and one every 0.3 on a BDF run of two filaments: the two read the same
+    interpolated positions and one H·F evaluation per report time (the force evaluations are the
+    integrator's plus one per distinct frame time), each velocity is H·F at its frame's positions bit for
+    bit, the centres of mass are NumPy's ``mean`` over each filament's beads bit for bit, and the state
+    after the frames is the step's (the frame at 6.0 is the last step's end, not an interpolation)."""
+    sim = simulation_factory(model=dict(beads=N, filaments=NF, field=1000.0), initial=dict(separation=4.0))
+    assert sim.integrator.name == "bdf" and sim.dense_output
+    a, b, c = _Frame(0.5), _Frame(0.5), _Frame(0.3)
+    sim.reporters += [a, b, c]
+    sim.run_until(0.1)  # a few steps before the frames are counted
+    evals, rhs = sim.dynamics.n_force_evals, sim.integrator.n_rhs
+    sim.run_until(6.0)
+    times = {round(t, 9) for t, *_ in a.frames + c.frames}
+    assert len(a.frames) == 12 and len(c.frames) == 20 and len(times) == 28  # 1.5, 3.0, 4.5 and 6.0 are shared
+    assert sim.dynamics.n_force_evals - evals == sim.integrator.n_rhs - rhs + len(times)
+    for fa, fb in zip(a.frames, b.frames):
+        assert fa[0] == fb[0] and fa[1] is fb[1] and fa[2] is fb[2]
+    dyn = sim.dynamics
+    for t, pos, vel, cpos, cvel in a.frames + c.frames:
+        np.testing.assert_array_equal(vel, dyn.velocity(pos))
+        np.testing.assert_array_equal(cpos, pos.reshape(NF, N, 3).mean(axis=1))
+        np.testing.assert_array_equal(cvel, vel.reshape(NF, N, 3).mean(axis=1))
+    assert sim.time == 6.0 and not any(sim.positions is f[1] for f in a.frames + c.frames if f[0] < 6.0)
+    np.testing.assert_array_equal(sim.velocities(), dyn.velocity(sim.positions))

@@ -98,6 +98,9 @@ class SedimentationSimulation:
         self._next_step_report: dict = {}
         self._next_time_report: dict = {}
         self._velocity_cache: tuple[tuple[int, float], np.ndarray] | None = None
+        #: The dense-output frame of the step just taken: ((step, t_r), positions, velocity cache), shared by
+        #: the time-triggered reporters due at the same t_r (one interpolation and one H·F for all of them).
+        self._frame: tuple[tuple[int, float], np.ndarray, Any] | None = None
         self.checkpointer: Any = None  # object with after_step(simulation), e.g. checkpoint.Checkpointer
         self.stop_requested = None  # set to a signal name to stop after the current step
         self.last_good: dict[str, Any] | None = None  # capture_state() before the step in progress
@@ -163,6 +166,7 @@ class SedimentationSimulation:
         """Change the field strength B in the live context (the only mutable physics)."""
         self.dynamics.set_field(B)
         self._velocity_cache = None
+        self._frame = None
 
     def velocities(self) -> np.ndarray:
         """Deterministic bead velocities H·F at the current positions, (n, 3) float64."""
@@ -178,11 +182,17 @@ class SedimentationSimulation:
 
     def com_positions(self) -> np.ndarray:
         """Centre of mass (bead centroid) of every filament, (n_filaments, 3)."""
-        return self.positions.reshape(self.model.n_filaments, self.model.beads, 3).mean(axis=1)
+        return self._centroids(self.positions)
 
     def com_velocities(self) -> np.ndarray:
         """Centre-of-mass velocity of every filament from H·F, (n_filaments, 3)."""
-        return self.velocities().reshape(self.model.n_filaments, self.model.beads, 3).mean(axis=1)
+        return self._centroids(self.velocities())
+
+    def _centroids(self, x: np.ndarray) -> np.ndarray:
+        """Mean over each filament's beads of ``x`` (n, 3): ``.mean(axis=1)`` of the (filaments, beads, 3)
+        view as NumPy computes it (``np.add.reduce``, then the division by the count), without its wrapper."""
+        m = self.model
+        return np.add.reduce(x.reshape(m.n_filaments, m.beads, 3), axis=1) / m.beads
 
     def _sync_context(self) -> None:
         self.context.setPositions(self.positions)
@@ -244,6 +254,7 @@ class SedimentationSimulation:
         self.time += h
         self.currentStep += 1
         self._velocity_cache = None
+        self._frame = None
         self.check_state()
 
     def _guarded_step(self, dt_limit: float) -> None:
@@ -330,6 +341,7 @@ class SedimentationSimulation:
         if float(state.get("field", self.dynamics.B)) != self.dynamics.B:
             self.set_field(float(state["field"]))
         self._velocity_cache = None
+        self._frame = None
         self._next_time_report = {}
         self._next_step_report = {}
         nt, ns = state.get("next_time_report", {}), state.get("next_step_report", {})
@@ -366,17 +378,22 @@ class SedimentationSimulation:
 
     def _report_interpolated(self, r, t_r: float) -> None:
         """Call a time-triggered reporter at t_r inside the step just taken, with the
-        integrator's dense output there; the state of the step is restored afterwards."""
-        pos, t = self.positions, self.time
-        theta = 1.0 - (t - t_r) / self.integrator.last_dt
+        integrator's dense output there; the state of the step is restored afterwards.
+        Reporters due at the same t_r share the interpolated positions and their H·F
+        (:attr:`_frame`, dropped at the next step)."""
+        pos, t, cache = self.positions, self.time, self._velocity_cache
+        key = (self.currentStep, t_r)
+        if self._frame is None or self._frame[0] != key:
+            theta = 1.0 - (t - t_r) / self.integrator.last_dt
+            self._frame = (key, self.integrator.interpolate(self.dynamics, theta), None)
         try:
-            self.positions = self.integrator.interpolate(self.dynamics, theta)
+            self.positions = self._frame[1]
             self.time = t_r
-            self._velocity_cache = None
+            self._velocity_cache = self._frame[2]
             r.report(self, None)
         finally:
-            self.positions, self.time = pos, t
-            self._velocity_cache = None
+            self._frame = (key, self._frame[1], self._velocity_cache)
+            self.positions, self.time, self._velocity_cache = pos, t, cache
 
     def step(self, steps: int) -> None:
         """Take ``steps`` integrator steps (of adaptive length for Rosenbrock)."""

@@ -52,6 +52,21 @@ def dcd_layout(fh):
     return 112 + comments, count, atoms
 
 
+def dcd_records(positions) -> bytes:
+    """The DCD frame records of ``positions`` (frames, atoms, 3) in b, as OpenMM's ``DCDFile`` writes them
+    without a unit cell: per frame the x, y and z blocks, each float32 Å (10 × b) between two int32 record
+    markers (4 × atoms).  Bytes of shape (frames, 3, atoms + 2) × 4."""
+    pos = np.asarray(positions, dtype=np.float64)
+    if pos.ndim != 3 or pos.shape[2] != 3:
+        raise ValueError(f"positions: must have shape (frames, atoms, 3), got {pos.shape}")
+    frames, atoms = pos.shape[:2]
+    out = np.empty((frames, 3, atoms + 2), dtype="<f4")
+    out[:, :, 1:-1] = (10.0 * pos).transpose(0, 2, 1)  # Å, rounded to float32 as astype("<f4") rounds
+    marks = out.view("<i4")
+    marks[:, :, 0] = marks[:, :, -1] = 4 * atoms
+    return out.tobytes()
+
+
 @dataclass(frozen=True)
 class DCDHeader:
     """What a DCD header says about its frames.

@@ -20,7 +20,8 @@ import numpy as np
 import openmm.app as app
 import openmm.unit as u
 
-from openmm_sedim.io.dcd import dcd_layout, frame_title
+from openmm_sedim.engine.dynamics import all_finite
+from openmm_sedim.io.dcd import dcd_layout, dcd_records, frame_title
 from openmm_sedim.io.h5md import H5MDWriter
 
 
@@ -150,11 +151,10 @@ class DCDTimeReporter(_Buffered):
         self._out.flush()
 
     def report(self, simulation, state) -> None:
-        pos = np.asarray(simulation.positions, dtype=np.float64)
-        if not np.all(np.isfinite(pos)):
+        pos = np.array(simulation.positions, dtype=np.float64, copy=True)
+        if not all_finite(pos):
             raise ValueError("DCDTimeReporter: positions are NaN or infinite")
-        mark = struct.pack("<i", 4 * self._natoms)
-        self._add(b"".join(mark + (10.0 * pos[:, i]).astype("<f4").tobytes() + mark for i in range(3)))  # Å
+        self._add(pos)  # converted to the DCD record when written (dcd_records)
 
     @property
     def n_frames(self) -> int:
@@ -162,7 +162,7 @@ class DCDTimeReporter(_Buffered):
 
     def _write(self, frames) -> None:
         self._out.seek(self._header + self._written * self._frame_bytes)
-        self._out.write(b"".join(frames))  # the frames, and only then the header count
+        self._out.write(dcd_records(np.stack(frames)))  # the frames, and only then the header count
         self._out.flush()
         self._written += len(frames)
         self._write_count()
