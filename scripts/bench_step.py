@@ -14,8 +14,8 @@
 * the CLI path against the bare integration: ``run_job`` (frames, checkpoints) against
   ``run_until`` without reporters, same configuration, the default integrator and ros2;
 * time-to-solution: one filament at B = 1000 from straight to T = 10⁴ with
-  ``run_job`` (the code path of ``openmm-sedim run``, outputs included) and the
-  default integrator, against explicit Euler at dt = 0.004 timed over a segment
+  ``run_job`` (the code path of ``openmm-sedim run``, outputs included; the fastest
+  of 5) and the default integrator, against explicit Euler at dt = 0.004 timed over a segment
   and extrapolated to T; χ₂,z(T) is compared with a tight-tolerance reference.
 
 BLAS and OpenMM threads are pinned to 1 before anything is imported.
@@ -32,6 +32,7 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OPENMM
 import argparse  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
+import timeit  # noqa: E402
 
 import numpy as np  # noqa: E402
 
@@ -101,7 +102,8 @@ def cli_vs_bare(T, repeat, **integrator):
     interval, periodic checkpoints and the final one; its ``wall_time`` runs from the first frame to the
     files closed (not the model build).  The bare run is ``run_until`` of the same configuration with
     no reporter.  Interleaved, the fastest of ``repeat`` each; returns (ratio, cli wall, bare wall,
-    cli steps, bare steps, frames)."""
+    cli steps, bare steps, frames, velocity), ``velocity`` the fastest of 7 × 300 calls of
+    ``Dynamics.velocity`` at the final state: each H5MD frame evaluates one H·F at its time."""
     cfg = config_from_dict({"model": {"field": 1000.0}, "integrator": integrator, "run": {"time": T}})
     bare, cli = [], []
     with tempfile.TemporaryDirectory() as d:
@@ -114,7 +116,9 @@ def cli_vs_bare(T, repeat, **integrator):
             if k:
                 bare.append(wall)
                 cli.append(res.wall_time)
-    return min(cli) / min(bare), min(cli), min(bare), res.steps, sim.currentStep, res.frames
+    dyn, pos = sim.dynamics, sim.positions
+    t_v = min(timeit.repeat(lambda: dyn.velocity(pos), number=300, repeat=7)) / 300
+    return min(cli) / min(bare), min(cli), min(bare), res.steps, sim.currentStep, res.frames, t_v
 
 
 def main():
@@ -164,15 +168,20 @@ def main():
         print(f"{nf * 31:5d} beads: cholesky {wall['cholesky'] * 1e3:8.1f} ms, lanczos {wall['lanczos'] * 1e3:8.1f} ms, "
               f"ratio {wall['cholesky'] / wall['lanczos']:.1f}")
 
-    print(f"\n== time-to-solution: 1 filament, B = 1000, T = {T:g}")
+    tts_reps = 1 if args.quick else 5
+    print(f"\n== time-to-solution: 1 filament, B = 1000, T = {T:g} (run_job from the model build to the files closed; "
+          f"the fastest of {tts_reps} interleaved runs each)")
+    walls: dict = {"default": [], "ros2": []}
     with tempfile.TemporaryDirectory() as d:
-        t = time.perf_counter()
-        res = run_job(make_config(1, T=T), os.path.join(d, "run"), progress=False, plot=False, log=lambda m: None)
-        wall_default = time.perf_counter() - t
-        t = time.perf_counter()
-        ros = run_job(make_config(1, T=T, method="rosenbrock"), os.path.join(d, "ros2"), progress=False, plot=False,
-                      log=lambda m: None)
-        wall_ros = time.perf_counter() - t
+        for k in range(tts_reps):  # interleaved; the fastest of each (a single run_job varies 2x on a shared machine)
+            t = time.perf_counter()
+            res = run_job(make_config(1, T=T), os.path.join(d, f"run{k}"), progress=False, plot=False, log=lambda m: None)
+            walls["default"].append(time.perf_counter() - t)
+            t = time.perf_counter()
+            ros = run_job(make_config(1, T=T, method="rosenbrock"), os.path.join(d, f"ros2_{k}"), progress=False,
+                          plot=False, log=lambda m: None)
+            walls["ros2"].append(time.perf_counter() - t)
+    wall_default, wall_ros = min(walls["default"]), min(walls["ros2"])
     chi_default = chi2z_final(res.simulation)
     ref = SedimentationSimulation(build_model(make_config(1, T=T, tolerance=1e-7)))
     ref.run_until(T)
@@ -181,8 +190,8 @@ def main():
     t = time.perf_counter()
     e.run_until(seg)
     wall_euler = (time.perf_counter() - t) * T / seg
-    print(f"default ({DEFAULT}, run_job): {wall_default:.2f} s wall, {res.steps} steps, chi2z(T) = {chi_default:.8g}")
-    print(f"rosenbrock (ros2, run_job):    {wall_ros:.2f} s wall, {ros.steps} steps, "
+    print(f"default ({DEFAULT}, run_job): {wall_default:.3f} s wall, {res.steps} steps, chi2z(T) = {chi_default:.8g}")
+    print(f"rosenbrock (ros2, run_job):    {wall_ros:.3f} s wall, {ros.steps} steps, "
           f"chi2z(T) = {chi2z_final(ros.simulation):.8g}; default / ros2 wall {wall_default / wall_ros:.2f}")
     print(f"reference (tolerance 1e-7):    {ref.currentStep} steps, chi2z(T) = {chi_ref:.8g}, "
           f"relative difference {abs(chi_default - chi_ref) / abs(chi_ref):.2e}")
@@ -193,9 +202,11 @@ def main():
     print(f"\n== CLI path vs bare integration: 1 filament, B = 1000, straight -> T = {T:g}, default settings "
           f"(the fastest of {reps} interleaved runs each)")
     for label, integ in ((f"default ({DEFAULT})", {}), ("rosenbrock (ros2)", {"method": "rosenbrock"})):
-        ratio, w_cli, w_bare, s_cli, s_bare, frames = cli_vs_bare(T, reps, **integ)
+        ratio, w_cli, w_bare, s_cli, s_bare, frames, t_v = cli_vs_bare(T, reps, **integ)
         print(f"{label}: run_job (H5MD + DCD, {frames} frames, checkpoints) {w_cli * 1e3:.1f} ms, {s_cli} steps; "
-              f"bare run_until {w_bare * 1e3:.1f} ms, {s_bare} steps; ratio {ratio:.2f} (target <= 1.2)")
+              f"bare run_until {w_bare * 1e3:.1f} ms, {s_bare} steps; ratio {ratio:.2f} (target <= 1.2); "
+              f"the frames' H·F alone: {frames} x {t_v * 1e6:.1f} us = {frames * t_v * 1e3:.1f} ms, "
+              f"a floor of {(w_bare + frames * t_v) / w_bare:.2f}")
 
     t_pair = 2e3 if args.quick else 2e4
     print(f"\n== Yukawa group skipped while the filaments are apart: two filaments 60 b apart, B = 195, t = 0 -> {t_pair:g}")
