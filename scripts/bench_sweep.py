@@ -19,7 +19,7 @@ from the sweep: short warm-up points run on the workers (and one in the loop's p
 before the clock starts.  Prints the load average
 before and after: on a shared machine the ratio is depressed by other work.
 
-    python scripts/bench_sweep.py                      # 16 points of ~10 s, ~8 min on 2 idle cores
+    python scripts/bench_sweep.py                      # 16 points of ~10 s (t = 10⁵), ~7 min on 2 idle cores
     python scripts/bench_sweep.py --points 4 --time 2000   # smoke test
 """
 
@@ -49,7 +49,9 @@ from openmm_sedim.io.fileio import provenance, write_text_atomic  # noqa: E402
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--points", type=int, default=16, help="values of B (default 16)")
-    p.add_argument("--time", type=float, default=12000.0, help="simulated time per point (default 12000, ~10 s)")
+    p.add_argument("--time", type=float, default=100000.0,
+                   help="simulated time per point (default 100000: ~10 s a point, as the overhead target is stated for; "
+                        "12000, the earlier default, takes ~1.3 s on the current code)")
     p.add_argument("--workers", type=int, default=None, help="workers of the parallel run (default: one per core)")
     p.add_argument("--out", default="runs/bench_sweep", help="output folder for bench_sweep.json (default runs/bench_sweep)")
     return p
