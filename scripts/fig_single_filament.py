@@ -15,8 +15,8 @@ over a Dask cluster by ``openmm_sedim.app.sweep``: one worker per core, ``--work
 * ``thresholds.png`` — sigma(B), transient max chi_4z(B) and the W indicator with zero crossings;
 * ``helix.png`` — helix radius, pitch, |omega| of the COM path vs B (B > B2*; rotating runs only).
 
-    python scripts/fig_single_filament.py                               # full, ~15-50 min on one core
-    python scripts/fig_single_filament.py --quick                       # 3 B values, short runs, ~3.5 min at load 6
+    python scripts/fig_single_filament.py                               # full, ~1 min on one core (51 s)
+    python scripts/fig_single_filament.py --quick                       # 3 B values, short runs, ~10 s
     python scripts/fig_single_filament.py --thresholds-only             # B1*, B2* roots only, ~1 min
 """
 
