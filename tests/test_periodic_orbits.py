@@ -93,13 +93,9 @@ def test_unstable_orbit_has_a_multiplier_outside_the_unit_circle():
     assert not o.stable
 
 
-def test_continuation_follows_a_fold_of_cycles_and_locates_it():
-    """Subcritical normal form ṙ = r(μ + r² − r⁴): stable cycles r² = (1 + √(1 + 4μ))/2 meet the unstable
-    ones at the fold μ = −1/4 (multiplier e^{T(μ + 3r² − 5r⁴)} = 1 there).  From two stable orbits the
-    continuation passes the fold, locates it within 1e-6 and goes on along the unstable branch, every orbit
-    with T = 2π and its multiplier exp(T(−4μ − 2r²)) within 1e-4."""
-    from openmm_sedim.experiments.periodic_orbits import continue_orbits
-
+def _quintic_problem():
+    """The subcritical normal form ṙ = r(μ + r² − r⁴) as a periodic-orbit problem, and start(μ): its stable
+    cycle r² = (1 + √(1 + 4μ))/2 at μ, converged."""
     P = RelativePeriodicOrbitProblem(lambda x, m: toy_velocity(x, m, quintic=True), 2, tolerance=1e-12,
                                      method="DOP853", fd_step=1e-6)
 
@@ -109,6 +105,18 @@ def test_continuation_follows_a_fold_of_cycles_and_locates_it():
         x = np.array([-s / 2, s / 2])
         T = 2 * math.pi / OMEGA
         return P.solve(P.pack(x, T, OMEGA0 * T + KAPPA * r * r * T / 2, exact_drift(r * r, x)), mu, tol=1e-10)
+
+    return P, start
+
+
+def test_continuation_follows_a_fold_of_cycles_and_locates_it():
+    """Subcritical normal form ṙ = r(μ + r² − r⁴): stable cycles r² = (1 + √(1 + 4μ))/2 meet the unstable
+    ones at the fold μ = −1/4 (multiplier e^{T(μ + 3r² − 5r⁴)} = 1 there).  From two stable orbits the
+    continuation passes the fold, locates it within 1e-6 and goes on along the unstable branch, every orbit
+    with T = 2π and its multiplier exp(T(−4μ − 2r²)) within 1e-4."""
+    from openmm_sedim.experiments.periodic_orbits import continue_orbits
+
+    P, start = _quintic_problem()
 
     br = continue_orbits(P, start(-0.02), start(-0.04), B_max=-0.01, B_min=-1.0, B_scale=0.01, dB_max=0.03,
                          max_steps=80)
@@ -123,6 +131,38 @@ def test_continuation_follows_a_fold_of_cycles_and_locates_it():
         assert o.period == pytest.approx(2 * math.pi, rel=1e-8)
         assert o.multipliers[0].real == pytest.approx(math.exp(2 * math.pi * (-4 * o.B - 2 * r2)), rel=1e-4, abs=1e-6)
     assert br.orbits[0].stable and not br.orbits[-1].stable
+
+
+def test_continuation_retries_a_location_whose_corrector_fails():
+    """The fold of the quintic normal form, with the first corrector on the secant of the location made to
+    fail (as past B = 4856 on the N = 31 Hopf family, where a step of 129 in B crossed |μ| = 1): the
+    continuation drops that orbit, halves the step, locates the fold on the shorter secant within 1e-6 as
+    without the failure, and says so in its log (it raised and lost the family before)."""
+    import dataclasses
+
+    from openmm_sedim.experiments.periodic_orbits import continue_orbits
+
+    P, start = _quintic_problem()
+
+    first, second = start(-0.02), start(-0.04)
+    solve_extended, failed = P.solve_extended, []
+
+    def failing_once(z0, ref, row, rhs, **kw):  # the location's correctors: no monotone rule, a row that is not e_B
+        orbit, res = solve_extended(z0, ref, row, rhs, **kw)
+        if not failed and "monotone" not in kw and np.count_nonzero(row) > 1:
+            failed.append(float(z0[-1]))
+            res = dataclasses.replace(res, converged=False)
+        return orbit, res
+
+    P.solve_extended = failing_once
+    lines: list = []
+    br = continue_orbits(P, first, second, B_max=-0.01, B_min=-1.0, B_scale=0.01, dB_max=0.03, max_steps=80,
+                         log=lines.append)
+    assert len(failed) == 1
+    assert sum("corrector failed while locating the change of stability" in line for line in lines) == 1
+    assert br.end == "B = -0.01"
+    (ev,) = br.events
+    assert ev["kind"] == "fold" and ev["B"] == pytest.approx(-0.25, abs=1e-6)
 
 
 def test_arclength_corrector_keeps_the_phase_conditions_of_the_reference_and_converges_quadratically():

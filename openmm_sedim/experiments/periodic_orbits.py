@@ -854,6 +854,10 @@ def _unstable_count(orbit) -> int:
     return int(np.sum(np.abs(orbit.multipliers) > 1.0))
 
 
+class _LocateFailed(RuntimeError):
+    """A corrector on the chord between two orbits did not converge (inside :func:`continue_orbits`)."""
+
+
 def continue_orbits(problem: RelativePeriodicOrbitProblem, first: RelativePeriodicOrbit, second: RelativePeriodicOrbit,
                     B_max: float, B_min: float = 0.0, name: str = "orbits", dB_max: float = 250.0, max_steps: int = 60,
                     B_scale: float = 100.0, b_tol: float = 1e-6, log=None, k: int = 4,
@@ -877,7 +881,9 @@ def continue_orbits(problem: RelativePeriodicOrbitProblem, first: RelativePeriod
     +1 a fold if B turns between the two orbits, else a branch point (a symmetry-breaking
     pitchfork of orbits; the new family is not followed), −1 a period doubling (on a symmetric
     problem, ``symmetry``: a symmetry-breaking pitchfork, the half-map multiplier of an S-odd mode), complex a
-    torus (Neimark–Sacker) bifurcation.
+    torus (Neimark–Sacker) bifurcation.  When a corrector on that secant fails (a long step past a
+    rapid change of the multipliers), the new orbit is dropped and the step from the last one halves, as
+    for a failed continuation step: the location is tried again on a shorter secant.
     """
     from scipy.optimize import brentq
 
@@ -922,7 +928,7 @@ def continue_orbits(problem: RelativePeriodicOrbitProblem, first: RelativePeriod
                 zz = zb + sv * line
                 o, rr = problem.solve_extended(zz, u_ref, rrow, float(rrow @ zz), ref_B=b.B)
                 if not rr.converged:
-                    raise RuntimeError(f"{name}: corrector failed while locating a bifurcation (s = {sv:g})")
+                    raise _LocateFailed(f"s = {sv:g}, B ≈ {zz[n]:.6g}, residual {rr.residual:.3g}")
                 return problem.floquet(o, k)
 
             def f(sv):
@@ -930,8 +936,17 @@ def continue_orbits(problem: RelativePeriodicOrbitProblem, first: RelativePeriod
                 return float(np.sort(np.abs(o.multipliers))[::-1][kk]) - 1.0
 
             s_tol = b_tol * max(abs(orbit.B), 1.0) / max(abs(orbit.B - b.B), 1e-300)
-            s_star = brentq(f, 0.0, 1.0, xtol=s_tol)
-            o = solve_at(s_star)
+            try:
+                s_star = brentq(f, 0.0, 1.0, xtol=s_tol)
+                o = solve_at(s_star)
+            except _LocateFailed as exc:  # the chord between the two orbits leaves Newton's basin: a shorter step
+                h *= 0.5
+                log(f"{name}: corrector failed while locating the change of stability between B = {b.B:.6g} and "
+                    f"{orbit.B:.6g} ({exc}); halving the step to h = {h:.3g}")
+                if h < h_min:
+                    br.end = f"step too small locating a change of stability after B = {b.B:g}"
+                    break
+                continue
             mu = o.multipliers[int(np.argmin(np.abs(np.abs(o.multipliers) - 1.0)))]
             # B turns between the two orbits (a fold) if it turns at b or at the located point: the
             # corrector may land past a fold on the far side of it, with a.B, b.B, orbit.B still monotone
