@@ -140,15 +140,17 @@ def test_continuation_retries_a_location_whose_corrector_fails():
     without the failure, and says so in its log (it raised and lost the family before)."""
     import dataclasses
 
-    from openmm_sedim.experiments.periodic_orbits import continue_orbits
+    from openmm_sedim.experiments.periodic_orbits import NOISE_FLOOR, continue_orbits
 
     P, start = _quintic_problem()
 
     first, second = start(-0.02), start(-0.04)
-    solve_extended, failed = P.solve_extended, []
+    solve_extended, failed, calls = P.solve_extended, [], []
 
     def failing_once(z0, ref, row, rhs, **kw):  # the location's correctors: no monotone rule, a row that is not e_B
         orbit, res = solve_extended(z0, ref, row, rhs, **kw)
+        if "monotone" not in kw:
+            calls.append(kw)
         if not failed and "monotone" not in kw and np.count_nonzero(row) > 1:
             failed.append(float(z0[-1]))
             res = dataclasses.replace(res, converged=False)
@@ -160,6 +162,10 @@ def test_continuation_retries_a_location_whose_corrector_fails():
                          log=lines.append)
     assert len(failed) == 1
     assert sum("corrector failed while locating the change of stability" in line for line in lines) == 1
+    # every corrector of the location and of the landing on B_max accepts a stall at the period map's noise, as
+    # the continuation's do: without it, the N = 31 family's locations past B = 4955 failed at residuals of
+    # 2.3e-8 and 2.6e-8 (> TOLERANCE = 1e-8, < NOISE_FLOOR) and halved the step again and again
+    assert all(kw.get("floor") == NOISE_FLOOR for kw in calls) and len(calls) > 5
     assert br.end == "B = -0.01"
     (ev,) = br.events
     assert ev["kind"] == "fold" and ev["B"] == pytest.approx(-0.25, abs=1e-6)

@@ -876,7 +876,8 @@ def continue_orbits(problem: RelativePeriodicOrbitProblem, first: RelativePeriod
     ``B_max`` is replaced by the one at B = ``B_max`` (fixed-B corrector from the secant between the
     last two).  A change in the number of multipliers
     outside the unit circle is located by Brent's method on |μ_k| − 1 along the secant
-    between the two orbits (relative tolerance ``b_tol`` in B; the multipliers themselves
+    between the two orbits (relative tolerance ``b_tol`` in B; its correctors, and the one that lands on
+    ``B_max``, accept a stall at :data:`NOISE_FLOOR` as the continuation's do; the multipliers themselves
     are accurate to ~10⁻⁶, which bounds the location), kind from the crossing multiplier:
     +1 a fold if B turns between the two orbits, else a branch point (a symmetry-breaking
     pitchfork of orbits; the new family is not followed), −1 a period doubling (on a symmetric
@@ -926,7 +927,7 @@ def continue_orbits(problem: RelativePeriodicOrbitProblem, first: RelativePeriod
 
             def solve_at(sv):
                 zz = zb + sv * line
-                o, rr = problem.solve_extended(zz, u_ref, rrow, float(rrow @ zz), ref_B=b.B)
+                o, rr = problem.solve_extended(zz, u_ref, rrow, float(rrow @ zz), ref_B=b.B, floor=NOISE_FLOOR)
                 if not rr.converged:
                     raise _LocateFailed(f"s = {sv:g}, B ≈ {zz[n]:.6g}, residual {rr.residual:.3g}")
                 return problem.floquet(o, k)
@@ -964,7 +965,7 @@ def continue_orbits(problem: RelativePeriodicOrbitProblem, first: RelativePeriod
             zo = _z(problem, orbit)
             zf = zb + (Bend - b.B) / (orbit.B - b.B) * (zo - zb) if orbit.B != b.B else zo
             zf[n] = Bend
-            end_orbit, rr = problem.solve_extended(zf, u_ref, eB, Bend, ref_B=b.B)
+            end_orbit, rr = problem.solve_extended(zf, u_ref, eB, Bend, ref_B=b.B, floor=NOISE_FLOOR)
             if rr.converged:
                 orbit = problem.floquet(end_orbit, k)
         br.orbits.append(orbit)
