@@ -96,29 +96,36 @@ def chi2z_final(sim):
 
 def cli_vs_bare(T, repeat, **integrator):
     """(run_job wall) / (bare run_until wall) for one filament, B = 1000, straight -> T, default settings
-    (``integrator``: [integrator] keys to set).
+    (``integrator``: [integrator] keys to set), and where the difference goes.
 
     ``run_job`` is the code path of ``openmm-sedim run``: H5MD + DCD frames at the default report
     interval, periodic checkpoints and the final one; its ``wall_time`` runs from the first frame to the
     files closed (not the model build).  The bare run is ``run_until`` of the same configuration with
-    no reporter.  Interleaved, the fastest of ``repeat`` each; returns (ratio, cli wall, bare wall,
-    cli steps, bare steps, frames, velocity), ``velocity`` the fastest of 7 × 300 calls of
-    ``Dynamics.velocity`` at the final state: each H5MD frame evaluates one H·F at its time."""
+    no reporter.  A third run, ``run_job`` with ``run.report_interval = T`` (frames at 0 and T only),
+    measures what a run's outputs cost whatever their frames: opening and closing the files, the last
+    write and the final checkpoint.  Interleaved, the fastest of ``repeat`` each; returns a dict: ratio,
+    cli, bare, fixed (walls [s]), cli_steps, bare_steps, frames, velocity (the fastest of 7 × 300 calls
+    of ``Dynamics.velocity`` at the final state: each H5MD frame evaluates one H·F at its time)."""
     cfg = config_from_dict({"model": {"field": 1000.0}, "integrator": integrator, "run": {"time": T}})
-    bare, cli = [], []
+    two = config_from_dict({"model": {"field": 1000.0}, "integrator": integrator,
+                            "run": {"time": T, "report_interval": T}})
+    bare, cli, fixed = [], [], []
     with tempfile.TemporaryDirectory() as d:
-        for k in range(repeat + 1):  # the first pair warms the caches and is not counted
+        for k in range(repeat + 1):  # the first round warms the caches and is not counted
             sim = SedimentationSimulation(build_model(cfg))
             t = time.perf_counter()
             sim.run_until(T)
             wall = time.perf_counter() - t
             res = run_job(cfg, os.path.join(d, f"run{k}"), progress=False, plot=False, log=lambda m: None)
+            res2 = run_job(two, os.path.join(d, f"two{k}"), progress=False, plot=False, log=lambda m: None)
             if k:
                 bare.append(wall)
                 cli.append(res.wall_time)
+                fixed.append(res2.wall_time)
     dyn, pos = sim.dynamics, sim.positions
     t_v = min(timeit.repeat(lambda: dyn.velocity(pos), number=300, repeat=7)) / 300
-    return min(cli) / min(bare), min(cli), min(bare), res.steps, sim.currentStep, res.frames, t_v
+    return dict(ratio=min(cli) / min(bare), cli=min(cli), bare=min(bare), fixed=min(fixed), cli_steps=res.steps,
+                bare_steps=sim.currentStep, frames=res.frames, velocity=t_v)
 
 
 def main():
@@ -202,11 +209,14 @@ def main():
     print(f"\n== CLI path vs bare integration: 1 filament, B = 1000, straight -> T = {T:g}, default settings "
           f"(the fastest of {reps} interleaved runs each)")
     for label, integ in ((f"default ({DEFAULT})", {}), ("rosenbrock (ros2)", {"method": "rosenbrock"})):
-        ratio, w_cli, w_bare, s_cli, s_bare, frames, t_v = cli_vs_bare(T, reps, **integ)
-        print(f"{label}: run_job (H5MD + DCD, {frames} frames, checkpoints) {w_cli * 1e3:.1f} ms, {s_cli} steps; "
-              f"bare run_until {w_bare * 1e3:.1f} ms, {s_bare} steps; ratio {ratio:.2f} (target <= 1.2); "
-              f"the frames' H·F alone: {frames} x {t_v * 1e6:.1f} us = {frames * t_v * 1e3:.1f} ms, "
-              f"a floor of {(w_bare + frames * t_v) / w_bare:.2f}")
+        r = cli_vs_bare(T, reps, **integ)
+        n, cli, bare, fixed = r["frames"], r["cli"], r["bare"], r["fixed"]
+        print(f"{label}: run_job (H5MD + DCD, {n} frames, checkpoints) {cli * 1e3:.1f} ms, {r['cli_steps']} steps; "
+              f"bare run_until {bare * 1e3:.1f} ms, {r['bare_steps']} steps; ratio {r['ratio']:.2f} (target <= 1.2)")
+        print(f"    where it goes: run_job with 2 frames {fixed * 1e3:.1f} ms (files, last write, final checkpoint: "
+              f"{(fixed - bare) * 1e3:.1f} ms, {fixed / bare:.2f}x bare); the other {n - 2} frames "
+              f"{(cli - fixed) * 1e3:.1f} ms, {(cli - fixed) / (n - 2) * 1e6:.0f} us each, of which their H·F "
+              f"{r['velocity'] * 1e6:.1f} us (a floor of {(fixed + (n - 2) * r['velocity']) / bare:.2f}x with these outputs)")
 
     t_pair = 2e3 if args.quick else 2e4
     print(f"\n== Yukawa group skipped while the filaments are apart: two filaments 60 b apart, B = 195, t = 0 -> {t_pair:g}")
