@@ -78,9 +78,10 @@ def test_monotone_newton_stops_at_the_first_step_that_raises_the_residual():
     assert res.converged and abs(res.x[0]) <= 1e-12
 
 
-def test_monotone_newton_with_a_floor_accepts_a_residual_at_the_noise_of_the_function():
+def test_newton_with_a_floor_accepts_a_residual_at_the_noise_of_the_function():
     """f(x) = x + noise of size 1e-9 (a deterministic saw, like an integration's error): Newton cannot get
-    below ~1e-9, so with tol = 1e-10 it stops unconverged; with floor = 1e-8 that stop counts as converged."""
+    below ~1e-9, so with tol = 1e-10 it stops unconverged, with or without the monotone rule; with
+    floor = 1e-8 that stop counts as converged."""
     def fun(x):
         return x + 1e-9 * np.sin(1e12 * x)
 
@@ -91,6 +92,16 @@ def test_monotone_newton_with_a_floor_accepts_a_residual_at_the_noise_of_the_fun
     assert not res.converged and res.residual <= 2e-9
     res = newton(fun, jac, [0.3], tol=1e-10, maxiter=10, halvings=0, monotone=True, floor=1e-8)
     assert res.converged and res.residual <= 2e-9 and abs(res.x[0]) <= 2e-9
+    # without the monotone rule the iteration runs to maxiter, and the floor applies there too (the correctors that
+    # locate a change of stability of an orbit family; the floor was ignored without monotone before): a residual
+    # with a part no step removes (5e-9), as an integration's error
+    def stuck(x):
+        return np.array([x[0], 5e-9])
+
+    res = newton(stuck, lambda x: np.eye(2), [0.3, 0.0], tol=1e-10, maxiter=10, halvings=0)
+    assert not res.converged and res.iterations == 10 and res.residual == 5e-9
+    res = newton(stuck, lambda x: np.eye(2), [0.3, 0.0], tol=1e-10, maxiter=10, halvings=0, floor=1e-8)
+    assert res.converged and res.residual == 5e-9 and res.x[0] == 0.0
 
 
 def test_jacobian_and_parameter_derivative_match_differences_of_the_residual():

@@ -90,9 +90,9 @@ def newton(fun, jac, x0, tol: float, maxiter: int = 20, halvings: int = 6, J0=No
     else the iteration ends unconverged at once — for the corrector of a continuation, whose predictor
     may lie outside Newton's basin: a step that raises the residual there leads Newton far away (at
     shooting, to states whose integration alone takes minutes), and the caller shortens the step instead.
-    ``floor`` (with ``monotone``): an iteration that stops there — no step lowers the residual, or
-    ``maxiter`` is reached — at a residual ≤ ``floor`` counts as converged: the residual has reached
-    the noise of ``fun`` (an integration's error, which grows with the period of an orbit).
+    ``floor``: an iteration that stops — at ``maxiter``, or with ``monotone`` when no step lowers the
+    residual — at a residual ≤ ``floor`` counts as converged: the residual has reached the noise of
+    ``fun`` (an integration's error, which grows with the period of an orbit).
     """
     from scipy.linalg import lu_factor, lu_solve
 
@@ -144,7 +144,7 @@ def newton(fun, jac, x0, tol: float, maxiter: int = 20, halvings: int = 6, J0=No
             if monotone:
                 return NewtonResult(x, res, its, floor is not None and res <= floor)
         x, R, res = best
-    return NewtonResult(x, res, its, monotone and floor is not None and res <= floor)
+    return NewtonResult(x, res, its, floor is not None and res <= floor)
 
 
 @dataclass(frozen=True)
