@@ -16,7 +16,7 @@ from openmm_sedim.model.modes import FREE_FREE_ROOTS
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONV = os.path.join(ROOT, "docs", "conventions.md")
-USER_FACING = ["README.md", "docs", "openmm_sedim", "scripts"]
+USER_FACING = ["README.md", "docs", "data", "openmm_sedim", "scripts"]
 
 
 def _conventions() -> str:
